@@ -1,0 +1,668 @@
+//! Time-domain simulation of a driveline: exact travelling-wave shafts coupled to the lumped parts.
+//!
+//! Each shaft end acts on its node as a damper of its characteristic impedance xi plus a torque
+//! source carried by the wave that left the other end one delay earlier (MODEL.md section 4). Since
+//! every delay spans at least [`MIN_STEPS_PER_DELAY`] steps, the arriving waves of a step are known
+//! from history: they are read with 4-point (cubic) Lagrange interpolation, whose amplitude error
+//! per pass is 0.0234 (omega h)^4 at worst. The lumped parts then form an ordinary differential
+//! equation in the speeds of the inertial groups and the twists of the springs and lashes, which
+//! classical fourth-order Runge-Kutta integrates; massless and held groups (joints, the junction
+//! between a lash and a shaft, the paper's wheels with damping 1e15) have no state: their speed is
+//! the root of their torque balance, a monotone piecewise-linear function, found exactly.
+
+use super::chain::{CouplingKind, Driveline, GroupKind, MIN_STEPS_PER_DELAY};
+use super::error::ModelError;
+use super::lash;
+
+/// The band whose numerical damping the automatic step keeps small (MODEL.md: 1 kHz content).
+pub const ACCURATE_FREQUENCY_HZ: f64 = 1000.0;
+/// Budget of wave-interpolation amplitude loss at [`ACCURATE_FREQUENCY_HZ`] over the window.
+pub const INTERPOLATION_LOSS_BUDGET: f64 = 0.002;
+
+/// What to simulate beyond the model's own `[simulation]` table.
+#[derive(Debug, Clone, Default)]
+pub struct SimOptions {
+    /// Overrides the step (s).
+    pub step: Option<f64>,
+    /// Overrides the window (s).
+    pub duration: Option<f64>,
+    /// Records the total stored energy at every step (for checks of the solver).
+    pub record_energy: bool,
+}
+
+/// Time histories of a simulation, every step.
+#[derive(Debug, Clone)]
+pub struct Trace {
+    pub step: f64,
+    pub time: Vec<f64>,
+    /// Output node names (chain order), with their speed (rad/s) and acceleration (rad/s^2).
+    pub node_names: Vec<String>,
+    pub speed: Vec<Vec<f64>>,
+    pub accel: Vec<Vec<f64>>,
+    /// Transmitted torques (N m): `<spring or lash>_torque`, `<shaft>_torque_in` (at its left
+    /// end, into the shaft) and `<shaft>_torque_out` (at its right end, out of the shaft).
+    pub torque_names: Vec<String>,
+    pub torque: Vec<Vec<f64>>,
+    /// Per lash: its name, its torque column, and the number of impacts (gap closings).
+    pub lashes: Vec<LashRecord>,
+    /// Stored energy (kinetic + elastic + waves in the shafts), J, when asked for.
+    pub energy: Option<Vec<f64>>,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct LashRecord {
+    pub name: String,
+    pub torque_column: usize,
+    pub impacts: u32,
+    /// Time of the first impact, s.
+    pub first_impact: Option<f64>,
+}
+
+impl Trace {
+    pub fn speed_of(&self, node: &str) -> Option<&[f64]> {
+        let i = self.node_names.iter().position(|n| n == node)?;
+        Some(&self.speed[i])
+    }
+
+    pub fn accel_of(&self, node: &str) -> Option<&[f64]> {
+        let i = self.node_names.iter().position(|n| n == node)?;
+        Some(&self.accel[i])
+    }
+
+    pub fn torque_of(&self, name: &str) -> Option<&[f64]> {
+        let i = self.torque_names.iter().position(|n| n == name)?;
+        Some(&self.torque[i])
+    }
+}
+
+/// The step the model asks for: the largest value of the R10 series (1, 1.25, 1.6, 2, 2.5, 3.15,
+/// 4, 5, 6.3, 8 x 10^k) that keeps every delay at least [`MIN_STEPS_PER_DELAY`] steps long, keeps
+/// the wave-interpolation loss at 1 kHz within [`INTERPOLATION_LOSS_BUDGET`] over the window,
+/// resolves the fastest lumped oscillation (omega h <= 0.1) and relaxation (rate h <= 0.5).
+pub fn auto_step(driveline: &Driveline, window: f64) -> f64 {
+    let mut limit = window / 100.0;
+    if let Some(delay) = driveline.shortest_delay() {
+        limit = limit.min(delay / MIN_STEPS_PER_DELAY);
+        let passes = (window / delay).max(1.0);
+        let omega = 2.0 * std::f64::consts::PI * ACCURATE_FREQUENCY_HZ;
+        let theta = (INTERPOLATION_LOSS_BUDGET / (0.0234 * passes)).powf(0.25);
+        limit = limit.min(theta / omega);
+    }
+    for (g, group) in driveline.groups.iter().enumerate() {
+        let (mut stiffness, mut damping) = (0.0, group.damping);
+        for coupling in driveline.couplings_of_group(g) {
+            let node = if driveline.nodes[coupling.left].group == g {
+                coupling.left
+            } else {
+                coupling.right
+            };
+            let r2 = driveline.nodes[node].ratio.powi(2);
+            match &coupling.kind {
+                CouplingKind::Spring { stiffness: k, damping: c } => {
+                    stiffness += k * r2;
+                    damping += c * r2;
+                }
+                CouplingKind::Lash { stiffness: k, damping: c, .. } => {
+                    stiffness += k * r2;
+                    damping += c * r2;
+                }
+                CouplingKind::Shaft(s) => damping += s.total_impedance() * r2,
+            }
+        }
+        match group.kind {
+            GroupKind::Inertial => {
+                limit = limit.min(0.1 / (stiffness / group.inertia).sqrt().max(1e-300));
+                limit = limit.min(0.5 / (damping / group.inertia).max(1e-300));
+            }
+            GroupKind::Massless | GroupKind::Held if stiffness > 0.0 => {
+                limit = limit.min(0.5 * damping / stiffness);
+            }
+            _ => {}
+        }
+    }
+    round_down_r10(limit)
+}
+
+fn round_down_r10(value: f64) -> f64 {
+    const SERIES: [f64; 10] = [1.0, 1.25, 1.6, 2.0, 2.5, 3.15, 4.0, 5.0, 6.3, 8.0];
+    let decade = 10f64.powf(value.log10().floor());
+    let mantissa = value / decade;
+    let pick = SERIES
+        .iter()
+        .rev()
+        .find(|&&s| s <= mantissa * (1.0 + 1e-12))
+        .copied()
+        .unwrap_or(1.0);
+    pick * decade
+}
+
+/// Which end of a coupling a group's node sits on.
+#[derive(Clone, Copy)]
+enum Side {
+    Left,
+    Right,
+}
+
+#[derive(Clone, Copy)]
+struct Attachment {
+    coupling: usize,
+    side: Side,
+    ratio: f64,
+}
+
+struct ShaftRun {
+    impedance: f64,
+    delay_steps: f64,
+    /// Wave leaving the left end into the shaft, T_a + xi w_a, at every step so far.
+    out_left: Vec<f64>,
+    /// Wave leaving the right end into the shaft, T_b - xi w_b, at every step so far.
+    out_right: Vec<f64>,
+}
+
+/// Per-coupling runtime data: which state holds its twist or which shaft run it is.
+#[derive(Clone, Copy)]
+enum CouplingRun {
+    Twist(usize),
+    Shaft(usize),
+}
+
+/// Values of one derivative evaluation that outputs need.
+struct Scratch {
+    group_speed: Vec<f64>,
+    /// Arriving waves per shaft: (at the right end from the left, at the left end from the right).
+    arriving: Vec<(f64, f64)>,
+}
+
+/// A driveline prepared for time stepping with a fixed step.
+pub struct Simulator<'a> {
+    driveline: &'a Driveline,
+    step: f64,
+    steps: usize,
+    attachments: Vec<Vec<Attachment>>,
+    group_state: Vec<Option<usize>>,
+    runs: Vec<CouplingRun>,
+    shafts: Vec<ShaftRun>,
+    state_len: usize,
+    initial: Vec<f64>,
+}
+
+impl<'a> Simulator<'a> {
+    pub fn new(driveline: &'a Driveline, options: &SimOptions) -> Result<Self, ModelError> {
+        let window = options
+            .duration
+            .unwrap_or(driveline.spec.simulation.duration);
+        if !(window.is_finite() && window > 0.0) {
+            return Err(ModelError::field("[simulation]", "duration", window, "must be positive and finite (s)"));
+        }
+        let step = options
+            .step
+            .or(driveline.spec.simulation.step)
+            .unwrap_or_else(|| auto_step(driveline, window));
+        if !(step.is_finite() && step > 0.0 && step < window) {
+            return Err(ModelError::field(
+                "[simulation]",
+                "step",
+                step,
+                format!("must be positive and shorter than the window ({window} s)"),
+            ));
+        }
+        driveline.check_step(step)?;
+        let steps = (window / step).round() as usize;
+
+        let mut attachments = vec![Vec::new(); driveline.groups.len()];
+        for (c, coupling) in driveline.couplings.iter().enumerate() {
+            for (node, side) in [(coupling.left, Side::Left), (coupling.right, Side::Right)] {
+                let n = &driveline.nodes[node];
+                attachments[n.group].push(Attachment {
+                    coupling: c,
+                    side,
+                    ratio: n.ratio,
+                });
+            }
+        }
+        let mut state_len = 0;
+        let group_state = driveline
+            .groups
+            .iter()
+            .map(|g| {
+                (g.kind == GroupKind::Inertial).then(|| {
+                    state_len += 1;
+                    state_len - 1
+                })
+            })
+            .collect();
+        let mut shafts = Vec::new();
+        let mut initial = vec![0.0; state_len];
+        let runs = driveline
+            .couplings
+            .iter()
+            .map(|coupling| match &coupling.kind {
+                CouplingKind::Shaft(s) => {
+                    shafts.push(ShaftRun {
+                        impedance: s.total_impedance(),
+                        delay_steps: s.delay / step,
+                        out_left: Vec::with_capacity(steps + 1),
+                        out_right: Vec::with_capacity(steps + 1),
+                    });
+                    CouplingRun::Shaft(shafts.len() - 1)
+                }
+                other => {
+                    let twist = match other {
+                        CouplingKind::Lash { gap, start, .. } => match start {
+                            super::spec::LashStart::Coast => -0.5 * gap,
+                            super::spec::LashStart::Centre => 0.0,
+                            super::spec::LashStart::Drive => 0.5 * gap,
+                        },
+                        _ => 0.0,
+                    };
+                    initial.push(twist);
+                    state_len += 1;
+                    CouplingRun::Twist(state_len - 1)
+                }
+            })
+            .collect();
+        Ok(Simulator {
+            driveline,
+            step,
+            steps,
+            attachments,
+            group_state,
+            runs,
+            shafts,
+            state_len,
+            initial,
+        })
+    }
+
+    pub fn step(&self) -> f64 {
+        self.step
+    }
+
+    /// Wave value of a history at fractional step index `position` (zero before the start:
+    /// the driveline is at rest until t = 0).
+    #[inline]
+    fn interpolate(history: &[f64], position: f64) -> f64 {
+        if position <= -2.0 {
+            return 0.0;
+        }
+        let k = position.floor();
+        let x = position - k;
+        let k = k as isize;
+        let at = |i: isize| -> f64 {
+            if i < 0 {
+                0.0
+            } else {
+                history[i as usize]
+            }
+        };
+        let (pm, p0, p1, p2) = (at(k - 1), at(k), at(k + 1), at(k + 2));
+        let (xm, x1, x2) = (x + 1.0, x - 1.0, x - 2.0);
+        // Lagrange weights on the nodes -1, 0, 1, 2.
+        -pm * x * x1 * x2 / 6.0 + p0 * xm * x1 * x2 / 2.0 - p1 * xm * x * x2 / 2.0
+            + p2 * xm * x * x1 / 6.0
+    }
+
+    /// Torques on the (left, right) nodes of coupling `c`, given both end speeds.
+    #[inline]
+    fn coupling_torques(&self, c: usize, y: &[f64], scratch: &Scratch, w_left: f64, w_right: f64) -> (f64, f64) {
+        match (&self.driveline.couplings[c].kind, self.runs[c]) {
+            (CouplingKind::Spring { stiffness, damping }, CouplingRun::Twist(i)) => {
+                let t = stiffness * y[i] + damping * (w_left - w_right);
+                (-t, t)
+            }
+            (CouplingKind::Lash { gap, stiffness, damping, .. }, CouplingRun::Twist(i)) => {
+                let t = lash::torque(*gap, *stiffness, *damping, y[i], w_left - w_right);
+                (-t, t)
+            }
+            (_, CouplingRun::Shaft(s)) => {
+                let xi = self.shafts[s].impedance;
+                let (at_right, at_left) = scratch.arriving[s];
+                (-(at_left + xi * w_left), at_right - xi * w_right)
+            }
+            _ => unreachable!("runs are built from the couplings"),
+        }
+    }
+
+    fn node_speed(&self, node: usize, scratch: &Scratch) -> f64 {
+        let n = &self.driveline.nodes[node];
+        n.ratio * scratch.group_speed[n.group]
+    }
+
+    /// Net torque on group `g` referred to its speed, were its speed `w`.
+    fn net_torque(&self, g: usize, w: f64, t: f64, y: &[f64], scratch: &Scratch) -> f64 {
+        let dl = self.driveline;
+        let mut total = -dl.groups[g].damping * w;
+        for a in &self.attachments[g] {
+            let coupling = &dl.couplings[a.coupling];
+            let own = a.ratio * w;
+            let total_here = match a.side {
+                Side::Left => {
+                    let other = self.node_speed(coupling.right, scratch);
+                    self.coupling_torques(a.coupling, y, scratch, own, other).0
+                }
+                Side::Right => {
+                    let other = self.node_speed(coupling.left, scratch);
+                    self.coupling_torques(a.coupling, y, scratch, other, own).1
+                }
+            };
+            total += a.ratio * total_here;
+        }
+        let input = &dl.nodes[dl.input_node];
+        if input.group == g {
+            total += input.ratio * dl.spec.input.torque_at(t);
+        }
+        total
+    }
+
+    /// Speed of a massless or held group: the root of its strictly decreasing, piecewise-linear
+    /// torque balance, found exactly from its values at the lash kinks.
+    fn solve_group_speed(&self, g: usize, t: f64, y: &[f64], scratch: &Scratch) -> f64 {
+        let dl = self.driveline;
+        let mut kinks = [0.0f64; 8];
+        let mut count = 0;
+        for a in &self.attachments[g] {
+            if let (CouplingKind::Lash { gap, stiffness, damping, .. }, CouplingRun::Twist(i)) =
+                (&dl.couplings[a.coupling].kind, self.runs[a.coupling])
+            {
+                if let Some(rel) = lash::kinks(*gap, *stiffness, *damping, y[i]) {
+                    let coupling = &dl.couplings[a.coupling];
+                    for w_rel in rel {
+                        let w = match a.side {
+                            Side::Left => (w_rel + self.node_speed(coupling.right, scratch)) / a.ratio,
+                            Side::Right => (self.node_speed(coupling.left, scratch) - w_rel) / a.ratio,
+                        };
+                        if count < kinks.len() {
+                            kinks[count] = w;
+                            count += 1;
+                        }
+                    }
+                }
+            }
+        }
+        let f = |w: f64| self.net_torque(g, w, t, y, scratch);
+        let kinks = &mut kinks[..count];
+        kinks.sort_by(f64::total_cmp);
+        let line_root = |w0: f64, f0: f64, w1: f64, f1: f64| w0 - f0 * (w1 - w0) / (f1 - f0);
+        let Some((&lowest, &highest)) = kinks.first().zip(kinks.last()) else {
+            let f0 = f(0.0);
+            return line_root(0.0, f0, 1.0, f(1.0));
+        };
+        let f_low = f(lowest);
+        if f_low <= 0.0 {
+            return line_root(lowest, f_low, lowest - 1.0, f(lowest - 1.0));
+        }
+        let f_high = f(highest);
+        if f_high >= 0.0 {
+            return line_root(highest, f_high, highest + 1.0, f(highest + 1.0));
+        }
+        let (mut w0, mut f0) = (lowest, f_low);
+        for &w1 in &kinks[1..] {
+            let f1 = f(w1);
+            if f1 <= 0.0 {
+                return line_root(w0, f0, w1, f1);
+            }
+            (w0, f0) = (w1, f1);
+        }
+        w0
+    }
+
+    /// Evaluates the state derivative at time t (fractional step index `position`), leaving the
+    /// group speeds and arriving waves of that instant in `scratch`.
+    fn derivative(&self, t: f64, position: f64, y: &[f64], dy: &mut [f64], scratch: &mut Scratch) {
+        let dl = self.driveline;
+        for (s, shaft) in self.shafts.iter().enumerate() {
+            let back = position - shaft.delay_steps;
+            scratch.arriving[s] = (
+                Self::interpolate(&shaft.out_left, back),
+                Self::interpolate(&shaft.out_right, back),
+            );
+        }
+        for (g, group) in dl.groups.iter().enumerate() {
+            scratch.group_speed[g] = match (group.kind, self.group_state[g]) {
+                (GroupKind::Inertial, Some(i)) => y[i],
+                _ => 0.0,
+            };
+        }
+        for (g, group) in dl.groups.iter().enumerate() {
+            if matches!(group.kind, GroupKind::Massless | GroupKind::Held) {
+                scratch.group_speed[g] = self.solve_group_speed(g, t, y, scratch);
+            }
+        }
+        for (g, group) in dl.groups.iter().enumerate() {
+            if let Some(i) = self.group_state[g] {
+                dy[i] = self.net_torque(g, scratch.group_speed[g], t, y, scratch) / group.inertia;
+            }
+        }
+        for (c, coupling) in dl.couplings.iter().enumerate() {
+            if let CouplingRun::Twist(i) = self.runs[c] {
+                dy[i] = self.node_speed(coupling.left, scratch) - self.node_speed(coupling.right, scratch);
+            }
+        }
+    }
+
+    /// Runs the whole window.
+    pub fn run(mut self, options: &SimOptions) -> Trace {
+        let dl = self.driveline;
+        let h = self.step;
+        let n_out = dl.output_nodes();
+        let node_names: Vec<String> = n_out.iter().map(|&n| dl.nodes[n].name.clone()).collect();
+        let mut torque_names = Vec::new();
+        let mut lashes = Vec::new();
+        for coupling in &dl.couplings {
+            match coupling.kind {
+                CouplingKind::Shaft(_) => {
+                    torque_names.push(format!("{}_torque_in", coupling.name));
+                    torque_names.push(format!("{}_torque_out", coupling.name));
+                }
+                CouplingKind::Lash { .. } => {
+                    lashes.push(LashRecord {
+                        name: coupling.name.clone(),
+                        torque_column: torque_names.len(),
+                        impacts: 0,
+                        first_impact: None,
+                    });
+                    torque_names.push(format!("{}_torque", coupling.name));
+                }
+                CouplingKind::Spring { .. } => torque_names.push(format!("{}_torque", coupling.name)),
+            }
+        }
+        let rows = self.steps + 1;
+        let mut trace = Trace {
+            step: h,
+            time: Vec::with_capacity(rows),
+            speed: vec![Vec::with_capacity(rows); n_out.len()],
+            accel: vec![Vec::with_capacity(rows); n_out.len()],
+            node_names,
+            torque: vec![Vec::with_capacity(rows); torque_names.len()],
+            torque_names,
+            lashes,
+            energy: options.record_energy.then(|| Vec::with_capacity(rows)),
+        };
+        let len = self.state_len;
+        let mut y = self.initial.clone();
+        let (mut k1, mut k2, mut k3, mut k4, mut tmp) =
+            (vec![0.0; len], vec![0.0; len], vec![0.0; len], vec![0.0; len], vec![0.0; len]);
+        let mut scratch = Scratch {
+            group_speed: vec![0.0; dl.groups.len()],
+            arriving: vec![(0.0, 0.0); self.shafts.len()],
+        };
+        let mut lash_contact: Vec<bool> = dl
+            .couplings
+            .iter()
+            .zip(&self.runs)
+            .filter_map(|(c, run)| match (&c.kind, run) {
+                (CouplingKind::Lash { gap, .. }, CouplingRun::Twist(i)) => Some(lash::in_contact(*gap, y[*i])),
+                _ => None,
+            })
+            .collect();
+
+        for n in 0..=self.steps {
+            let t = n as f64 * h;
+            let position = n as f64;
+            self.derivative(t, position, &y, &mut k1, &mut scratch);
+            self.record(&mut trace, t, &y, &k1, &scratch, &n_out, &mut lash_contact);
+            // Waves leaving each shaft end at this instant.
+            for (c, coupling) in dl.couplings.iter().enumerate() {
+                if let CouplingRun::Shaft(s) = self.runs[c] {
+                    let xi = self.shafts[s].impedance;
+                    let (at_right, at_left) = scratch.arriving[s];
+                    let w_left = self.node_speed(coupling.left, &scratch);
+                    let w_right = self.node_speed(coupling.right, &scratch);
+                    self.shafts[s].out_left.push(at_left + 2.0 * xi * w_left);
+                    self.shafts[s].out_right.push(at_right - 2.0 * xi * w_right);
+                }
+            }
+            if let Some(energy) = trace.energy.as_mut() {
+                energy.push(self.stored_energy(&y, &scratch));
+            }
+            if n == self.steps {
+                break;
+            }
+            for i in 0..len {
+                tmp[i] = y[i] + 0.5 * h * k1[i];
+            }
+            self.derivative(t + 0.5 * h, position + 0.5, &tmp, &mut k2, &mut scratch);
+            for i in 0..len {
+                tmp[i] = y[i] + 0.5 * h * k2[i];
+            }
+            self.derivative(t + 0.5 * h, position + 0.5, &tmp, &mut k3, &mut scratch);
+            for i in 0..len {
+                tmp[i] = y[i] + h * k3[i];
+            }
+            self.derivative(t + h, position + 1.0, &tmp, &mut k4, &mut scratch);
+            for i in 0..len {
+                y[i] += h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+            }
+        }
+        fill_massless_accelerations(&mut trace, dl, &n_out);
+        trace
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn record(
+        &self,
+        trace: &mut Trace,
+        t: f64,
+        y: &[f64],
+        dy: &[f64],
+        scratch: &Scratch,
+        n_out: &[usize],
+        lash_contact: &mut [bool],
+    ) {
+        let dl = self.driveline;
+        trace.time.push(t);
+        for (column, &node) in n_out.iter().enumerate() {
+            let n = &dl.nodes[node];
+            trace.speed[column].push(n.ratio * scratch.group_speed[n.group]);
+            let accel = match self.group_state[n.group] {
+                Some(i) => n.ratio * dy[i],
+                None => f64::NAN, // filled by finite differences after the run
+            };
+            trace.accel[column].push(accel);
+        }
+        let mut column = 0;
+        let mut lash_index = 0;
+        for (c, coupling) in dl.couplings.iter().enumerate() {
+            let w_left = self.node_speed(coupling.left, scratch);
+            let w_right = self.node_speed(coupling.right, scratch);
+            let (on_left, on_right) = self.coupling_torques(c, y, scratch, w_left, w_right);
+            match (&coupling.kind, self.runs[c]) {
+                (CouplingKind::Shaft(_), _) => {
+                    trace.torque[column].push(-on_left);
+                    trace.torque[column + 1].push(on_right);
+                    column += 2;
+                }
+                (CouplingKind::Lash { gap, .. }, CouplingRun::Twist(i)) => {
+                    trace.torque[column].push(on_right);
+                    column += 1;
+                    let contact = lash::in_contact(*gap, y[i]);
+                    if contact && !lash_contact[lash_index] {
+                        let record = &mut trace.lashes[lash_index];
+                        record.impacts += 1;
+                        record.first_impact.get_or_insert(t);
+                    }
+                    lash_contact[lash_index] = contact;
+                    lash_index += 1;
+                }
+                _ => {
+                    trace.torque[column].push(on_right);
+                    column += 1;
+                }
+            }
+        }
+    }
+
+    /// Kinetic energy of the inertial groups, elastic energy of springs and lashes, and the energy
+    /// of the waves in transit in the shafts (power flux f^2 / (4 xi) integrated over one delay).
+    fn stored_energy(&self, y: &[f64], scratch: &Scratch) -> f64 {
+        let dl = self.driveline;
+        let mut energy = 0.0;
+        for (g, group) in dl.groups.iter().enumerate() {
+            if group.kind == GroupKind::Inertial {
+                energy += 0.5 * group.inertia * scratch.group_speed[g].powi(2);
+            }
+        }
+        for (c, coupling) in dl.couplings.iter().enumerate() {
+            match (&coupling.kind, self.runs[c]) {
+                (CouplingKind::Spring { stiffness, .. }, CouplingRun::Twist(i)) => {
+                    energy += 0.5 * stiffness * y[i] * y[i];
+                }
+                (CouplingKind::Lash { gap, stiffness, .. }, CouplingRun::Twist(i)) => {
+                    energy += lash::energy(*gap, *stiffness, y[i]);
+                }
+                (_, CouplingRun::Shaft(s)) => {
+                    let shaft = &self.shafts[s];
+                    let now = shaft.out_left.len() as f64 - 1.0;
+                    // Trapezoid over one delay of both histories, sampled at whole steps plus the
+                    // interpolated end point.
+                    let start = now - shaft.delay_steps;
+                    let flux = |p: f64| {
+                        let a = Self::interpolate(&shaft.out_left, p);
+                        let b = Self::interpolate(&shaft.out_right, p);
+                        (a * a + b * b) / (4.0 * shaft.impedance)
+                    };
+                    let first_whole = start.ceil();
+                    let mut sum = 0.5 * (flux(start) + flux(first_whole)) * (first_whole - start);
+                    let mut p = first_whole;
+                    while p + 1.0 <= now + 1e-9 {
+                        sum += 0.5 * (flux(p) + flux(p + 1.0));
+                        p += 1.0;
+                    }
+                    energy += sum * self.step;
+                }
+                _ => {}
+            }
+        }
+        energy
+    }
+}
+
+/// Massless and held nodes have no acceleration state: differentiate their speed (central
+/// differences inside, one-sided at the ends).
+fn fill_massless_accelerations(trace: &mut Trace, dl: &Driveline, n_out: &[usize]) {
+    let h = trace.step;
+    for (column, &node) in n_out.iter().enumerate() {
+        if dl.groups[dl.nodes[node].group].kind == GroupKind::Inertial {
+            continue;
+        }
+        let speed = &trace.speed[column];
+        let len = speed.len();
+        let accel = &mut trace.accel[column];
+        for i in 0..len {
+            accel[i] = if len < 2 {
+                0.0
+            } else if i == 0 {
+                (speed[1] - speed[0]) / h
+            } else if i == len - 1 {
+                (speed[i] - speed[i - 1]) / h
+            } else {
+                (speed[i + 1] - speed[i - 1]) / (2.0 * h)
+            };
+        }
+    }
+}
+
+/// Simulates the driveline with its own settings overridden by `options`.
+pub fn simulate(driveline: &Driveline, options: &SimOptions) -> Result<Trace, ModelError> {
+    Ok(Simulator::new(driveline, options)?.run(options))
+}
