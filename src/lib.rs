@@ -18,6 +18,7 @@
 //! - `bin/`: thin command-line front ends (`driveline`, `coordinator`, `evaluator`).
 
 pub mod bus;
+pub mod cli;
 pub mod config;
 pub mod ga;
 pub mod model;

@@ -27,6 +27,9 @@ pub struct Node {
     pub ratio: f64,
     /// Named by a component (written to outputs); implicit junctions are not.
     pub named: bool,
+    /// The station's own inertia (kg m^2) and damping to ground (N m s/rad) at this node.
+    pub inertia: f64,
+    pub damping: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -80,11 +83,6 @@ pub struct Driveline {
     pub input_node: usize,
 }
 
-struct PendingStation {
-    inertia: f64,
-    damping: f64,
-}
-
 impl Driveline {
     /// Reads and validates the model tables of a document.
     pub fn from_table(doc: &toml::Table) -> Result<Self, ModelError> {
@@ -101,7 +99,6 @@ impl Driveline {
     /// Builds nodes, groups and couplings from a range-checked specification.
     pub fn from_spec(spec: DrivelineSpec) -> Result<Self, ModelError> {
         let mut nodes: Vec<Node> = Vec::new();
-        let mut stations: Vec<PendingStation> = Vec::new();
         // Union-find parent links over nodes, with each node's speed ratio to its parent.
         let mut rigid_to: Vec<Option<(usize, f64)>> = Vec::new();
         let mut ground_nodes = Vec::new();
@@ -110,20 +107,20 @@ impl Driveline {
         let mut last_node: Option<usize> = None;
         let count = spec.components.len();
 
-        let mut add_node = |nodes: &mut Vec<Node>,
-                            stations: &mut Vec<PendingStation>,
-                            rigid_to: &mut Vec<Option<(usize, f64)>>,
-                            name: String,
-                            named: bool,
-                            inertia: f64,
-                            damping: f64| {
+        let add_node = |nodes: &mut Vec<Node>,
+                        rigid_to: &mut Vec<Option<(usize, f64)>>,
+                        name: String,
+                        named: bool,
+                        inertia: f64,
+                        damping: f64| {
             nodes.push(Node {
                 name,
                 group: usize::MAX,
                 ratio: 1.0,
                 named,
+                inertia,
+                damping,
             });
-            stations.push(PendingStation { inertia, damping });
             rigid_to.push(None);
             nodes.len() - 1
         };
@@ -135,7 +132,6 @@ impl Driveline {
                     (Some(previous), _) => {
                         let junction = add_node(
                             &mut nodes,
-                            &mut stations,
                             &mut rigid_to,
                             format!("{}-{}", couplings[previous].name, name),
                             false,
@@ -181,24 +177,30 @@ impl Driveline {
             // A station: one node, or two for a gear.
             let (first, last) = match &component.kind {
                 ComponentKind::Inertia(s) => {
-                    let n = add_node(&mut nodes, &mut stations, &mut rigid_to, name, true, s.inertia, s.damping);
+                    let n = add_node(&mut nodes, &mut rigid_to, name, true, s.inertia, s.damping);
                     (n, n)
                 }
                 ComponentKind::Joint(s) => {
-                    let n = add_node(&mut nodes, &mut stations, &mut rigid_to, name, true, 0.0, s.damping);
+                    let n = add_node(&mut nodes, &mut rigid_to, name, true, 0.0, s.damping);
                     (n, n)
                 }
                 ComponentKind::Gear(s) => {
                     let input = add_node(
                         &mut nodes,
-                        &mut stations,
                         &mut rigid_to,
                         format!("{name}_in"),
                         true,
                         s.inertia,
                         s.damping,
                     );
-                    let output = add_node(&mut nodes, &mut stations, &mut rigid_to, format!("{name}_out"), true, 0.0, 0.0);
+                    let output = add_node(
+                        &mut nodes,
+                        &mut rigid_to,
+                        format!("{name}_out"),
+                        true,
+                        0.0,
+                        0.0,
+                    );
                     rigid_to[output] = Some((input, 1.0 / s.ratio));
                     (input, output)
                 }
@@ -208,7 +210,7 @@ impl Driveline {
                             "ground '{name}' is in the middle of the chain: a ground can only be its first or last component"
                         )));
                     }
-                    let n = add_node(&mut nodes, &mut stations, &mut rigid_to, name, true, 0.0, 0.0);
+                    let n = add_node(&mut nodes, &mut rigid_to, name, true, 0.0, 0.0);
                     ground_nodes.push(n);
                     (n, n)
                 }
@@ -259,8 +261,8 @@ impl Driveline {
             nodes[index].ratio = ratio;
             let g = &mut groups[group];
             g.members.push(index);
-            g.inertia += stations[index].inertia * ratio * ratio;
-            g.damping += stations[index].damping * ratio * ratio;
+            g.inertia += nodes[index].inertia * ratio * ratio;
+            g.damping += nodes[index].damping * ratio * ratio;
         }
         for &n in &ground_nodes {
             groups[nodes[n].group].kind = GroupKind::Ground;
@@ -336,7 +338,8 @@ impl Driveline {
                 } else {
                     coupling.left
                 };
-                let other_massless = self.groups[self.nodes[other].group].kind == GroupKind::Massless;
+                let other_massless =
+                    self.groups[self.nodes[other].group].kind == GroupKind::Massless;
                 match &coupling.kind {
                     CouplingKind::Shaft(_) => speed_dependent = true,
                     // A lash's damping acts only in contact, so it cannot set a speed in the gap.
@@ -409,7 +412,11 @@ impl Driveline {
 
     /// Names of the nodes written to outputs, in chain order.
     pub fn output_nodes(&self) -> Vec<usize> {
-        (0..self.nodes.len()).filter(|&n| self.nodes[n].named && self.groups[self.nodes[n].group].kind != GroupKind::Ground).collect()
+        (0..self.nodes.len())
+            .filter(|&n| {
+                self.nodes[n].named && self.groups[self.nodes[n].group].kind != GroupKind::Ground
+            })
+            .collect()
     }
 
     pub fn node_index(&self, name: &str) -> Option<usize> {

@@ -57,11 +57,15 @@ impl ShaftConstants {
                 typed_directly: true,
             };
         }
-        let g = spec.shear_modulus.expect("validated: shear_modulus present");
+        let g = spec
+            .shear_modulus
+            .expect("validated: shear_modulus present");
         let rho = spec.density.expect("validated: density present");
         let length = spec.length.expect("validated: length present");
         let j = spec.polar_moment.unwrap_or_else(|| {
-            let outer = spec.outer_diameter.expect("validated: a section is present");
+            let outer = spec
+                .outer_diameter
+                .expect("validated: a section is present");
             let inner = spec
                 .inner_diameter
                 .or(spec.wall.map(|w| outer - 2.0 * w))

@@ -125,7 +125,15 @@ pub fn get_number(doc: &toml::Table, path: &str) -> Option<f64> {
 }
 
 fn is_known_table(name: &str) -> bool {
-    ["input", "simulation", "objectives", "problem", "ga", "islands"].contains(&name)
+    [
+        "input",
+        "simulation",
+        "objectives",
+        "problem",
+        "ga",
+        "islands",
+    ]
+    .contains(&name)
 }
 
 fn find_component<'a>(doc: &'a mut toml::Table, name: &str) -> Option<&'a mut toml::Table> {

@@ -3,7 +3,8 @@
 //! Zero torque inside the gap |phi| <= b/2; outside it a spring `stiffness * (|phi| - b/2)` plus
 //! damping `damping * w_rel`, never pulling (clamped to zero when the sum changes sign) and with the
 //! damping part capped by the spring part, so that the torque is continuous at first contact.
-//! With b = 0 and the mesh never separating, it is a plain spring-damper.
+//! With b = 0 it is a plain spring-damper, as in Modelica (which switches to `c phi + d w` when
+//! b is below machine epsilon).
 
 /// Torque transmitted from the left to the right side for relative twist `phi` (left minus right,
 /// rad) and relative speed `w_rel` (rad/s).
@@ -11,6 +12,9 @@
 pub fn torque(gap: f64, stiffness: f64, damping: f64, phi: f64, w_rel: f64) -> f64 {
     let half = 0.5 * gap;
     let damper = damping * w_rel;
+    if gap == 0.0 {
+        return stiffness * phi + damper;
+    }
     if phi > half {
         let spring = stiffness * (phi - half);
         if spring + damper <= 0.0 {
@@ -34,7 +38,7 @@ pub fn torque(gap: f64, stiffness: f64, damping: f64, phi: f64, w_rel: f64) -> f
 /// slope (start of the clamp, end of the damping cap); empty in the gap or without damping.
 pub fn kinks(gap: f64, stiffness: f64, damping: f64, phi: f64) -> Option<[f64; 2]> {
     let half = 0.5 * gap;
-    if damping <= 0.0 || phi.abs() <= half {
+    if damping <= 0.0 || gap == 0.0 || phi.abs() <= half {
         return None;
     }
     let spring = stiffness * (phi.abs() - half);
@@ -45,7 +49,7 @@ pub fn kinks(gap: f64, stiffness: f64, damping: f64, phi: f64) -> Option<[f64; 2
 /// Whether the flanks are in contact.
 #[inline]
 pub fn in_contact(gap: f64, phi: f64) -> bool {
-    phi.abs() > 0.5 * gap
+    gap == 0.0 || phi.abs() > 0.5 * gap
 }
 
 /// Elastic energy stored in the mesh, J.

@@ -98,11 +98,18 @@ pub fn auto_step(driveline: &Driveline, window: f64) -> f64 {
             };
             let r2 = driveline.nodes[node].ratio.powi(2);
             match &coupling.kind {
-                CouplingKind::Spring { stiffness: k, damping: c } => {
+                CouplingKind::Spring {
+                    stiffness: k,
+                    damping: c,
+                } => {
                     stiffness += k * r2;
                     damping += c * r2;
                 }
-                CouplingKind::Lash { stiffness: k, damping: c, .. } => {
+                CouplingKind::Lash {
+                    stiffness: k,
+                    damping: c,
+                    ..
+                } => {
                     stiffness += k * r2;
                     damping += c * r2;
                 }
@@ -192,7 +199,12 @@ impl<'a> Simulator<'a> {
             .duration
             .unwrap_or(driveline.spec.simulation.duration);
         if !(window.is_finite() && window > 0.0) {
-            return Err(ModelError::field("[simulation]", "duration", window, "must be positive and finite (s)"));
+            return Err(ModelError::field(
+                "[simulation]",
+                "duration",
+                window,
+                "must be positive and finite (s)",
+            ));
         }
         let step = options
             .step
@@ -304,13 +316,28 @@ impl<'a> Simulator<'a> {
 
     /// Torques on the (left, right) nodes of coupling `c`, given both end speeds.
     #[inline]
-    fn coupling_torques(&self, c: usize, y: &[f64], scratch: &Scratch, w_left: f64, w_right: f64) -> (f64, f64) {
+    fn coupling_torques(
+        &self,
+        c: usize,
+        y: &[f64],
+        scratch: &Scratch,
+        w_left: f64,
+        w_right: f64,
+    ) -> (f64, f64) {
         match (&self.driveline.couplings[c].kind, self.runs[c]) {
             (CouplingKind::Spring { stiffness, damping }, CouplingRun::Twist(i)) => {
                 let t = stiffness * y[i] + damping * (w_left - w_right);
                 (-t, t)
             }
-            (CouplingKind::Lash { gap, stiffness, damping, .. }, CouplingRun::Twist(i)) => {
+            (
+                CouplingKind::Lash {
+                    gap,
+                    stiffness,
+                    damping,
+                    ..
+                },
+                CouplingRun::Twist(i),
+            ) => {
                 let t = lash::torque(*gap, *stiffness, *damping, y[i], w_left - w_right);
                 (-t, t)
             }
@@ -361,15 +388,26 @@ impl<'a> Simulator<'a> {
         let mut kinks = [0.0f64; 8];
         let mut count = 0;
         for a in &self.attachments[g] {
-            if let (CouplingKind::Lash { gap, stiffness, damping, .. }, CouplingRun::Twist(i)) =
-                (&dl.couplings[a.coupling].kind, self.runs[a.coupling])
+            if let (
+                CouplingKind::Lash {
+                    gap,
+                    stiffness,
+                    damping,
+                    ..
+                },
+                CouplingRun::Twist(i),
+            ) = (&dl.couplings[a.coupling].kind, self.runs[a.coupling])
             {
                 if let Some(rel) = lash::kinks(*gap, *stiffness, *damping, y[i]) {
                     let coupling = &dl.couplings[a.coupling];
                     for w_rel in rel {
                         let w = match a.side {
-                            Side::Left => (w_rel + self.node_speed(coupling.right, scratch)) / a.ratio,
-                            Side::Right => (self.node_speed(coupling.left, scratch) - w_rel) / a.ratio,
+                            Side::Left => {
+                                (w_rel + self.node_speed(coupling.right, scratch)) / a.ratio
+                            }
+                            Side::Right => {
+                                (self.node_speed(coupling.left, scratch) - w_rel) / a.ratio
+                            }
                         };
                         if count < kinks.len() {
                             kinks[count] = w;
@@ -435,7 +473,8 @@ impl<'a> Simulator<'a> {
         }
         for (c, coupling) in dl.couplings.iter().enumerate() {
             if let CouplingRun::Twist(i) = self.runs[c] {
-                dy[i] = self.node_speed(coupling.left, scratch) - self.node_speed(coupling.right, scratch);
+                dy[i] = self.node_speed(coupling.left, scratch)
+                    - self.node_speed(coupling.right, scratch);
             }
         }
     }
@@ -463,7 +502,9 @@ impl<'a> Simulator<'a> {
                     });
                     torque_names.push(format!("{}_torque", coupling.name));
                 }
-                CouplingKind::Spring { .. } => torque_names.push(format!("{}_torque", coupling.name)),
+                CouplingKind::Spring { .. } => {
+                    torque_names.push(format!("{}_torque", coupling.name))
+                }
             }
         }
         let rows = self.steps + 1;
@@ -480,8 +521,13 @@ impl<'a> Simulator<'a> {
         };
         let len = self.state_len;
         let mut y = self.initial.clone();
-        let (mut k1, mut k2, mut k3, mut k4, mut tmp) =
-            (vec![0.0; len], vec![0.0; len], vec![0.0; len], vec![0.0; len], vec![0.0; len]);
+        let (mut k1, mut k2, mut k3, mut k4, mut tmp) = (
+            vec![0.0; len],
+            vec![0.0; len],
+            vec![0.0; len],
+            vec![0.0; len],
+            vec![0.0; len],
+        );
         let mut scratch = Scratch {
             group_speed: vec![0.0; dl.groups.len()],
             arriving: vec![(0.0, 0.0); self.shafts.len()],
@@ -491,7 +537,9 @@ impl<'a> Simulator<'a> {
             .iter()
             .zip(&self.runs)
             .filter_map(|(c, run)| match (&c.kind, run) {
-                (CouplingKind::Lash { gap, .. }, CouplingRun::Twist(i)) => Some(lash::in_contact(*gap, y[*i])),
+                (CouplingKind::Lash { gap, .. }, CouplingRun::Twist(i)) => {
+                    Some(lash::in_contact(*gap, y[*i]))
+                }
                 _ => None,
             })
             .collect();

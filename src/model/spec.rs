@@ -234,13 +234,14 @@ impl Default for SimulationSpec {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ObjectivesSpec {
-    /// A first peak ends when |x| has fallen this fraction below its running maximum.
+    /// A first peak ends when |x| has fallen this fraction below its running maximum (default
+    /// 0.5: the dip of a lash impact and the clonk ripple ride on the first shuffle swing).
     #[serde(default = "default_peak_drop")]
     pub first_peak_drop: f64,
 }
 
 fn default_peak_drop() -> f64 {
-    0.1
+    0.5
 }
 
 impl Default for ObjectivesSpec {
@@ -266,7 +267,8 @@ impl DrivelineSpec {
         let components = match doc.get("component") {
             None => {
                 return Err(ModelError::Chain(
-                    "no [[component]] entries: describe the driveline as a list of components".into(),
+                    "no [[component]] entries: describe the driveline as a list of components"
+                        .into(),
                 ))
             }
             Some(toml::Value::Array(items)) => items
@@ -367,7 +369,10 @@ impl DrivelineSpec {
                     "[simulation]",
                     "step",
                     step,
-                    format!("must be shorter than the window duration ({} s)", sim.duration),
+                    format!(
+                        "must be shorter than the window duration ({} s)",
+                        sim.duration
+                    ),
                 ));
             }
         }
@@ -396,14 +401,7 @@ fn parse_component(index: usize, item: &toml::Value) -> Result<ComponentSpec, Mo
     let mut rest = table.clone();
     let name = match rest.remove("name") {
         Some(toml::Value::String(name)) => name,
-        Some(other) => {
-            return Err(ModelError::field(
-                place,
-                "name",
-                other,
-                "must be a string",
-            ))
-        }
+        Some(other) => return Err(ModelError::field(place, "name", other, "must be a string")),
         None => {
             return Err(ModelError::Shape {
                 place,
@@ -441,7 +439,9 @@ fn parse_component(index: usize, item: &toml::Value) -> Result<ComponentSpec, Mo
             if let Some((key, _)) = rest.as_table().and_then(|t| t.iter().next()) {
                 return Err(ModelError::Shape {
                     place,
-                    message: format!("unknown field `{key}`: a ground takes only `name` and `type`"),
+                    message: format!(
+                        "unknown field `{key}`: a ground takes only `name` and `type`"
+                    ),
                 });
             }
             ComponentKind::Ground
@@ -459,11 +459,17 @@ fn parse_component(index: usize, item: &toml::Value) -> Result<ComponentSpec, Mo
 }
 
 /// Deserialises one table, turning serde's message into one that names the place.
-fn typed<T: serde::de::DeserializeOwned>(value: &toml::Value, place: &str) -> Result<T, ModelError> {
-    value.clone().try_into().map_err(|e: toml::de::Error| ModelError::Shape {
-        place: place.to_string(),
-        message: e.message().trim().to_string(),
-    })
+fn typed<T: serde::de::DeserializeOwned>(
+    value: &toml::Value,
+    place: &str,
+) -> Result<T, ModelError> {
+    value
+        .clone()
+        .try_into()
+        .map_err(|e: toml::de::Error| ModelError::Shape {
+            place: place.to_string(),
+            message: e.message().trim().to_string(),
+        })
 }
 
 fn check_component(place: &str, kind: &ComponentKind) -> Result<(), ModelError> {
@@ -510,7 +516,12 @@ fn check_shaft(place: &str, s: &ShaftSpec) -> Result<(), ModelError> {
         positive_or_zero(place, "inner_diameter", inner, "m")?;
     }
     if s.count == 0 {
-        return Err(ModelError::field(place, "count", 0, "must be at least 1 (shafts in parallel)"));
+        return Err(ModelError::field(
+            place,
+            "count",
+            0,
+            "must be at least 1 (shafts in parallel)",
+        ));
     }
     let direct = s.impedance.is_some() || s.delay.is_some();
     let geometric = s.outer_diameter.is_some()
@@ -523,13 +534,16 @@ fn check_shaft(place: &str, s: &ShaftSpec) -> Result<(), ModelError> {
         if s.impedance.is_none() || s.delay.is_none() {
             return Err(ModelError::Shape {
                 place: place.into(),
-                message: "give both `impedance` and `delay` when giving the wave constants directly".into(),
+                message:
+                    "give both `impedance` and `delay` when giving the wave constants directly"
+                        .into(),
             });
         }
         if geometric {
             return Err(ModelError::Shape {
                 place: place.into(),
-                message: "give either `impedance` and `delay`, or geometry and material, not both".into(),
+                message: "give either `impedance` and `delay`, or geometry and material, not both"
+                    .into(),
             });
         }
         return Ok(());
@@ -600,7 +614,12 @@ pub(crate) fn finite(place: &str, field: &str, value: f64, unit: &str) -> Result
     if value.is_finite() {
         Ok(())
     } else {
-        Err(ModelError::field(place, field, value, format!("must be a finite number ({unit})")))
+        Err(ModelError::field(
+            place,
+            field,
+            value,
+            format!("must be a finite number ({unit})"),
+        ))
     }
 }
 
@@ -608,14 +627,29 @@ pub(crate) fn positive(place: &str, field: &str, value: f64, unit: &str) -> Resu
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(ModelError::field(place, field, value, format!("must be positive and finite ({unit})")))
+        Err(ModelError::field(
+            place,
+            field,
+            value,
+            format!("must be positive and finite ({unit})"),
+        ))
     }
 }
 
-pub(crate) fn positive_or_zero(place: &str, field: &str, value: f64, unit: &str) -> Result<(), ModelError> {
+pub(crate) fn positive_or_zero(
+    place: &str,
+    field: &str,
+    value: f64,
+    unit: &str,
+) -> Result<(), ModelError> {
     if value.is_finite() && value >= 0.0 {
         Ok(())
     } else {
-        Err(ModelError::field(place, field, value, format!("must be zero or positive and finite ({unit})")))
+        Err(ModelError::field(
+            place,
+            field,
+            value,
+            format!("must be zero or positive and finite ({unit})"),
+        ))
     }
 }
