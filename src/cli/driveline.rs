@@ -342,11 +342,13 @@ fn frf_command(common: &Common, fmin: f64, fmax: f64, points: usize) -> Result<(
     }
     println!("wrote {}", path.display());
     if common.plot {
+        // Held nodes (the paper's wheels) respond some 1e-12 below the rest: leave them out.
+        let largest = magnitudes.iter().flatten().fold(0.0f64, |a, &b| a.max(b));
         let series = response
             .node_names
             .iter()
             .zip(&magnitudes)
-            .filter(|(_, m)| m.iter().any(|&v| v > 0.0))
+            .filter(|(_, m)| m.iter().any(|&v| v > 1e-9 * largest))
             .map(|(node, m)| Series {
                 label: node.clone(),
                 x: response.freq_hz.clone(),
@@ -398,8 +400,11 @@ fn modes_command(common: &Common, fmax: f64) -> Result<()> {
     Ok(())
 }
 
+/// Frequencies (Hz) and, per node, the amplitude spectrum of its acceleration.
+pub type NodeSpectra = (Vec<f64>, Vec<(String, Vec<f64>)>);
+
 /// Amplitude spectra of every node's acceleration up to `fmax`.
-pub fn acceleration_spectra(trace: &Trace, fmax: f64) -> (Vec<f64>, Vec<(String, Vec<f64>)>) {
+pub fn acceleration_spectra(trace: &Trace, fmax: f64) -> NodeSpectra {
     let mut freq = Vec::new();
     let mut out = Vec::new();
     for (i, node) in trace.node_names.iter().enumerate() {
@@ -474,7 +479,7 @@ fn spectrum_command(
 
 /// Acceleration spectra at the given nodes, one series per labelled trace.
 pub fn spectrum_figure(nodes: &[String], traces: &[(&str, &Trace)], fmax: f64) -> Figure {
-    let spectra: Vec<(&str, (Vec<f64>, Vec<(String, Vec<f64>)>))> = traces
+    let spectra: Vec<(&str, NodeSpectra)> = traces
         .iter()
         .map(|(label, trace)| (*label, acceleration_spectra(trace, fmax)))
         .collect();

@@ -391,7 +391,7 @@ impl Driveline {
             .min_by(f64::total_cmp)
     }
 
-    /// A step must leave at least four steps in every shaft delay, so that the cubic
+    /// A step must leave at least four steps in every shaft delay, so that the 6-point
     /// interpolation of each arriving wave uses only samples already computed.
     pub fn check_step(&self, step: f64) -> Result<(), ModelError> {
         if let Some(delay) = self.shortest_delay() {

@@ -16,18 +16,25 @@ use super::simulate::Trace;
 /// Objective values by name.
 pub type Objectives = BTreeMap<String, f64>;
 
-/// First peak of |x|: the running maximum up to the first fall of `drop` (a fraction) below it.
-/// When |x| never falls that far, the largest value over the window.
+/// Below this fraction of the overall peak, a swing is numerical or physical noise before the
+/// response arrives (a wave front, a rounding ripple), not the first peak.
+pub const FIRST_PEAK_FLOOR: f64 = 0.1;
+
+/// First peak of |x|: the running maximum, once it exceeds [`FIRST_PEAK_FLOOR`] of the overall
+/// peak, up to the first fall of `drop` (a fraction) below it. When |x| never falls that far,
+/// the largest value over the window.
 pub fn first_peak(signal: &[f64], drop: f64) -> f64 {
+    let overall = peak(signal);
+    if overall.is_nan() {
+        return f64::NAN;
+    }
+    let floor = FIRST_PEAK_FLOOR * overall;
     let mut running = 0.0f64;
     for &x in signal {
         let magnitude = x.abs();
-        if magnitude.is_nan() {
-            return f64::NAN;
-        }
         if magnitude > running {
             running = magnitude;
-        } else if running > 0.0 && magnitude < (1.0 - drop) * running {
+        } else if running > floor && magnitude < (1.0 - drop) * running {
             return running;
         }
     }

@@ -3,8 +3,8 @@
 //! Each shaft end acts on its node as a damper of its characteristic impedance xi plus a torque
 //! source carried by the wave that left the other end one delay earlier (MODEL.md section 4). Since
 //! every delay spans at least [`MIN_STEPS_PER_DELAY`] steps, the arriving waves of a step are known
-//! from history: they are read with 4-point (cubic) Lagrange interpolation, whose amplitude error
-//! per pass is 0.0234 (omega h)^4 at worst. The lumped parts then form an ordinary differential
+//! from history: they are read with 6-point (quintic) Lagrange interpolation, whose amplitude
+//! error per pass is about 4.9e-3 (omega h)^6 at worst. The lumped parts then form an ordinary differential
 //! equation in the speeds of the inertial groups and the twists of the springs and lashes, which
 //! classical fourth-order Runge-Kutta integrates; massless and held groups (joints, the junction
 //! between a lash and a shaft, the paper's wheels with damping 1e15) have no state: their speed is
@@ -78,16 +78,20 @@ impl Trace {
 /// The step the model asks for: the largest value of the R10 series (1, 1.25, 1.6, 2, 2.5, 3.15,
 /// 4, 5, 6.3, 8 x 10^k) that keeps every delay at least [`MIN_STEPS_PER_DELAY`] steps long, keeps
 /// the wave-interpolation loss at 1 kHz within [`INTERPOLATION_LOSS_BUDGET`] over the window,
-/// resolves the fastest lumped oscillation (omega h <= 0.1) and relaxation (rate h <= 0.5).
+/// keeps omega h <= 0.1 at 1 kHz and at the fastest lumped oscillation, and resolves the fastest
+/// relaxation (rate h <= 0.5).
 pub fn auto_step(driveline: &Driveline, window: f64) -> f64 {
     let mut limit = window / 100.0;
     if let Some(delay) = driveline.shortest_delay() {
         limit = limit.min(delay / MIN_STEPS_PER_DELAY);
         let passes = (window / delay).max(1.0);
         let omega = 2.0 * std::f64::consts::PI * ACCURATE_FREQUENCY_HZ;
-        let theta = (INTERPOLATION_LOSS_BUDGET / (0.0234 * passes)).powf(0.25);
+        let theta = (INTERPOLATION_LOSS_BUDGET / (4.9e-3 * passes)).powf(1.0 / 6.0);
         limit = limit.min(theta / omega);
     }
+    // Runge-Kutta's own amplitude error at the accurate band: omega h <= 0.1 keeps the loss of a
+    // 1 kHz swing over 0.5 s near 0.2 % (measured: 0.44 % at omega h = 0.126, 0.04 % at 0.063).
+    limit = limit.min(0.1 / (2.0 * std::f64::consts::PI * ACCURATE_FREQUENCY_HZ));
     for (g, group) in driveline.groups.iter().enumerate() {
         let (mut stiffness, mut damping) = (0.0, group.damping);
         for coupling in driveline.couplings_of_group(g) {
@@ -171,6 +175,17 @@ struct ShaftRun {
 enum CouplingRun {
     Twist(usize),
     Shaft(usize),
+}
+
+/// Partial steps tried to place a lash contact instant on a sub-step boundary.
+const EVENT_ITERATIONS: usize = 4;
+
+/// Work vectors of a Runge-Kutta step.
+struct Stages<'s> {
+    k2: &'s mut Vec<f64>,
+    k3: &'s mut Vec<f64>,
+    k4: &'s mut Vec<f64>,
+    tmp: &'s mut Vec<f64>,
 }
 
 /// Values of one derivative evaluation that outputs need.
@@ -291,10 +306,12 @@ impl<'a> Simulator<'a> {
     }
 
     /// Wave value of a history at fractional step index `position` (zero before the start:
-    /// the driveline is at rest until t = 0).
+    /// the driveline is at rest until t = 0), by 6-point (quintic) Lagrange interpolation on the
+    /// samples k-2 ..= k+3 around it, whose amplitude error at omega h = theta is at most about
+    /// 4.9e-3 theta^6 per pass (cubic: 0.0234 theta^4, which damps kilohertz content visibly).
     #[inline]
     fn interpolate(history: &[f64], position: f64) -> f64 {
-        if position <= -2.0 {
+        if position <= -3.0 {
             return 0.0;
         }
         let k = position.floor();
@@ -307,11 +324,13 @@ impl<'a> Simulator<'a> {
                 history[i as usize]
             }
         };
-        let (pm, p0, p1, p2) = (at(k - 1), at(k), at(k + 1), at(k + 2));
-        let (xm, x1, x2) = (x + 1.0, x - 1.0, x - 2.0);
-        // Lagrange weights on the nodes -1, 0, 1, 2.
-        -pm * x * x1 * x2 / 6.0 + p0 * xm * x1 * x2 / 2.0 - p1 * xm * x * x2 / 2.0
-            + p2 * xm * x * x1 / 6.0
+        let (a, b, c, d, e, f) = (x + 2.0, x + 1.0, x, x - 1.0, x - 2.0, x - 3.0);
+        let (ab, de, ef) = (a * b, d * e, e * f);
+        -at(k - 2) * b * c * d * ef / 120.0 + at(k - 1) * a * c * d * ef / 24.0
+            - at(k) * ab * de * f / 12.0
+            + at(k + 1) * ab * c * ef / 12.0
+            - at(k + 2) * ab * c * d * f / 24.0
+            + at(k + 3) * ab * c * de / 120.0
     }
 
     /// Torques on the (left, right) nodes of coupling `c`, given both end speeds.
@@ -444,8 +463,8 @@ impl<'a> Simulator<'a> {
         w0
     }
 
-    /// Evaluates the state derivative at time t (fractional step index `position`), leaving the
-    /// group speeds and arriving waves of that instant in `scratch`.
+    /// Evaluates the state derivative at fractional step index `position`, with the input torque
+    /// taken at time `t`, leaving the group speeds and arriving waves in `scratch`.
     fn derivative(&self, t: f64, position: f64, y: &[f64], dy: &mut [f64], scratch: &mut Scratch) {
         let dl = self.driveline;
         for (s, shaft) in self.shafts.iter().enumerate() {
@@ -521,13 +540,10 @@ impl<'a> Simulator<'a> {
         };
         let len = self.state_len;
         let mut y = self.initial.clone();
-        let (mut k1, mut k2, mut k3, mut k4, mut tmp) = (
-            vec![0.0; len],
-            vec![0.0; len],
-            vec![0.0; len],
-            vec![0.0; len],
-            vec![0.0; len],
-        );
+        let zeros = || vec![0.0; len];
+        let (mut k1, mut k2, mut k3, mut k4, mut tmp) =
+            (zeros(), zeros(), zeros(), zeros(), zeros());
+        let (mut next, mut middle, mut k_mid) = (zeros(), zeros(), zeros());
         let mut scratch = Scratch {
             group_speed: vec![0.0; dl.groups.len()],
             arriving: vec![(0.0, 0.0); self.shafts.len()],
@@ -547,7 +563,11 @@ impl<'a> Simulator<'a> {
         for n in 0..=self.steps {
             let t = n as f64 * h;
             let position = n as f64;
-            self.derivative(t, position, &y, &mut k1, &mut scratch);
+            // The input is sampled just inside the step at both ends, so that a pulse edge on a
+            // step boundary (the paper's pulse starts at 0 and lasts a whole number of steps) is
+            // integrated exactly instead of shifting the pulse by h/6.
+            let inside = 1e-9 * h;
+            self.derivative(t + inside, position, &y, &mut k1, &mut scratch);
             self.record(&mut trace, t, &y, &k1, &scratch, &n_out, &mut lash_contact);
             // Waves leaving each shaft end at this instant.
             for (c, coupling) in dl.couplings.iter().enumerate() {
@@ -566,24 +586,145 @@ impl<'a> Simulator<'a> {
             if n == self.steps {
                 break;
             }
-            for i in 0..len {
-                tmp[i] = y[i] + 0.5 * h * k1[i];
+            let mut stages = Stages {
+                k2: &mut k2,
+                k3: &mut k3,
+                k4: &mut k4,
+                tmp: &mut tmp,
+            };
+            self.rk4(
+                t,
+                position,
+                1.0,
+                &y,
+                &k1,
+                &mut next,
+                &mut stages,
+                &mut scratch,
+            );
+            // A lash flank reached inside the step: integrate up to the contact instant and on
+            // from there, so that the kink of the lash law falls on a sub-step boundary.
+            if let Some((mut fraction, twist, flank)) = self.first_contact_change(&y, &next) {
+                // Regula falsi on the twist at the end of a partial step: the contact instant
+                // to well within rounding of the flank after a few tries.
+                let (mut lo, mut g_lo) = (0.0, y[twist] - flank);
+                let (mut hi, mut g_hi) = (1.0, next[twist] - flank);
+                for _ in 0..EVENT_ITERATIONS {
+                    self.rk4(
+                        t,
+                        position,
+                        fraction,
+                        &y,
+                        &k1,
+                        &mut middle,
+                        &mut stages,
+                        &mut scratch,
+                    );
+                    let g = middle[twist] - flank;
+                    if g == 0.0 {
+                        break;
+                    }
+                    if g.signum() == g_lo.signum() {
+                        (lo, g_lo) = (fraction, g);
+                    } else {
+                        (hi, g_hi) = (fraction, g);
+                    }
+                    fraction = lo - g_lo * (hi - lo) / (g_hi - g_lo);
+                }
+                self.rk4(
+                    t,
+                    position,
+                    fraction,
+                    &y,
+                    &k1,
+                    &mut middle,
+                    &mut stages,
+                    &mut scratch,
+                );
+                let (t_mid, p_mid) = (t + fraction * h, position + fraction);
+                self.derivative(t_mid + inside, p_mid, &middle, &mut k_mid, &mut scratch);
+                self.rk4(
+                    t_mid,
+                    p_mid,
+                    1.0 - fraction,
+                    &middle,
+                    &k_mid,
+                    &mut next,
+                    &mut stages,
+                    &mut scratch,
+                );
             }
-            self.derivative(t + 0.5 * h, position + 0.5, &tmp, &mut k2, &mut scratch);
-            for i in 0..len {
-                tmp[i] = y[i] + 0.5 * h * k2[i];
-            }
-            self.derivative(t + 0.5 * h, position + 0.5, &tmp, &mut k3, &mut scratch);
-            for i in 0..len {
-                tmp[i] = y[i] + h * k3[i];
-            }
-            self.derivative(t + h, position + 1.0, &tmp, &mut k4, &mut scratch);
-            for i in 0..len {
-                y[i] += h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
-            }
+            std::mem::swap(&mut y, &mut next);
         }
         fill_massless_accelerations(&mut trace, dl, &n_out);
         trace
+    }
+
+    /// One classical Runge-Kutta step of `fraction` x h from (t, position), given the
+    /// derivative `k1` at its start.
+    #[allow(clippy::too_many_arguments)]
+    fn rk4(
+        &self,
+        t: f64,
+        position: f64,
+        fraction: f64,
+        y: &[f64],
+        k1: &[f64],
+        out: &mut [f64],
+        stages: &mut Stages<'_>,
+        scratch: &mut Scratch,
+    ) {
+        let dt = fraction * self.step;
+        let inside = 1e-9 * dt;
+        let Stages { k2, k3, k4, tmp } = stages;
+        for i in 0..y.len() {
+            tmp[i] = y[i] + 0.5 * dt * k1[i];
+        }
+        self.derivative(t + 0.5 * dt, position + 0.5 * fraction, tmp, k2, scratch);
+        for i in 0..y.len() {
+            tmp[i] = y[i] + 0.5 * dt * k2[i];
+        }
+        self.derivative(t + 0.5 * dt, position + 0.5 * fraction, tmp, k3, scratch);
+        for i in 0..y.len() {
+            tmp[i] = y[i] + dt * k3[i];
+        }
+        self.derivative(t + dt - inside, position + fraction, tmp, k4, scratch);
+        for i in 0..y.len() {
+            out[i] = y[i] + dt / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+        }
+    }
+
+    /// The earliest fraction of the step at which a lash twist crosses a flank (by linear
+    /// interpolation of the twist), with the twist's state index and the flank, if any lash
+    /// changes between gap and contact in the step.
+    fn first_contact_change(&self, before: &[f64], after: &[f64]) -> Option<(f64, usize, f64)> {
+        let mut earliest: Option<(f64, usize, f64)> = None;
+        for (coupling, run) in self.driveline.couplings.iter().zip(&self.runs) {
+            let (CouplingKind::Lash { gap, .. }, CouplingRun::Twist(i)) = (&coupling.kind, run)
+            else {
+                continue;
+            };
+            let (a, b, half) = (before[*i], after[*i], 0.5 * gap);
+            let side = |phi: f64| (phi > half) as i8 - (phi < -half) as i8;
+            if *gap == 0.0 || side(a) == side(b) {
+                continue;
+            }
+            // The flank met first on the way from a to b.
+            let flank = match side(a) {
+                1 => half,
+                -1 => -half,
+                _ if b > a => half,
+                _ => -half,
+            };
+            let fraction = (flank - a) / (b - a);
+            if fraction > 1e-6
+                && fraction < 1.0 - 1e-6
+                && earliest.is_none_or(|(e, _, _)| fraction < e)
+            {
+                earliest = Some((fraction, *i, flank));
+            }
+        }
+        earliest
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -660,21 +801,23 @@ impl<'a> Simulator<'a> {
                 }
                 (_, CouplingRun::Shaft(s)) => {
                     let shaft = &self.shafts[s];
-                    let now = shaft.out_left.len() as f64 - 1.0;
-                    // Trapezoid over one delay of both histories, sampled at whole steps plus the
-                    // interpolated end point.
-                    let start = now - shaft.delay_steps;
-                    let flux = |p: f64| {
-                        let a = Self::interpolate(&shaft.out_left, p);
-                        let b = Self::interpolate(&shaft.out_right, p);
-                        (a * a + b * b) / (4.0 * shaft.impedance)
-                    };
-                    let first_whole = start.ceil();
-                    let mut sum = 0.5 * (flux(start) + flux(first_whole)) * (first_whole - start);
-                    let mut p = first_whole;
-                    while p + 1.0 <= now + 1e-9 {
-                        sum += 0.5 * (flux(p) + flux(p + 1.0));
-                        p += 1.0;
+                    let now = shaft.out_left.len() - 1;
+                    let flux = |a: f64, b: f64| (a * a + b * b) / (4.0 * shaft.impedance);
+                    let at = |i: usize| flux(shaft.out_left[i], shaft.out_right[i]);
+                    // Trapezoid over the last delay of both histories: whole samples, plus the
+                    // piece back to the (interpolated) instant one delay ago.
+                    let start = now as f64 - shaft.delay_steps;
+                    let first_whole = start.ceil().max(0.0) as usize;
+                    let mut sum = 0.0;
+                    if start > 0.0 {
+                        let at_start = flux(
+                            Self::interpolate(&shaft.out_left, start),
+                            Self::interpolate(&shaft.out_right, start),
+                        );
+                        sum += 0.5 * (at_start + at(first_whole)) * (first_whole as f64 - start);
+                    }
+                    for i in first_whole..now {
+                        sum += 0.5 * (at(i) + at(i + 1));
                     }
                     energy += sum * self.step;
                 }

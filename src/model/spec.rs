@@ -458,18 +458,41 @@ fn parse_component(index: usize, item: &toml::Value) -> Result<ComponentSpec, Mo
     Ok(ComponentSpec { name, kind })
 }
 
-/// Deserialises one table, turning serde's message into one that names the place.
+/// Deserialises one table, turning serde's message into one that names the place and, where the
+/// parser can point at it, the field.
 fn typed<T: serde::de::DeserializeOwned>(
     value: &toml::Value,
     place: &str,
 ) -> Result<T, ModelError> {
-    value
-        .clone()
-        .try_into()
-        .map_err(|e: toml::de::Error| ModelError::Shape {
+    let text = match value {
+        toml::Value::Table(table) => toml::to_string(table).unwrap_or_default(),
+        _ => {
+            return Err(ModelError::Shape {
+                place: place.to_string(),
+                message: format!("must be a table, found {}", value.type_str()),
+            })
+        }
+    };
+    toml::from_str(&text).map_err(|e: toml::de::Error| {
+        let field = e.span().and_then(|span| {
+            let line_start = text[..span.start.min(text.len())]
+                .rfind('\n')
+                .map_or(0, |i| i + 1);
+            let line = text[line_start..].lines().next()?;
+            let key = line.split_once('=')?.0.trim();
+            (!key.is_empty()).then(|| key.to_string())
+        });
+        let message = e.message().trim().to_string();
+        ModelError::Shape {
             place: place.to_string(),
-            message: e.message().trim().to_string(),
-        })
+            message: match field {
+                Some(field) if !message.contains(&format!("`{field}`")) => {
+                    format!("field `{field}`: {message}")
+                }
+                _ => message,
+            },
+        }
+    })
 }
 
 fn check_component(place: &str, kind: &ComponentKind) -> Result<(), ModelError> {
