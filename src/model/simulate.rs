@@ -156,9 +156,31 @@ enum Side {
 
 #[derive(Clone, Copy)]
 struct Attachment {
-    coupling: usize,
     side: Side,
     ratio: f64,
+    /// The node at the coupling's other end.
+    other: usize,
+    kind: AttachmentKind,
+}
+
+/// A coupling as seen from one of its ends, with what its torque needs.
+#[derive(Clone, Copy)]
+enum AttachmentKind {
+    Spring {
+        stiffness: f64,
+        damping: f64,
+        twist: usize,
+    },
+    Lash {
+        gap: f64,
+        stiffness: f64,
+        damping: f64,
+        twist: usize,
+    },
+    Shaft {
+        impedance: f64,
+        shaft: usize,
+    },
 }
 
 struct ShaftRun {
@@ -168,6 +190,80 @@ struct ShaftRun {
     out_left: Vec<f64>,
     /// Wave leaving the right end into the shaft, T_b - xi w_b, at every step so far.
     out_right: Vec<f64>,
+    /// Interpolation stencils for the two stage offsets of a whole step (0 and 1/2): the first
+    /// sample's index relative to the stage's whole step, and the six weights.
+    stencils: [(isize, [f64; 6]); 2],
+}
+
+impl ShaftRun {
+    fn new(impedance: f64, delay_steps: f64, capacity: usize) -> Self {
+        let stencil = |offset: f64| {
+            let back = offset - delay_steps;
+            let k = back.floor();
+            (k as isize - 2, lagrange6(back - k))
+        };
+        ShaftRun {
+            impedance,
+            delay_steps,
+            out_left: Vec::with_capacity(capacity),
+            out_right: Vec::with_capacity(capacity),
+            stencils: [stencil(0.0), stencil(0.5)],
+        }
+    }
+
+    /// Waves arriving at (the right end, the left end) at fractional step index `position`.
+    #[inline]
+    fn arriving(&self, position: f64) -> (f64, f64) {
+        let whole = position.floor();
+        let offset = position - whole;
+        let (first, weights) = if offset == 0.0 {
+            let (d, w) = self.stencils[0];
+            (whole as isize + d, w)
+        } else if offset == 0.5 {
+            let (d, w) = self.stencils[1];
+            (whole as isize + d, w)
+        } else {
+            let back = position - self.delay_steps;
+            let k = back.floor();
+            (k as isize - 2, lagrange6(back - k))
+        };
+        (
+            apply_stencil(&self.out_left, first, &weights),
+            apply_stencil(&self.out_right, first, &weights),
+        )
+    }
+}
+
+/// Weights of 6-point Lagrange interpolation on the nodes -2 ..= 3 at x in [0, 1).
+#[inline]
+fn lagrange6(x: f64) -> [f64; 6] {
+    let (a, b, c, d, e, f) = (x + 2.0, x + 1.0, x, x - 1.0, x - 2.0, x - 3.0);
+    let (ab, de, ef) = (a * b, d * e, e * f);
+    [
+        -b * c * d * ef / 120.0,
+        a * c * d * ef / 24.0,
+        -ab * de * f / 12.0,
+        ab * c * ef / 12.0,
+        -ab * c * d * f / 24.0,
+        ab * c * de / 120.0,
+    ]
+}
+
+/// Weighted sum of history[first ..first + 6], samples before the start counting as zero (the
+/// driveline is at rest until t = 0).
+#[inline]
+fn apply_stencil(history: &[f64], first: isize, weights: &[f64; 6]) -> f64 {
+    if first >= 0 {
+        let window = &history[first as usize..first as usize + 6];
+        window.iter().zip(weights).map(|(h, w)| h * w).sum()
+    } else {
+        (0..6)
+            .filter_map(|j| {
+                let i = first + j as isize;
+                (i >= 0).then(|| history[i as usize] * weights[j])
+            })
+            .sum()
+    }
 }
 
 /// Per-coupling runtime data: which state holds its twist or which shaft run it is.
@@ -175,6 +271,50 @@ struct ShaftRun {
 enum CouplingRun {
     Twist(usize),
     Shaft(usize),
+}
+
+/// Lashes attached to one group that the massless solve handles (a chain has at most two).
+const MAX_LASHES_PER_GROUP: usize = 4;
+
+/// One lash's term in a group's torque balance.
+#[derive(Clone, Copy, Default)]
+struct LashTerm {
+    gap: f64,
+    stiffness: f64,
+    damping: f64,
+    twist: f64,
+    ratio: f64,
+    /// -1 when the group is on the lash's left side, +1 on its right.
+    sign: f64,
+    /// Speed of the node at the lash's other end.
+    other: f64,
+}
+
+/// A group's net torque as a function of its speed w: constant + slope w + the lash terms.
+struct Balance {
+    constant: f64,
+    slope: f64,
+    lashes: [LashTerm; MAX_LASHES_PER_GROUP],
+    lash_count: usize,
+}
+
+impl Balance {
+    #[inline]
+    fn at(&self, w: f64) -> f64 {
+        let mut total = self.constant + self.slope * w;
+        for term in &self.lashes[..self.lash_count] {
+            let own = term.ratio * w;
+            let w_rel = if term.sign < 0.0 {
+                own - term.other
+            } else {
+                term.other - own
+            };
+            total += term.sign
+                * term.ratio
+                * lash::torque(term.gap, term.stiffness, term.damping, term.twist, w_rel);
+        }
+        total
+    }
 }
 
 /// Partial steps tried to place a lash contact instant on a sub-step boundary.
@@ -236,17 +376,6 @@ impl<'a> Simulator<'a> {
         driveline.check_step(step)?;
         let steps = (window / step).round() as usize;
 
-        let mut attachments = vec![Vec::new(); driveline.groups.len()];
-        for (c, coupling) in driveline.couplings.iter().enumerate() {
-            for (node, side) in [(coupling.left, Side::Left), (coupling.right, Side::Right)] {
-                let n = &driveline.nodes[node];
-                attachments[n.group].push(Attachment {
-                    coupling: c,
-                    side,
-                    ratio: n.ratio,
-                });
-            }
-        }
         let mut state_len = 0;
         let group_state = driveline
             .groups
@@ -260,17 +389,16 @@ impl<'a> Simulator<'a> {
             .collect();
         let mut shafts = Vec::new();
         let mut initial = vec![0.0; state_len];
-        let runs = driveline
+        let runs: Vec<CouplingRun> = driveline
             .couplings
             .iter()
             .map(|coupling| match &coupling.kind {
                 CouplingKind::Shaft(s) => {
-                    shafts.push(ShaftRun {
-                        impedance: s.total_impedance(),
-                        delay_steps: s.delay / step,
-                        out_left: Vec::with_capacity(steps + 1),
-                        out_right: Vec::with_capacity(steps + 1),
-                    });
+                    shafts.push(ShaftRun::new(
+                        s.total_impedance(),
+                        s.delay / step,
+                        steps + 1,
+                    ));
                     CouplingRun::Shaft(shafts.len() - 1)
                 }
                 other => {
@@ -288,6 +416,49 @@ impl<'a> Simulator<'a> {
                 }
             })
             .collect();
+        let mut attachments = vec![Vec::new(); driveline.groups.len()];
+        for (c, coupling) in driveline.couplings.iter().enumerate() {
+            let kind = match (&coupling.kind, runs[c]) {
+                (CouplingKind::Spring { stiffness, damping }, CouplingRun::Twist(twist)) => {
+                    AttachmentKind::Spring {
+                        stiffness: *stiffness,
+                        damping: *damping,
+                        twist,
+                    }
+                }
+                (
+                    CouplingKind::Lash {
+                        gap,
+                        stiffness,
+                        damping,
+                        ..
+                    },
+                    CouplingRun::Twist(twist),
+                ) => AttachmentKind::Lash {
+                    gap: *gap,
+                    stiffness: *stiffness,
+                    damping: *damping,
+                    twist,
+                },
+                (_, CouplingRun::Shaft(shaft)) => AttachmentKind::Shaft {
+                    impedance: shafts[shaft].impedance,
+                    shaft,
+                },
+                _ => unreachable!("runs are built from the couplings"),
+            };
+            for (node, side, other) in [
+                (coupling.left, Side::Left, coupling.right),
+                (coupling.right, Side::Right, coupling.left),
+            ] {
+                let n = &driveline.nodes[node];
+                attachments[n.group].push(Attachment {
+                    side,
+                    ratio: n.ratio,
+                    other,
+                    kind,
+                });
+            }
+        }
         Ok(Simulator {
             driveline,
             step,
@@ -303,34 +474,6 @@ impl<'a> Simulator<'a> {
 
     pub fn step(&self) -> f64 {
         self.step
-    }
-
-    /// Wave value of a history at fractional step index `position` (zero before the start:
-    /// the driveline is at rest until t = 0), by 6-point (quintic) Lagrange interpolation on the
-    /// samples k-2 ..= k+3 around it, whose amplitude error at omega h = theta is at most about
-    /// 4.9e-3 theta^6 per pass (cubic: 0.0234 theta^4, which damps kilohertz content visibly).
-    #[inline]
-    fn interpolate(history: &[f64], position: f64) -> f64 {
-        if position <= -3.0 {
-            return 0.0;
-        }
-        let k = position.floor();
-        let x = position - k;
-        let k = k as isize;
-        let at = |i: isize| -> f64 {
-            if i < 0 {
-                0.0
-            } else {
-                history[i as usize]
-            }
-        };
-        let (a, b, c, d, e, f) = (x + 2.0, x + 1.0, x, x - 1.0, x - 2.0, x - 3.0);
-        let (ab, de, ef) = (a * b, d * e, e * f);
-        -at(k - 2) * b * c * d * ef / 120.0 + at(k - 1) * a * c * d * ef / 24.0
-            - at(k) * ab * de * f / 12.0
-            + at(k + 1) * ab * c * ef / 12.0
-            - at(k + 2) * ab * c * d * f / 24.0
-            + at(k + 3) * ab * c * de / 120.0
     }
 
     /// Torques on the (left, right) nodes of coupling `c`, given both end speeds.
@@ -374,69 +517,95 @@ impl<'a> Simulator<'a> {
         n.ratio * scratch.group_speed[n.group]
     }
 
-    /// Net torque on group `g` referred to its speed, were its speed `w`.
-    fn net_torque(&self, g: usize, w: f64, t: f64, y: &[f64], scratch: &Scratch) -> f64 {
+    /// The torque balance of group `g` as a function of its speed: an affine part gathered in
+    /// one pass, plus the lashes, whose torque is piecewise linear in the speed.
+    #[inline]
+    fn balance(&self, g: usize, t: f64, y: &[f64], scratch: &Scratch) -> Balance {
         let dl = self.driveline;
-        let mut total = -dl.groups[g].damping * w;
+        let mut balance = Balance {
+            constant: 0.0,
+            slope: -dl.groups[g].damping,
+            lashes: [LashTerm::default(); MAX_LASHES_PER_GROUP],
+            lash_count: 0,
+        };
         for a in &self.attachments[g] {
-            let coupling = &dl.couplings[a.coupling];
-            let own = a.ratio * w;
-            let total_here = match a.side {
-                Side::Left => {
-                    let other = self.node_speed(coupling.right, scratch);
-                    self.coupling_torques(a.coupling, y, scratch, own, other).0
-                }
-                Side::Right => {
-                    let other = self.node_speed(coupling.left, scratch);
-                    self.coupling_torques(a.coupling, y, scratch, other, own).1
-                }
+            let r = a.ratio;
+            let other = self.node_speed(a.other, scratch);
+            // Torque on this node: Left gets -T, Right gets +T of the coupling's T.
+            let sign = match a.side {
+                Side::Left => -1.0,
+                Side::Right => 1.0,
             };
-            total += a.ratio * total_here;
+            match a.kind {
+                AttachmentKind::Spring {
+                    stiffness,
+                    damping,
+                    twist,
+                } => {
+                    // T = k phi + c (w_left - w_right), with this node's speed r w on its side.
+                    balance.constant += r * (sign * stiffness * y[twist] + damping * other);
+                    balance.slope -= damping * r * r;
+                }
+                AttachmentKind::Shaft { impedance, shaft } => {
+                    let (at_right, at_left) = scratch.arriving[shaft];
+                    balance.constant += r * match a.side {
+                        Side::Left => -at_left,
+                        Side::Right => at_right,
+                    };
+                    balance.slope -= impedance * r * r;
+                }
+                AttachmentKind::Lash {
+                    gap,
+                    stiffness,
+                    damping,
+                    twist,
+                } => {
+                    if balance.lash_count < MAX_LASHES_PER_GROUP {
+                        balance.lashes[balance.lash_count] = LashTerm {
+                            gap,
+                            stiffness,
+                            damping,
+                            twist: y[twist],
+                            ratio: r,
+                            sign,
+                            other,
+                        };
+                        balance.lash_count += 1;
+                    }
+                }
+            }
         }
         let input = &dl.nodes[dl.input_node];
         if input.group == g {
-            total += input.ratio * dl.spec.input.torque_at(t);
+            balance.constant += input.ratio * dl.spec.input.torque_at(t);
         }
-        total
+        balance
+    }
+
+    /// Net torque on group `g` referred to its speed, were its speed `w`.
+    fn net_torque(&self, g: usize, w: f64, t: f64, y: &[f64], scratch: &Scratch) -> f64 {
+        self.balance(g, t, y, scratch).at(w)
     }
 
     /// Speed of a massless or held group: the root of its strictly decreasing, piecewise-linear
     /// torque balance, found exactly from its values at the lash kinks.
     fn solve_group_speed(&self, g: usize, t: f64, y: &[f64], scratch: &Scratch) -> f64 {
-        let dl = self.driveline;
-        let mut kinks = [0.0f64; 8];
+        let balance = self.balance(g, t, y, scratch);
+        let mut kinks = [0.0f64; 2 * MAX_LASHES_PER_GROUP];
         let mut count = 0;
-        for a in &self.attachments[g] {
-            if let (
-                CouplingKind::Lash {
-                    gap,
-                    stiffness,
-                    damping,
-                    ..
-                },
-                CouplingRun::Twist(i),
-            ) = (&dl.couplings[a.coupling].kind, self.runs[a.coupling])
-            {
-                if let Some(rel) = lash::kinks(*gap, *stiffness, *damping, y[i]) {
-                    let coupling = &dl.couplings[a.coupling];
-                    for w_rel in rel {
-                        let w = match a.side {
-                            Side::Left => {
-                                (w_rel + self.node_speed(coupling.right, scratch)) / a.ratio
-                            }
-                            Side::Right => {
-                                (self.node_speed(coupling.left, scratch) - w_rel) / a.ratio
-                            }
-                        };
-                        if count < kinks.len() {
-                            kinks[count] = w;
-                            count += 1;
-                        }
-                    }
+        for term in &balance.lashes[..balance.lash_count] {
+            if let Some(rel) = lash::kinks(term.gap, term.stiffness, term.damping, term.twist) {
+                for w_rel in rel {
+                    // w_rel = w_left - w_right with this node's speed r w on its own side.
+                    kinks[count] = match term.sign < 0.0 {
+                        true => (w_rel + term.other) / term.ratio,
+                        false => (term.other - w_rel) / term.ratio,
+                    };
+                    count += 1;
                 }
             }
         }
-        let f = |w: f64| self.net_torque(g, w, t, y, scratch);
+        let f = |w: f64| balance.at(w);
         let kinks = &mut kinks[..count];
         kinks.sort_by(f64::total_cmp);
         let line_root = |w0: f64, f0: f64, w1: f64, f1: f64| w0 - f0 * (w1 - w0) / (f1 - f0);
@@ -468,11 +637,7 @@ impl<'a> Simulator<'a> {
     fn derivative(&self, t: f64, position: f64, y: &[f64], dy: &mut [f64], scratch: &mut Scratch) {
         let dl = self.driveline;
         for (s, shaft) in self.shafts.iter().enumerate() {
-            let back = position - shaft.delay_steps;
-            scratch.arriving[s] = (
-                Self::interpolate(&shaft.out_left, back),
-                Self::interpolate(&shaft.out_right, back),
-            );
+            scratch.arriving[s] = shaft.arriving(position);
         }
         for (g, group) in dl.groups.iter().enumerate() {
             scratch.group_speed[g] = match (group.kind, self.group_state[g]) {
@@ -810,10 +975,8 @@ impl<'a> Simulator<'a> {
                     let first_whole = start.ceil().max(0.0) as usize;
                     let mut sum = 0.0;
                     if start > 0.0 {
-                        let at_start = flux(
-                            Self::interpolate(&shaft.out_left, start),
-                            Self::interpolate(&shaft.out_right, start),
-                        );
+                        let (a, b) = shaft.arriving(now as f64);
+                        let at_start = flux(a, b);
                         sum += 0.5 * (at_start + at(first_whole)) * (first_whole as f64 - start);
                     }
                     for i in first_whole..now {
