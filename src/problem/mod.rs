@@ -1,6 +1,22 @@
 //! What the GA minimises: named, bounded variables and a fitness function.
+//!
+//! - [`functions`]: the standard test functions in any dimension.
+//! - [`config`]: the `[problem]` table.
+//! - [`fields`]: typed reading of TOML tables with messages naming table, field and value.
+//! - [`build`]: a problem from the document.
+//!
+//! The driveline problem lives in `driveline.rs` (written against the model, not in this branch).
+
+pub mod config;
+pub mod fields;
+pub mod functions;
 
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
+
+pub use config::{DrivelineSpec, Objective, ProblemSpec};
+pub use fields::FieldError;
+pub use functions::{Function, StandardFunction};
 
 /// One design variable.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -17,4 +33,31 @@ pub struct Variable {
 pub trait Problem: Send + Sync {
     fn variables(&self) -> &[Variable];
     fn evaluate(&self, genes: &[f64]) -> f64;
+}
+
+/// Why a problem cannot be built from the document.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ProblemError {
+    /// A field of `[problem]` is missing or out of range.
+    #[error(transparent)]
+    Field(#[from] FieldError),
+    /// The problem is described correctly but cannot be built (e.g. an unknown model path).
+    #[error("[problem]: {0}")]
+    Build(String),
+}
+
+/// Builds the problem that `[problem]` describes.
+pub fn build(doc: &toml::Table) -> Result<Arc<dyn Problem>, ProblemError> {
+    match ProblemSpec::from_document(doc)? {
+        ProblemSpec::Standard {
+            function,
+            dimension,
+        } => Ok(Arc::new(StandardFunction::new(function, dimension))),
+        ProblemSpec::Driveline(_spec) => {
+            // LEAD: `driveline::build(doc, &_spec)` goes here (and `pub mod driveline;` above).
+            Err(ProblemError::Build(
+                "driveline problem not built in this branch; use a standard function (kind = \"rastrigin\", ...) or a build that includes src/problem/driveline.rs".into(),
+            ))
+        }
+    }
 }

@@ -1,0 +1,253 @@
+//! The `[problem]` table: which function to minimise. Either a standard function in some
+//! dimension (`kind = "rastrigin"`, `dimension = 10`) or the driveline (`kind = "driveline"`, an
+//! objective or weighted objectives, and `[[problem.variable]]` entries naming model parameters by
+//! path). Only the shape is checked here; whether a path or objective exists is for the driveline
+//! problem, which knows the model.
+
+use super::fields::{quoted, table, FieldError, Fields};
+use super::functions::Function;
+use super::Variable;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Largest dimension accepted for a standard function (a guard against typos such as 10000000).
+pub const MAX_DIMENSION: usize = 100_000;
+
+/// What `[problem]` describes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum ProblemSpec {
+    Standard {
+        function: Function,
+        dimension: usize,
+    },
+    Driveline(DrivelineSpec),
+}
+
+/// The driveline problem's shape, checked but not yet resolved against the model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DrivelineSpec {
+    pub objective: Objective,
+    /// One per `[[problem.variable]]`; `name` is the model path (`flywheel.inertia`).
+    pub variables: Vec<Variable>,
+}
+
+/// One named objective, or a weighted sum of named objectives.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Objective {
+    Single(String),
+    Weighted(BTreeMap<String, f64>),
+}
+
+impl ProblemSpec {
+    /// Reads `[problem]` from the whole document.
+    pub fn from_document(doc: &toml::Table) -> Result<ProblemSpec, FieldError> {
+        let empty = toml::Table::new();
+        let t = table(doc, "problem", &empty)?;
+        let mut f = Fields::new("problem", t);
+        let mut kinds: Vec<&str> = Function::ALL.iter().map(|k| k.name()).collect();
+        kinds.push("driveline");
+        let kind = match f.opt_str("kind")? {
+            Some(k) => k,
+            None => {
+                return Err(f.error(
+                    "kind",
+                    format!(
+                        "required: the problem to minimise, one of {}",
+                        quoted(&kinds)
+                    ),
+                ))
+            }
+        };
+        if let Some(function) = Function::from_name(kind) {
+            let dimension = f
+                .opt_u64("dimension", 1, MAX_DIMENSION as u64)?
+                .ok_or_else(|| {
+                    f.error(
+                        "dimension",
+                        "required for a standard function: the number of variables, e.g. 10",
+                    )
+                })?;
+            f.finish()?;
+            return Ok(ProblemSpec::Standard {
+                function,
+                dimension: dimension as usize,
+            });
+        }
+        if kind != "driveline" {
+            return Err(f.error("kind", format!("one of {}", quoted(&kinds))));
+        }
+        let objective = driveline_objective(&mut f)?;
+        let variables = driveline_variables(&mut f)?;
+        f.finish()?;
+        Ok(ProblemSpec::Driveline(DrivelineSpec {
+            objective,
+            variables,
+        }))
+    }
+}
+
+fn driveline_objective(f: &mut Fields) -> Result<Objective, FieldError> {
+    let single = f.opt_str("objective")?;
+    let weights = f.raw("weights");
+    match (single, weights) {
+        (Some(name), None) if !name.trim().is_empty() => Ok(Objective::Single(name.to_string())),
+        (None, Some(toml::Value::Table(w))) => {
+            let mut wf = Fields::new("problem.weights", w);
+            let mut out = BTreeMap::new();
+            for name in w.keys() {
+                let weight = wf
+                    .opt_f64(name, -1e12, 1e12)?
+                    .filter(|x| *x != 0.0)
+                    .ok_or_else(|| wf.error(name, "a non-zero number (the weight of this objective in the sum)"))?;
+                out.insert(name.clone(), weight);
+            }
+            wf.finish()?;
+            if out.is_empty() {
+                return Err(f.error("weights", "at least one objective = weight"));
+            }
+            Ok(Objective::Weighted(out))
+        }
+        (Some(_), Some(_)) => Err(f.error(
+            "weights",
+            "give either `objective` or a [problem.weights] table, not both",
+        )),
+        (None, Some(_)) => Err(f.error(
+            "weights",
+            "a table: [problem.weights] followed by objective_name = weight lines",
+        )),
+        _ => Err(f.error(
+            "objective",
+            "required for the driveline: an objective name, e.g. \"gearbox_out_speed_first_peak\", or a [problem.weights] table",
+        )),
+    }
+}
+
+fn driveline_variables(f: &mut Fields) -> Result<Vec<Variable>, FieldError> {
+    let items = match f.raw("variable") {
+        Some(toml::Value::Array(items)) if !items.is_empty() => items,
+        _ => {
+            return Err(f.error(
+                "variable",
+                "at least one [[problem.variable]] with path, lower and upper",
+            ))
+        }
+    };
+    let mut out: Vec<Variable> = Vec::with_capacity(items.len());
+    for (i, item) in items.iter().enumerate() {
+        let place = format!("problem.variable #{}", i + 1);
+        let Some(t) = item.as_table() else {
+            return Err(FieldError {
+                table: place,
+                field: "(entry)".into(),
+                value: item.to_string(),
+                allowed: "a table with path, lower and upper".into(),
+            });
+        };
+        let mut vf = Fields::new(place, t);
+        let path = vf.opt_str("path")?.unwrap_or("");
+        if path.split('.').count() != 2 || path.split('.').any(|p| p.trim().is_empty()) {
+            return Err(vf.error(
+                "path",
+                "required: <component>.<field>, e.g. \"flywheel.inertia\"",
+            ));
+        }
+        if out.iter().any(|v| v.name == path) {
+            return Err(vf.error("path", "each path at most once"));
+        }
+        let lower = vf
+            .opt_f64("lower", -1e300, 1e300)?
+            .ok_or_else(|| vf.error("lower", "required: a finite number"))?;
+        let upper = vf
+            .opt_f64("upper", -1e300, 1e300)?
+            .ok_or_else(|| vf.error("upper", "required: a finite number"))?;
+        if upper <= lower {
+            return Err(vf.error("upper", format!("a number greater than lower = {lower}")));
+        }
+        let integer = vf.bool_or("integer", false)?;
+        if integer && lower.ceil() > upper.floor() {
+            return Err(vf.error(
+                "upper",
+                "an integer variable needs a whole number between lower and upper",
+            ));
+        }
+        vf.finish()?;
+        out.push(Variable {
+            name: path.to_string(),
+            lower,
+            upper,
+            integer,
+        });
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec(text: &str) -> Result<ProblemSpec, FieldError> {
+        ProblemSpec::from_document(&text.parse::<toml::Table>().unwrap())
+    }
+
+    #[test]
+    fn standard_function() {
+        let s = spec("[problem]\nkind = \"rastrigin\"\ndimension = 10").unwrap();
+        assert_eq!(
+            s,
+            ProblemSpec::Standard {
+                function: Function::Rastrigin,
+                dimension: 10
+            }
+        );
+    }
+
+    #[test]
+    fn driveline_shapes() {
+        let s = spec(
+            "[problem]\nkind = \"driveline\"\nobjective = \"gearbox_out_speed_first_peak\"\n\
+             [[problem.variable]]\npath = \"flywheel.inertia\"\nlower = 0.2\nupper = 0.4\n",
+        )
+        .unwrap();
+        let ProblemSpec::Driveline(d) = s else {
+            panic!()
+        };
+        assert_eq!(
+            d.objective,
+            Objective::Single("gearbox_out_speed_first_peak".into())
+        );
+        assert_eq!(d.variables[0].name, "flywheel.inertia");
+        let w = spec(
+            "[problem]\nkind = \"driveline\"\n[problem.weights]\na = 1.0\nb = 2\n\
+             [[problem.variable]]\npath = \"lash.gap\"\nlower = 0.02\nupper = 0.06\n",
+        )
+        .unwrap();
+        let ProblemSpec::Driveline(d) = w else {
+            panic!()
+        };
+        assert_eq!(
+            d.objective,
+            Objective::Weighted([("a".into(), 1.0), ("b".into(), 2.0)].into())
+        );
+    }
+
+    #[test]
+    fn bad_values_are_named() {
+        for (text, field) in [
+            ("[problem]\ndimension = 3", "kind"),
+            ("[problem]\nkind = \"rastrign\"\ndimension = 3", "kind"),
+            ("[problem]\nkind = \"sphere\"", "dimension"),
+            ("[problem]\nkind = \"sphere\"\ndimension = 0", "dimension"),
+            ("[problem]\nkind = \"sphere\"\ndimension = 2\ndimensions = 3", "dimensions"),
+            ("[problem]\nkind = \"driveline\"\n[[problem.variable]]\npath = \"a.b\"\nlower = 0\nupper = 1", "objective"),
+            ("[problem]\nkind = \"driveline\"\nobjective = \"x\"", "variable"),
+            ("[problem]\nkind = \"driveline\"\nobjective = \"x\"\n[[problem.variable]]\npath = \"ab\"\nlower = 0\nupper = 1", "path"),
+            ("[problem]\nkind = \"driveline\"\nobjective = \"x\"\n[[problem.variable]]\npath = \"a.b\"\nlower = 1\nupper = 1", "upper"),
+            ("[problem]\nkind = \"driveline\"\nobjective = \"x\"\n[problem.weights]\na = 1", "weights"),
+            ("[problem]\nkind = \"driveline\"\n[problem.weights]\na = 0\n[[problem.variable]]\npath = \"a.b\"\nlower = 0\nupper = 1", "a"),
+        ] {
+            let e = spec(text).unwrap_err();
+            assert_eq!(e.field, field, "{text}: {e}");
+            assert!(e.to_string().contains(&format!("`{field}`")), "{e}");
+        }
+    }
+}
