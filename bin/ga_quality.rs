@@ -1,0 +1,65 @@
+//! The GA quality benchmark: runs a configuration (by default `configs/rastrigin.toml`) for a
+//! range of seeds on local worker threads and prints each seed's best fitness and the median.
+//! `--set table.field=value` changes a setting, as in the other front ends.
+
+use clap::Parser;
+use dlga::ga::{Archipelago, ThreadPoolEvaluator};
+use dlga::model::document;
+use std::ops::ControlFlow;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(about = "Median best fitness of a GA configuration over several seeds")]
+struct Args {
+    /// The project file with [problem], [ga] and [islands] tables.
+    #[arg(default_value = "configs/rastrigin.toml")]
+    config: std::path::PathBuf,
+    /// Number of seeds (1, 2, ... N).
+    #[arg(long, default_value_t = 10)]
+    seeds: u64,
+    /// Worker threads (default: one per core).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Overrides, e.g. --set ga.sbx_eta=10.
+    #[arg(long = "set", value_name = "PATH=VALUE")]
+    overrides: Vec<document::Override>,
+}
+
+fn main() -> ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&args.config)
+        .map_err(|e| anyhow::anyhow!("cannot read {}: {e}", args.config.display()))?;
+    let mut doc = document::parse(&text)?;
+    document::apply(&mut doc, &args.overrides)?;
+    let problem = dlga::problem::build(&doc)?;
+    let mut bests = Vec::new();
+    for seed in 1..=args.seeds {
+        let mut ga = Archipelago::from_document(&doc, problem.variables(), Some(seed))?;
+        let mut pool = match args.threads {
+            Some(k) => ThreadPoolEvaluator::new(problem.clone(), k),
+            None => ThreadPoolEvaluator::per_core(problem.clone()),
+        };
+        let result = ga.run(&mut pool, |_| ControlFlow::Continue(()))?;
+        println!(
+            "seed {seed:3}: best {:.6}  evaluations {}  cache hits {}  generations {}",
+            result.best_fitness, result.evaluations, result.cache_hits, result.generations
+        );
+        bests.push(result.best_fitness);
+    }
+    bests.sort_by(f64::total_cmp);
+    let n = bests.len();
+    if n > 0 {
+        let median = if n % 2 == 1 { bests[n / 2] } else { 0.5 * (bests[n / 2 - 1] + bests[n / 2]) };
+        println!("median best over {n} seeds: {median:.6} (min {:.6}, max {:.6})", bests[0], bests[n - 1]);
+    }
+    Ok(())
+}

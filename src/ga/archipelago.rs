@@ -1,0 +1,373 @@
+//! N islands and the generation loop. Each generation every island breeds its offspring from its
+//! own random stream; the offspring of all islands are looked up in the run's fitness cache and
+//! the rest go out as ONE batch of [`EvalRequest`]s (keyed island, generation, index); the results
+//! come back in request order, failed ones get the penalty, the islands form their next
+//! populations, and every `interval` generations migrants move along the topology. Nothing in a
+//! generation depends on who evaluated what or how fast, so a seeded run is deterministic.
+//!
+//! Two ways to drive it: [`Archipelago::run`] with a [`BatchEvaluator`] and a per-generation
+//! callback, or, for an asynchronous caller, [`Archipelago::begin_generation`] (the batch to
+//! evaluate) and [`Archipelago::finish_generation`] (its fitness, in request order).
+
+use super::config::{GaConfig, IslandsConfig};
+use super::evaluate::{BatchEvaluator, EvalRequest};
+use super::island::{Breeding, Island, Member};
+use super::migration::{Migration, Move};
+use super::records::{GenerationRecord, IslandRecord, RunResult};
+use super::termination::{Progress, StopReason};
+use super::topology::Topology;
+use crate::problem::fields::FieldError;
+use crate::problem::Variable;
+use std::collections::HashMap;
+use std::ops::ControlFlow;
+use std::time::Instant;
+
+/// A call out of order, or a batch answered with the wrong number of results.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum StepError {
+    #[error("no batch is pending: call begin_generation first")]
+    NothingPending,
+    #[error("the run has stopped ({0:?}); build a new archipelago to run again")]
+    Finished(StopReason),
+    #[error("the evaluator returned {got} fitness values for a batch of {expected}; it must return one per request, in order")]
+    WrongCount { expected: usize, got: usize },
+}
+
+/// Where an offspring's fitness comes from.
+#[derive(Debug, Clone, Copy)]
+enum Source {
+    /// From the cache.
+    Cached(f64),
+    /// From this request of the batch (its first occurrence evaluates, later equal genomes hit).
+    Request { index: usize, first: bool },
+}
+
+#[derive(Debug, Clone)]
+struct Pending {
+    requests: Vec<EvalRequest>,
+    /// Per island, per offspring.
+    sources: Vec<Vec<Source>>,
+    keys: Vec<Vec<u64>>,
+}
+
+/// The island model: populations, topology, migration, cache, records.
+#[derive(Debug, Clone)]
+pub struct Archipelago {
+    seed: u64,
+    breeding: Breeding,
+    islands: Vec<Island>,
+    topology: Topology,
+    migration: Migration,
+    interval: u64,
+    termination: super::termination::Termination,
+    cache: Option<HashMap<Vec<u64>, f64>>,
+    generation: u64,
+    pending: Option<Pending>,
+    best: Option<(Member, u32)>,
+    evaluations: u64,
+    cache_hits: u64,
+    failures: u64,
+    without_improvement: u64,
+    started: Option<Instant>,
+    stop: Option<StopReason>,
+    history: Vec<GenerationRecord>,
+    last_moves: Vec<Move>,
+}
+
+impl Archipelago {
+    /// Builds a run from the `[ga]` and `[islands]` tables of the document, for a problem with
+    /// these variables; `seed_override` replaces `[ga] seed`.
+    pub fn from_document(doc: &toml::Table, variables: &[Variable], seed_override: Option<u64>) -> Result<Archipelago, FieldError> {
+        let ga = GaConfig::from_document(doc, seed_override)?;
+        let islands = IslandsConfig::from_document(doc, ga.population)?;
+        Archipelago::new(&ga, &islands, variables)
+    }
+
+    /// Builds a run from checked configurations.
+    pub fn new(ga: &GaConfig, islands: &IslandsConfig, variables: &[Variable]) -> Result<Archipelago, FieldError> {
+        ga.check_variables(variables)?;
+        let breeding = Breeding::new(ga, variables.into()).map_err(|allowed| FieldError {
+            table: "ga".into(),
+            field: "precision".into(),
+            value: format!("{:?}", ga.encoding),
+            allowed,
+        })?;
+        Ok(Archipelago {
+            seed: ga.seed,
+            islands: (0..islands.count as u32).map(|i| Island::new(i, ga.seed)).collect(),
+            topology: Topology::build(&islands.topology, islands.count, ga.seed),
+            migration: Migration {
+                migrants: islands.migrants,
+                emigrants: islands.emigrants,
+                replacement: islands.replacement,
+                protected: ga.elitism,
+            },
+            interval: islands.interval,
+            termination: ga.termination.clone(),
+            cache: ga.cache.then(HashMap::new),
+            breeding,
+            generation: 0,
+            pending: None,
+            best: None,
+            evaluations: 0,
+            cache_hits: 0,
+            failures: 0,
+            without_improvement: 0,
+            started: None,
+            stop: None,
+            history: Vec::new(),
+            last_moves: Vec::new(),
+        })
+    }
+
+    pub fn islands(&self) -> &[Island] {
+        &self.islands
+    }
+
+    pub fn topology(&self) -> &Topology {
+        &self.topology
+    }
+
+    pub fn variables(&self) -> &[Variable] {
+        &self.breeding.variables
+    }
+
+    /// The generation that the next batch belongs to.
+    pub fn generation(&self) -> u64 {
+        self.generation
+    }
+
+    /// Why the run stopped, once it has.
+    pub fn stop_reason(&self) -> Option<StopReason> {
+        self.stop
+    }
+
+    pub fn history(&self) -> &[GenerationRecord] {
+        &self.history
+    }
+
+    /// The migrants moved at the end of the last generation.
+    pub fn last_moves(&self) -> &[Move] {
+        &self.last_moves
+    }
+
+    /// Breeds every island's offspring and returns the batch that needs evaluating (possibly
+    /// empty, when the cache knows them all). Calling it again before
+    /// [`finish_generation`](Self::finish_generation) returns the same batch.
+    pub fn begin_generation(&mut self) -> Result<&[EvalRequest], StepError> {
+        if let Some(reason) = self.stop {
+            return Err(StepError::Finished(reason));
+        }
+        if self.pending.is_none() {
+            self.started.get_or_insert_with(Instant::now);
+            let mut pending = Pending {
+                requests: Vec::new(),
+                sources: Vec::with_capacity(self.islands.len()),
+                keys: Vec::new(),
+            };
+            let mut in_batch: HashMap<Vec<u64>, usize> = HashMap::new();
+            for island in &mut self.islands {
+                island.breed(&self.breeding, self.generation);
+                let mut sources = Vec::with_capacity(island.offspring().len());
+                for (index, child) in island.offspring().iter().enumerate() {
+                    let key: Vec<u64> = child.genes.iter().map(|g| g.to_bits()).collect();
+                    if let Some(&f) = self.cache.as_ref().and_then(|c| c.get(&key)) {
+                        sources.push(Source::Cached(f));
+                        continue;
+                    }
+                    if self.cache.is_some() {
+                        if let Some(&r) = in_batch.get(&key) {
+                            sources.push(Source::Request { index: r, first: false });
+                            continue;
+                        }
+                        in_batch.insert(key.clone(), pending.requests.len());
+                        pending.keys.push(key);
+                    }
+                    sources.push(Source::Request {
+                        index: pending.requests.len(),
+                        first: true,
+                    });
+                    pending.requests.push(EvalRequest {
+                        island: island.index(),
+                        generation: self.generation,
+                        index: index as u32,
+                        genes: child.genes.clone(),
+                    });
+                }
+                pending.sources.push(sources);
+            }
+            self.pending = Some(pending);
+        }
+        Ok(self.pending.as_ref().map_or(&[], |p| p.requests.as_slice()))
+    }
+
+    /// Takes the batch's fitness values (one per request, in order; NaN or infinite = failed),
+    /// completes the generation (next populations, migration, records, termination) and returns
+    /// its record.
+    pub fn finish_generation(&mut self, fitness: &[f64]) -> Result<&GenerationRecord, StepError> {
+        let pending = self.pending.as_ref().ok_or(StepError::NothingPending)?;
+        if fitness.len() != pending.requests.len() {
+            return Err(StepError::WrongCount {
+                expected: pending.requests.len(),
+                got: fitness.len(),
+            });
+        }
+        let pending = self.pending.take().ok_or(StepError::NothingPending)?;
+        let b = &self.breeding;
+        let mut records = Vec::with_capacity(self.islands.len());
+        for (island, sources) in self.islands.iter_mut().zip(&pending.sources) {
+            let (mut evaluations, mut hits, mut failures) = (0, 0, 0);
+            for (child, source) in island.offspring_mut().iter_mut().zip(sources) {
+                child.fitness = match *source {
+                    Source::Cached(f) => {
+                        hits += 1;
+                        f
+                    }
+                    Source::Request { index, first } => {
+                        let raw = fitness[index];
+                        if first {
+                            evaluations += 1;
+                            failures += u64::from(!raw.is_finite());
+                        } else {
+                            hits += 1;
+                        }
+                        b.penalised(raw)
+                    }
+                };
+            }
+            island.accept_offspring(b);
+            let mut record = IslandRecord::new(self.generation, island.index(), island.members(), &b.variables);
+            record.evaluations = evaluations;
+            record.cache_hits = hits;
+            record.failures = failures;
+            records.push(record);
+        }
+        if let Some(cache) = &mut self.cache {
+            for (key, &raw) in pending.keys.into_iter().zip(fitness) {
+                cache.insert(key, b.penalised(raw));
+            }
+        }
+        for r in &records {
+            self.evaluations += r.evaluations;
+            self.cache_hits += r.cache_hits;
+            self.failures += r.failures;
+        }
+
+        self.update_best();
+        let done = self.generation + 1;
+        let best_fitness = self.best.as_ref().map_or(f64::INFINITY, |(m, _)| m.fitness);
+        let progress = Progress {
+            generations_done: done,
+            evaluations: self.evaluations,
+            best_fitness,
+            generations_without_improvement: self.without_improvement,
+            elapsed_seconds: self.started.map_or(0.0, |s| s.elapsed().as_secs_f64()),
+        };
+        self.stop = self.termination.check(&progress);
+
+        self.last_moves.clear();
+        if self.stop.is_none() && done % self.interval == 0 {
+            self.last_moves = self.migration.migrate(&mut self.islands, &self.topology);
+            for m in self.last_moves.iter().filter(|m| m.replaced.is_some()) {
+                records[m.to as usize].immigrants += 1;
+            }
+            // Records describe the populations that breed the next generation.
+            for (r, island) in records.iter_mut().zip(&self.islands) {
+                let fresh = IslandRecord::new(r.generation, r.island, island.members(), &self.breeding.variables);
+                *r = IslandRecord {
+                    evaluations: r.evaluations,
+                    cache_hits: r.cache_hits,
+                    failures: r.failures,
+                    immigrants: r.immigrants,
+                    ..fresh
+                };
+            }
+        }
+
+        let (best, island) = self.best.clone().unwrap_or_else(|| {
+            (
+                Member {
+                    genes: Vec::new(),
+                    bits: Vec::new(),
+                    fitness: f64::INFINITY,
+                },
+                0,
+            )
+        });
+        self.history.push(GenerationRecord {
+            generation: self.generation,
+            islands: records,
+            best_fitness: best.fitness,
+            best_genes: best.genes,
+            best_island: island,
+            evaluations: self.evaluations,
+            cache_hits: self.cache_hits,
+            failures: self.failures,
+            migrants: self.last_moves.iter().filter(|m| m.replaced.is_some()).count() as u64,
+        });
+        self.generation = done;
+        Ok(self.history.last().expect("just pushed"))
+    }
+
+    /// The run's best so far: strictly better replaces it (so the earliest of equals is kept).
+    fn update_best(&mut self) {
+        let mut improved = false;
+        for island in &self.islands {
+            let Some(i) = island.best() else { continue };
+            let candidate = &island.members()[i];
+            let better = match &self.best {
+                None => true,
+                Some((b, _)) => candidate.fitness < b.fitness,
+            };
+            if better {
+                self.best = Some((candidate.clone(), island.index()));
+                improved = true;
+            }
+        }
+        self.without_improvement = if improved { 0 } else { self.without_improvement + 1 };
+    }
+
+    /// One generation with `evaluator`.
+    pub fn step<E: BatchEvaluator + ?Sized>(&mut self, evaluator: &mut E) -> Result<&GenerationRecord, StepError> {
+        let batch = self.begin_generation()?;
+        let fitness = if batch.is_empty() { Vec::new() } else { evaluator.evaluate_batch(batch) };
+        self.finish_generation(&fitness)
+    }
+
+    /// Runs to a stopping criterion; `on_generation` sees each generation's record and may stop
+    /// the run early by returning `ControlFlow::Break(())`.
+    pub fn run<E, F>(&mut self, evaluator: &mut E, mut on_generation: F) -> Result<RunResult, StepError>
+    where
+        E: BatchEvaluator + ?Sized,
+        F: FnMut(&GenerationRecord) -> ControlFlow<()>,
+    {
+        while self.stop.is_none() {
+            let record = self.step(evaluator)?;
+            if on_generation(record).is_break() && self.stop.is_none() {
+                self.stop = Some(StopReason::Stopped);
+            }
+        }
+        Ok(self.result())
+    }
+
+    /// The result so far (complete once the run has stopped).
+    pub fn result(&self) -> RunResult {
+        let (genes, fitness, island) = match &self.best {
+            Some((m, i)) => (m.genes.clone(), m.fitness, *i),
+            None => (Vec::new(), f64::INFINITY, 0),
+        };
+        RunResult {
+            seed: self.seed,
+            variables: self.breeding.variables.iter().map(|v| v.name.clone()).collect(),
+            best_fitness: fitness,
+            best_genes: genes,
+            best_island: island,
+            generations: self.generation,
+            evaluations: self.evaluations,
+            cache_hits: self.cache_hits,
+            failures: self.failures,
+            stop: self.stop.unwrap_or(StopReason::Stopped),
+            history: self.history.clone(),
+        }
+    }
+}
