@@ -14,9 +14,12 @@ struct Args {
     /// The project file with [problem], [ga] and [islands] tables.
     #[arg(default_value = "configs/rastrigin.toml")]
     config: std::path::PathBuf,
-    /// Number of seeds (1, 2, ... N).
+    /// Number of seeds.
     #[arg(long, default_value_t = 10)]
     seeds: u64,
+    /// The first seed; the seeds are first, first + 1, ...
+    #[arg(long, default_value_t = 1)]
+    first_seed: u64,
     /// Worker threads (default: one per core).
     #[arg(long)]
     threads: Option<usize>,
@@ -42,7 +45,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     document::apply(&mut doc, &args.overrides)?;
     let problem = dlga::problem::build(&doc)?;
     let mut bests = Vec::new();
-    for seed in 1..=args.seeds {
+    for seed in args.first_seed..args.first_seed + args.seeds {
         let mut ga = Archipelago::from_document(&doc, problem.variables(), Some(seed))?;
         let mut pool = match args.threads {
             Some(k) => ThreadPoolEvaluator::new(problem.clone(), k),

@@ -3,7 +3,11 @@
 //! value is range-checked here, with a message naming the table, the field, the value and what is
 //! allowed; unknown fields are rejected too, since a misspelt one would silently be ignored.
 //!
-//! The defaults are the tuned real-coded settings measured in the README (Rastrigin-10D benchmark).
+//! The defaults are the real-coded settings tuned on the Rastrigin-10D benchmark of the README
+//! (4 islands x 20 x 100 generations): tournament of 4, three-point gene exchange (the paper's
+//! crossover with more cross-sites) with Pc 0.9, polynomial mutation with eta 20 and Pm = 1/n,
+//! elitism 1, reflection at the bounds. Gene exchange suits problems whose variables act fairly
+//! independently; SBX and BLX-alpha are there for strongly coupled ones.
 
 use super::bounds::BoundsPolicy;
 use super::crossover::{BinaryCrossover, RealCrossover};
@@ -81,6 +85,9 @@ pub struct IslandsConfig {
     pub replacement: ReplacementPolicy,
 }
 
+/// Default tournament size (capped at the population).
+pub const DEFAULT_TOURNAMENT: usize = 4;
+
 const REAL_CROSSOVERS: [&str; 5] = ["one_point", "multi_point", "arithmetic", "blx", "sbx"];
 const BINARY_CROSSOVERS: [&str; 3] = ["one_point", "two_point", "uniform"];
 const REAL_MUTATIONS: [&str; 4] = ["uniform", "gaussian", "non_uniform", "polynomial"];
@@ -107,7 +114,7 @@ impl GaConfig {
             "ranking" => Selection::Ranking { pressure: 0.0 },
             _ => Selection::Tournament { size: 0 },
         };
-        let size = f.usize_or("tournament_size", 2, 1, population)?;
+        let size = f.usize_or("tournament_size", DEFAULT_TOURNAMENT.min(population), 1, population)?;
         let pressure = f.f64_or("ranking_pressure", 1.7, 1.0, 2.0)?;
         let selection = match selection {
             Selection::Tournament { .. } => Selection::Tournament { size },
@@ -115,9 +122,9 @@ impl GaConfig {
             other => other,
         };
 
-        let points = f.usize_or("crossover_points", 2, 1, 1_000_000)?;
+        let points = f.usize_or("crossover_points", 3, 1, 1_000_000)?;
         let alpha = f.f64_or("blx_alpha", 0.5, 0.0, 10.0)?;
-        let sbx_eta = f.f64_or("sbx_eta", 2.0, 0.0, 1000.0)?;
+        let sbx_eta = f.f64_or("sbx_eta", 15.0, 0.0, 1000.0)?;
         let crossover = if binary {
             CrossoverConfig::Binary(match f.choice_or("crossover", "uniform", &BINARY_CROSSOVERS)? {
                 "one_point" => BinaryCrossover::OnePoint,
@@ -125,12 +132,12 @@ impl GaConfig {
                 _ => BinaryCrossover::Uniform,
             })
         } else {
-            CrossoverConfig::Real(match f.choice_or("crossover", "sbx", &REAL_CROSSOVERS)? {
+            CrossoverConfig::Real(match f.choice_or("crossover", "multi_point", &REAL_CROSSOVERS)? {
                 "one_point" => RealCrossover::OnePoint,
-                "multi_point" => RealCrossover::MultiPoint { points },
                 "arithmetic" => RealCrossover::Arithmetic,
                 "blx" => RealCrossover::Blx { alpha },
-                _ => RealCrossover::Sbx { eta: sbx_eta },
+                "sbx" => RealCrossover::Sbx { eta: sbx_eta },
+                _ => RealCrossover::MultiPoint { points },
             })
         };
         let crossover_rate = f.f64_or("crossover_rate", 0.9, 0.0, 1.0)?;

@@ -118,6 +118,15 @@ impl Island {
         }
     }
 
+    /// An island with a given (evaluated) population, e.g. restored from a checkpoint or built
+    /// by a test.
+    pub fn with_members(index: u32, seed: u64, members: Vec<Member>) -> Island {
+        Island {
+            members,
+            ..Island::new(index, seed)
+        }
+    }
+
     pub fn index(&self) -> u32 {
         self.index
     }
