@@ -62,15 +62,17 @@ impl Migration {
         if self.migrants == 0 {
             return Vec::new();
         }
-        // Emigrants first, all from the populations as they were at the boundary.
-        let chosen: Vec<Vec<usize>> = islands
+        // Emigrants first, copied from the populations as they were at the boundary (before any
+        // island takes immigrants in).
+        let chosen: Vec<Vec<(usize, Member)>> = islands
             .iter_mut()
             .enumerate()
             .map(|(i, island)| {
                 if topology.destinations(i).is_empty() {
                     Vec::new()
                 } else {
-                    self.choose_emigrants(island)
+                    let picks = self.choose_emigrants(island);
+                    picks.into_iter().map(|e| (e, island.members()[e].clone())).collect()
                 }
             })
             .collect();
@@ -78,8 +80,8 @@ impl Migration {
         for to in 0..islands.len() {
             let mut incoming: Vec<(usize, usize, Member)> = Vec::new();
             for from in topology.sources(to) {
-                for &e in &chosen[from] {
-                    incoming.push((from, e, islands[from].members()[e].clone()));
+                for (e, member) in &chosen[from] {
+                    incoming.push((from, *e, member.clone()));
                 }
             }
             if incoming.is_empty() {
