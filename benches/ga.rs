@@ -1,3 +1,67 @@
-//! GA overhead: a whole 4 x 20 x 100 run on a trivial objective, evaluated in the calling thread,
-//! so the time is the GA's own (breeding, cache, records, migration) per individual.
-fn main() {}
+//! GA overhead: whole runs at the quality benchmark's budget (4 islands x 20 members x 100
+//! generations, ring, 1 migrant every 10 generations, default real-coded operators), evaluated in
+//! the calling thread on a trivial objective, so the time measured is the GA's own (breeding,
+//! cache, records, migration). Criterion's throughput line gives individuals per second; the
+//! README divides to microseconds per individual. Rastrigin-10D is timed too, for comparison with
+//! the pygmo figure in the issue (about 9.6 ms for the whole run).
+
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use dlga::ga::{Archipelago, ThreadPoolEvaluator};
+use dlga::problem::{self, Problem, Variable};
+use std::hint::black_box;
+use std::ops::ControlFlow;
+use std::sync::Arc;
+
+const DOC: &str = r#"
+[problem]
+kind = "rastrigin"
+dimension = 10
+[ga]
+population = 20
+generations = 100
+[islands]
+count = 4
+topology = "ring"
+migration_interval = 10
+migrants = 1
+"#;
+
+/// The cheapest objective that still depends on every gene.
+struct Trivial(Vec<Variable>);
+
+impl Problem for Trivial {
+    fn variables(&self) -> &[Variable] {
+        &self.0
+    }
+    fn evaluate(&self, genes: &[f64]) -> f64 {
+        genes.iter().sum()
+    }
+}
+
+fn whole_run(c: &mut Criterion) {
+    let doc: toml::Table = DOC.parse().expect("benchmark TOML");
+    let rastrigin = problem::build(&doc).expect("rastrigin");
+    let trivial: Arc<dyn Problem> = Arc::new(Trivial(rastrigin.variables().to_vec()));
+    let mut group = c.benchmark_group("ga_4x20x100_10d");
+    group.throughput(Throughput::Elements(4 * 20 * 100));
+    for (name, p) in [("trivial_objective", trivial), ("rastrigin", rastrigin)] {
+        group.bench_function(name, |b| {
+            let mut seed = 0;
+            b.iter(|| {
+                seed += 1;
+                let mut ga =
+                    Archipelago::from_document(&doc, p.variables(), Some(seed)).expect("config");
+                let mut eval = ThreadPoolEvaluator::new(p.clone(), 1);
+                black_box(
+                    ga.run(&mut eval, |_| ControlFlow::Continue(()))
+                        .expect("run")
+                        .best_fitness,
+                )
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, whole_run);
+criterion_main!(benches);

@@ -61,8 +61,16 @@ fn run(args: Args) -> anyhow::Result<()> {
     bests.sort_by(f64::total_cmp);
     let n = bests.len();
     if n > 0 {
-        let median = if n % 2 == 1 { bests[n / 2] } else { 0.5 * (bests[n / 2 - 1] + bests[n / 2]) };
-        println!("median best over {n} seeds: {median:.6} (min {:.6}, max {:.6})", bests[0], bests[n - 1]);
+        let median = if n % 2 == 1 {
+            bests[n / 2]
+        } else {
+            0.5 * (bests[n / 2 - 1] + bests[n / 2])
+        };
+        println!(
+            "median best over {n} seeds: {median:.6} (min {:.6}, max {:.6})",
+            bests[0],
+            bests[n - 1]
+        );
     }
     Ok(())
 }

@@ -13,12 +13,23 @@ fn doc(text: &str) -> toml::Table {
 }
 
 fn vars(n: usize) -> Vec<Variable> {
-    (0..n).map(|i| Variable { name: format!("x{i}"), lower: 0.0, upper: 1.0, integer: false }).collect()
+    (0..n)
+        .map(|i| Variable {
+            name: format!("x{i}"),
+            lower: 0.0,
+            upper: 1.0,
+            integer: false,
+        })
+        .collect()
 }
 
 #[test]
 fn example_configs_build() {
-    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/rastrigin.toml")).unwrap();
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/rastrigin.toml"
+    ))
+    .unwrap();
     let d = doc(&text);
     let p = problem::build(&d).unwrap();
     assert_eq!(p.variables().len(), 10);
@@ -26,18 +37,37 @@ fn example_configs_build() {
     assert_eq!(ga.islands().len(), 4);
     assert_eq!(ga.topology().destinations(3), &[0]);
 
-    let paper = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/PAPER_GA_TABLES.toml")).unwrap();
+    let paper =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/PAPER_GA_TABLES.toml"))
+            .unwrap();
     let d = doc(&paper);
     let spec = problem::ProblemSpec::from_document(&d).unwrap();
-    let problem::ProblemSpec::Driveline(spec) = spec else { panic!("the paper optimises the driveline") };
+    let problem::ProblemSpec::Driveline(spec) = spec else {
+        panic!("the paper optimises the driveline")
+    };
     let names: Vec<_> = spec.variables.iter().map(|v| v.name.as_str()).collect();
     assert_eq!(names, ["flywheel.inertia", "clutch.stiffness", "lash.gap"]);
-    for (v, (original, optimum)) in spec.variables.iter().zip([(0.3076, 0.4), (527.12, 400.0), (0.04, 0.04)]) {
-        assert!((v.lower..=v.upper).contains(&original) && (v.lower..=v.upper).contains(&optimum), "{}", v.name);
+    for (v, (original, optimum)) in
+        spec.variables
+            .iter()
+            .zip([(0.3076, 0.4), (527.12, 400.0), (0.04, 0.04)])
+    {
+        assert!(
+            (v.lower..=v.upper).contains(&original) && (v.lower..=v.upper).contains(&optimum),
+            "{}",
+            v.name
+        );
     }
     let ga = GaConfig::from_document(&d, None).unwrap();
     let islands = IslandsConfig::from_document(&d, ga.population).unwrap();
-    assert_eq!((ga.encoding.clone(), ga.population * islands.count, ga.termination.generations), (EncodingConfig::Real, 80, 100));
+    assert_eq!(
+        (
+            ga.encoding.clone(),
+            ga.population * islands.count,
+            ga.termination.generations
+        ),
+        (EncodingConfig::Real, 80, 100)
+    );
     Archipelago::new(&ga, &islands, &spec.variables).unwrap();
 }
 
@@ -45,16 +75,45 @@ fn example_configs_build() {
 fn defaults_are_the_tuned_real_coded_settings() {
     let ga = GaConfig::from_document(&doc(""), None).unwrap();
     assert_eq!(ga.encoding, EncodingConfig::Real);
-    assert_eq!((ga.population, ga.elitism, ga.termination.generations, ga.seed), (20, 1, 100, 1));
+    assert_eq!(
+        (
+            ga.population,
+            ga.elitism,
+            ga.termination.generations,
+            ga.seed
+        ),
+        (20, 1, 100, 1)
+    );
     assert_eq!(ga.selection, Selection::Tournament { size: 4 });
-    assert_eq!(ga.crossover, CrossoverConfig::Real(RealCrossover::MultiPoint { points: 3 }));
-    assert_eq!(ga.mutation, MutationConfig::Real(RealMutation::Polynomial { eta: 20.0 }));
-    assert_eq!((ga.crossover_rate, ga.mutation_rate, ga.failure_penalty), (0.9, None, f64::INFINITY));
+    assert_eq!(
+        ga.crossover,
+        CrossoverConfig::Real(RealCrossover::MultiPoint { points: 3 })
+    );
+    assert_eq!(
+        ga.mutation,
+        MutationConfig::Real(RealMutation::Polynomial { eta: 20.0 })
+    );
+    assert_eq!(
+        (ga.crossover_rate, ga.mutation_rate, ga.failure_penalty),
+        (0.9, None, f64::INFINITY)
+    );
     let small = GaConfig::from_document(&doc("[ga]\npopulation = 3"), None).unwrap();
-    assert_eq!(small.selection, Selection::Tournament { size: 3 }, "the default tournament fits the population");
-    assert_eq!(GaConfig::from_document(&doc("[ga]\nseed = 5"), Some(9)).unwrap().seed, 9);
+    assert_eq!(
+        small.selection,
+        Selection::Tournament { size: 3 },
+        "the default tournament fits the population"
+    );
+    assert_eq!(
+        GaConfig::from_document(&doc("[ga]\nseed = 5"), Some(9))
+            .unwrap()
+            .seed,
+        9
+    );
     let islands = IslandsConfig::from_document(&doc(""), 20).unwrap();
-    assert_eq!((islands.count, islands.interval, islands.migrants), (1, 10, 1));
+    assert_eq!(
+        (islands.count, islands.interval, islands.migrants),
+        (1, 10, 1)
+    );
 }
 
 /// Each case: the TOML, the table and field the message must name.
@@ -69,18 +128,30 @@ fn every_bad_value_is_rejected_with_a_clear_message() {
         ("[ga]\ngenerations = 0", "ga", "generations"),
         ("[ga]\nseed = -1", "ga", "seed"),
         ("[ga]\nselection = \"best\"", "ga", "selection"),
-        ("[ga]\npopulation = 10\ntournament_size = 11", "ga", "tournament_size"),
+        (
+            "[ga]\npopulation = 10\ntournament_size = 11",
+            "ga",
+            "tournament_size",
+        ),
         ("[ga]\ntournament_size = 0", "ga", "tournament_size"),
         ("[ga]\nranking_pressure = 2.5", "ga", "ranking_pressure"),
         ("[ga]\ncrossover = \"two_point\"", "ga", "crossover"),
-        ("[ga]\nencoding = \"binary\"\ncrossover = \"sbx\"", "ga", "crossover"),
+        (
+            "[ga]\nencoding = \"binary\"\ncrossover = \"sbx\"",
+            "ga",
+            "crossover",
+        ),
         ("[ga]\ncrossover_rate = 1.5", "ga", "crossover_rate"),
         ("[ga]\ncrossover_rate = \"high\"", "ga", "crossover_rate"),
         ("[ga]\ncrossover_points = 0", "ga", "crossover_points"),
         ("[ga]\nblx_alpha = -0.1", "ga", "blx_alpha"),
         ("[ga]\nsbx_eta = -1", "ga", "sbx_eta"),
         ("[ga]\nmutation = \"bit_flip\"", "ga", "mutation"),
-        ("[ga]\nencoding = \"binary\"\nmutation = \"gaussian\"", "ga", "mutation"),
+        (
+            "[ga]\nencoding = \"binary\"\nmutation = \"gaussian\"",
+            "ga",
+            "mutation",
+        ),
         ("[ga]\nmutation_rate = -0.01", "ga", "mutation_rate"),
         ("[ga]\ngaussian_sigma = 0", "ga", "gaussian_sigma"),
         ("[ga]\nnon_uniform_b = 0", "ga", "non_uniform_b"),
@@ -93,24 +164,72 @@ fn every_bad_value_is_rejected_with_a_clear_message() {
         ("[ga]\nstagnation = 0", "ga", "stagnation"),
         ("[ga]\ntime_limit = 0", "ga", "time_limit"),
         ("[ga]\nprecision = 0.01", "ga", "precision"),
-        ("[ga]\nencoding = \"binary\"\nprecision = 0", "ga", "precision"),
-        ("[ga]\nencoding = \"binary\"\nprecision = [0.1, -1]", "ga", "precision"),
+        (
+            "[ga]\nencoding = \"binary\"\nprecision = 0",
+            "ga",
+            "precision",
+        ),
+        (
+            "[ga]\nencoding = \"binary\"\nprecision = [0.1, -1]",
+            "ga",
+            "precision",
+        ),
         ("[ga]\ngray = false", "ga", "gray"),
         ("[ga]\nmutaton_rate = 0.1", "ga", "mutaton_rate"),
         ("ga = 3", "ga", "(the table itself)"),
         ("[islands]\ncount = 0", "islands", "count"),
-        ("[islands]\ncount = 4\ntopology = \"torus\"", "islands", "topology"),
-        ("[islands]\ncount = 3\ntopology = \"random\"\nrandom_degree = 3", "islands", "random_degree"),
-        ("[islands]\ncount = 3\ntopology = \"adjacency\"", "islands", "adjacency"),
-        ("[islands]\ncount = 3\ntopology = \"adjacency\"\nadjacency = [[1], [2]]", "islands", "adjacency"),
-        ("[islands]\ncount = 3\ntopology = \"adjacency\"\nadjacency = [[1], [2], [3]]", "islands", "adjacency"),
-        ("[islands]\ncount = 3\ntopology = \"adjacency\"\nadjacency = [[0], [2], [0]]", "islands", "adjacency"),
-        ("[islands]\ncount = 3\nadjacency = [[1], [2], [0]]", "islands", "adjacency"),
-        ("[islands]\nmigration_interval = 0", "islands", "migration_interval"),
+        (
+            "[islands]\ncount = 4\ntopology = \"torus\"",
+            "islands",
+            "topology",
+        ),
+        (
+            "[islands]\ncount = 3\ntopology = \"random\"\nrandom_degree = 3",
+            "islands",
+            "random_degree",
+        ),
+        (
+            "[islands]\ncount = 3\ntopology = \"adjacency\"",
+            "islands",
+            "adjacency",
+        ),
+        (
+            "[islands]\ncount = 3\ntopology = \"adjacency\"\nadjacency = [[1], [2]]",
+            "islands",
+            "adjacency",
+        ),
+        (
+            "[islands]\ncount = 3\ntopology = \"adjacency\"\nadjacency = [[1], [2], [3]]",
+            "islands",
+            "adjacency",
+        ),
+        (
+            "[islands]\ncount = 3\ntopology = \"adjacency\"\nadjacency = [[0], [2], [0]]",
+            "islands",
+            "adjacency",
+        ),
+        (
+            "[islands]\ncount = 3\nadjacency = [[1], [2], [0]]",
+            "islands",
+            "adjacency",
+        ),
+        (
+            "[islands]\nmigration_interval = 0",
+            "islands",
+            "migration_interval",
+        ),
         ("[islands]\nmigrants = 20", "islands", "migrants"),
         ("[islands]\nemigrants = \"worst\"", "islands", "emigrants"),
-        ("[islands]\nemigrant_tournament = 0", "islands", "emigrant_tournament"),
-        ("[islands]\nreplacement = \"best\"", "islands", "replacement"),
+        (
+            "[islands]\nemigrant_tournament = 0",
+            "islands",
+            "emigrant_tournament",
+        ),
+        (
+            "[islands]\nreplacement = \"best\"",
+            "islands",
+            "replacement",
+        ),
         ("[islands]\nislands = 4", "islands", "islands"),
     ];
     for (text, table, field) in cases {
@@ -118,10 +237,20 @@ fn every_bad_value_is_rejected_with_a_clear_message() {
         let err = GaConfig::from_document(&d, None)
             .and_then(|ga| IslandsConfig::from_document(&d, ga.population).map(|_| ()))
             .expect_err(text);
-        assert_eq!((err.table.as_str(), err.field.as_str()), (*table, *field), "{text}: {err}");
+        assert_eq!(
+            (err.table.as_str(), err.field.as_str()),
+            (*table, *field),
+            "{text}: {err}"
+        );
         let message = err.to_string();
-        assert!(message.starts_with(&format!("[{table}] field `{field}` = ")), "{message}");
-        assert!(message.len() > 30, "the message says what is allowed: {message}");
+        assert!(
+            message.starts_with(&format!("[{table}] field `{field}` = ")),
+            "{message}"
+        );
+        assert!(
+            message.len() > 30,
+            "the message says what is allowed: {message}"
+        );
     }
 }
 
@@ -130,7 +259,12 @@ fn problem_dependent_checks() {
     let d = doc("[ga]\nencoding = \"binary\"\nprecision = [0.1, 0.1]");
     let err = Archipelago::from_document(&d, &vars(3), None).unwrap_err();
     assert_eq!(err.field, "precision", "{err}");
-    let err = Archipelago::from_document(&doc("[ga]\nencoding = \"binary\"\nprecision = 1e-300"), &vars(1), None).unwrap_err();
+    let err = Archipelago::from_document(
+        &doc("[ga]\nencoding = \"binary\"\nprecision = 1e-300"),
+        &vars(1),
+        None,
+    )
+    .unwrap_err();
     assert!(err.to_string().contains("coarser precision"), "{err}");
     let err = Archipelago::from_document(&doc(""), &[], None).unwrap_err();
     assert!(err.to_string().contains("at least one variable"), "{err}");
@@ -149,5 +283,8 @@ fn problem_table_builds_standard_functions_only_here() {
     ))
     .err()
     .unwrap();
-    assert!(err.to_string().contains("driveline problem not built"), "{err}");
+    assert!(
+        err.to_string().contains("driveline problem not built"),
+        "{err}"
+    );
 }

@@ -11,7 +11,11 @@ fn islands(n: usize, size: usize) -> Vec<Island> {
     (0..n)
         .map(|i| {
             let members = (0..size)
-                .map(|k| Member { genes: vec![i as f64, k as f64], bits: Vec::new(), fitness: (100 * i + k) as f64 })
+                .map(|k| Member {
+                    genes: vec![i as f64, k as f64],
+                    bits: Vec::new(),
+                    fitness: (100 * i + k) as f64,
+                })
                 .collect();
             Island::with_members(i as u32, 9, members)
         })
@@ -19,7 +23,12 @@ fn islands(n: usize, size: usize) -> Vec<Island> {
 }
 
 fn policy(migrants: usize, emigrants: EmigrantPolicy, replacement: ReplacementPolicy) -> Migration {
-    Migration { migrants, emigrants, replacement, protected: 1 }
+    Migration {
+        migrants,
+        emigrants,
+        replacement,
+        protected: 1,
+    }
 }
 
 #[test]
@@ -42,7 +51,11 @@ fn best_emigrants_replace_the_worst_along_a_ring() {
         }
         assert_eq!(genes[5], vec![from as f64, 0.0]);
         assert_eq!(genes[4], vec![from as f64, 1.0]);
-        assert_eq!(island.members()[5].fitness, (100 * from) as f64, "fitness travels with the migrant");
+        assert_eq!(
+            island.members()[5].fitness,
+            (100 * from) as f64,
+            "fitness travels with the migrant"
+        );
     }
 }
 
@@ -58,7 +71,11 @@ fn every_topology_moves_members_only_along_its_edges() {
         TopologySpec::Adjacency(vec![vec![3], vec![0, 2], vec![], vec![1]]),
     ];
     for spec in &specs {
-        for emigrants in [EmigrantPolicy::Best, EmigrantPolicy::Random, EmigrantPolicy::Tournament { size: 3 }] {
+        for emigrants in [
+            EmigrantPolicy::Best,
+            EmigrantPolicy::Random,
+            EmigrantPolicy::Tournament { size: 3 },
+        ] {
             let mut isl = islands(4, 20);
             let before: Vec<Vec<Member>> = isl.iter().map(|i| i.members().to_vec()).collect();
             let topo = Topology::build(spec, 4, 5);
@@ -66,20 +83,42 @@ fn every_topology_moves_members_only_along_its_edges() {
             let edges: usize = (0..4).map(|i| topo.destinations(i).len()).sum();
             assert_eq!(moves.len(), 2 * edges, "{spec:?}");
             for m in &moves {
-                assert!(topo.destinations(m.from as usize).contains(&(m.to as usize)), "{spec:?}");
-                assert_eq!(before[m.from as usize][m.emigrant].genes, m.genes, "the chosen member is the one sent");
+                assert!(
+                    topo.destinations(m.from as usize)
+                        .contains(&(m.to as usize)),
+                    "{spec:?}"
+                );
+                assert_eq!(
+                    before[m.from as usize][m.emigrant].genes, m.genes,
+                    "the chosen member is the one sent"
+                );
                 let place = m.replaced.expect("room for every immigrant");
                 assert_ne!(place, 0, "the best is protected");
                 assert_eq!(isl[m.to as usize].members()[place].genes, m.genes);
             }
             // Every source sends two distinct members, the same two to each destination.
             for from in 0..4u32 {
-                let sent: HashSet<usize> = moves.iter().filter(|m| m.from == from).map(|m| m.emigrant).collect();
-                assert_eq!(sent.len(), if topo.destinations(from as usize).is_empty() { 0 } else { 2 });
+                let sent: HashSet<usize> = moves
+                    .iter()
+                    .filter(|m| m.from == from)
+                    .map(|m| m.emigrant)
+                    .collect();
+                assert_eq!(
+                    sent.len(),
+                    if topo.destinations(from as usize).is_empty() {
+                        0
+                    } else {
+                        2
+                    }
+                );
             }
             // Nothing else changed.
             for (i, island) in isl.iter().enumerate() {
-                let replaced: HashSet<usize> = moves.iter().filter(|m| m.to as usize == i).filter_map(|m| m.replaced).collect();
+                let replaced: HashSet<usize> = moves
+                    .iter()
+                    .filter(|m| m.to as usize == i)
+                    .filter_map(|m| m.replaced)
+                    .collect();
                 for (k, m) in island.members().iter().enumerate() {
                     if !replaced.contains(&k) {
                         assert_eq!(*m, before[i][k]);
@@ -96,7 +135,8 @@ fn only_if_better_turns_worse_immigrants_away() {
     // pair, island 0 turns both of 1's emigrants away and island 1 takes both of 0's.
     let mut isl = islands(2, 5);
     let topo = Topology::build(&TopologySpec::RingTwoWay, 2, 0);
-    let moves = policy(2, EmigrantPolicy::Best, ReplacementPolicy::IfBetter).migrate(&mut isl, &topo);
+    let moves =
+        policy(2, EmigrantPolicy::Best, ReplacementPolicy::IfBetter).migrate(&mut isl, &topo);
     assert_eq!(moves.len(), 4);
     for m in &moves {
         assert_eq!(m.replaced.is_some(), m.to == 1, "{m:?}");

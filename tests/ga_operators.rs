@@ -30,7 +30,9 @@ fn variables(rng: &mut ChaCha8Rng, n: usize) -> Vec<Variable> {
 }
 
 fn random_genes(rng: &mut ChaCha8Rng, vars: &[Variable]) -> Vec<f64> {
-    vars.iter().map(|v| rng.random_range(v.lower..=v.upper)).collect()
+    vars.iter()
+        .map(|v| rng.random_range(v.lower..=v.upper))
+        .collect()
 }
 
 fn inside(genes: &[f64], vars: &[Variable]) -> bool {
@@ -74,7 +76,10 @@ fn real_operators_keep_children_within_bounds() {
                     m.mutate(&mut b, &vars, 1.0, progress, &mut rng);
                     policy.repair_all(&mut a, &vars);
                     policy.repair_all(&mut b, &vars);
-                    assert!(inside(&a, &vars) && inside(&b, &vars), "{policy:?} {c:?} {m:?}: {a:?} {b:?}");
+                    assert!(
+                        inside(&a, &vars) && inside(&b, &vars),
+                        "{policy:?} {c:?} {m:?}: {a:?} {b:?}"
+                    );
                 }
             }
         }
@@ -85,7 +90,11 @@ fn real_operators_keep_children_within_bounds() {
 fn mutations_that_need_no_repair_stay_inside() {
     // Uniform, non-uniform and polynomial mutation are bounded by construction.
     let mut rng = ChaCha8Rng::seed_from_u64(2);
-    for m in [RealMutation::Uniform, RealMutation::NonUniform { b: 2.0 }, RealMutation::Polynomial { eta: 5.0 }] {
+    for m in [
+        RealMutation::Uniform,
+        RealMutation::NonUniform { b: 2.0 },
+        RealMutation::Polynomial { eta: 5.0 },
+    ] {
         for _ in 0..2000 {
             let mut vars = variables(&mut rng, 5);
             vars.iter_mut().for_each(|v| v.integer = false);
@@ -100,7 +109,11 @@ fn mutations_that_need_no_repair_stay_inside() {
 fn binary_operators_keep_decoded_children_within_bounds() {
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     for gray in [false, true] {
-        for x in [BinaryCrossover::OnePoint, BinaryCrossover::TwoPoint, BinaryCrossover::Uniform] {
+        for x in [
+            BinaryCrossover::OnePoint,
+            BinaryCrossover::TwoPoint,
+            BinaryCrossover::Uniform,
+        ] {
             for _ in 0..200 {
                 let mut vars = variables(&mut rng, 6);
                 vars.iter_mut().for_each(|v| v.integer = false);
@@ -127,7 +140,10 @@ fn bit_flip_rate_matches_probability() {
         assert_eq!(flipped, bits.iter().filter(|&&b| b).count());
         let sigma = (n as f64 * rate * (1.0 - rate)).sqrt();
         let expected = n as f64 * rate;
-        assert!((flipped as f64 - expected).abs() < 5.0 * sigma, "rate {rate}: {flipped} vs {expected}");
+        assert!(
+            (flipped as f64 - expected).abs() < 5.0 * sigma,
+            "rate {rate}: {flipped} vs {expected}"
+        );
     }
 }
 
@@ -152,7 +168,10 @@ fn sbx_spread_factor_follows_its_distribution() {
             let mut a = [p1];
             let mut b = [p2];
             RealCrossover::Sbx { eta }.cross(&mut a, &mut b, &mut rng);
-            assert!((a[0] + b[0] - (p1 + p2)).abs() < 1e-12, "SBX keeps the parents' mean");
+            assert!(
+                (a[0] + b[0] - (p1 + p2)).abs() < 1e-12,
+                "SBX keeps the parents' mean"
+            );
             if a[0] == p1 && b[0] == p2 {
                 untouched += 1;
             } else {
@@ -161,7 +180,10 @@ fn sbx_spread_factor_follows_its_distribution() {
         }
         // Each gene is crossed with probability 1/2.
         let half = trials as f64 / 2.0;
-        assert!((untouched as f64 - half).abs() < 5.0 * half.sqrt() / 1.4, "{untouched}");
+        assert!(
+            (untouched as f64 - half).abs() < 5.0 * half.sqrt() / 1.4,
+            "{untouched}"
+        );
         // Empirical distribution function against the analytic one (Kolmogorov-Smirnov style).
         betas.sort_by(f64::total_cmp);
         let n = betas.len() as f64;
@@ -181,19 +203,28 @@ fn binary_decoding_round_trips_within_precision() {
         for _ in 0..200 {
             let mut vars = variables(&mut rng, 5);
             vars.iter_mut().for_each(|v| v.integer = false);
-            let precision: Vec<f64> = vars.iter().map(|v| (v.upper - v.lower) * 10f64.powf(-rng.random_range(1.0..6.0))).collect();
+            let precision: Vec<f64> = vars
+                .iter()
+                .map(|v| (v.upper - v.lower) * 10f64.powf(-rng.random_range(1.0..6.0)))
+                .collect();
             let code = BinaryCode::new(&vars, &precision, gray).unwrap();
             for i in 0..vars.len() {
                 assert!(code.step(i) <= precision[i] * (1.0 + 1e-12));
                 // The fewest bits: one bit less would be too coarse.
-                let coarser = (vars[i].upper - vars[i].lower) / ((1u64 << (code.bits()[i] - 1)) - 1).max(1) as f64;
+                let coarser = (vars[i].upper - vars[i].lower)
+                    / ((1u64 << (code.bits()[i] - 1)) - 1).max(1) as f64;
                 assert!(code.bits()[i] == 1 || coarser > precision[i]);
             }
             let genes = random_genes(&mut rng, &vars);
             let mut back = Vec::new();
             code.decode(&code.encode(&genes), &mut back);
             for i in 0..vars.len() {
-                assert!((back[i] - genes[i]).abs() <= precision[i] / 2.0 + 1e-9 * precision[i].max(1.0), "{} vs {}", back[i], genes[i]);
+                assert!(
+                    (back[i] - genes[i]).abs() <= precision[i] / 2.0 + 1e-9 * precision[i].max(1.0),
+                    "{} vs {}",
+                    back[i],
+                    genes[i]
+                );
             }
             // And a chromosome decodes to itself after encoding.
             let bits: Vec<bool> = (0..code.total_bits()).map(|_| rng.random()).collect();

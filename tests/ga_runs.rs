@@ -1,7 +1,9 @@
 //! Whole runs: determinism with 1 or 4 worker threads, elitism, cache, failures, termination,
 //! and the begin/finish protocol for asynchronous callers.
 
-use dlga::ga::{Archipelago, BatchEvaluator, EvalRequest, StepError, StopReason, ThreadPoolEvaluator};
+use dlga::ga::{
+    Archipelago, BatchEvaluator, EvalRequest, StepError, StopReason, ThreadPoolEvaluator,
+};
 use dlga::problem::{self, Problem, Variable};
 use std::collections::HashSet;
 use std::ops::ControlFlow;
@@ -46,7 +48,10 @@ fn same_seed_same_history_with_1_or_4_threads() {
         let one = run(text, 1, 7);
         let four = run(text, 4, 7);
         // Bit for bit: compare the serialised form (serde_json writes f64 round-trip exactly).
-        assert_eq!(serde_json::to_string(&one).unwrap(), serde_json::to_string(&four).unwrap());
+        assert_eq!(
+            serde_json::to_string(&one).unwrap(),
+            serde_json::to_string(&four).unwrap()
+        );
         assert_eq!(one.best_fitness.to_bits(), four.best_fitness.to_bits());
         assert_eq!(one.history.len(), 30);
         let other = run(text, 1, 8);
@@ -59,13 +64,24 @@ fn with_elitism_the_best_never_gets_worse() {
     for selection in ["tournament", "roulette", "sus", "ranking"] {
         for replacement in ["worst", "random", "if_better"] {
             let text = RASTRIGIN
-                .replace("population = 12", &format!("population = 12\nselection = \"{selection}\"\nmutation_rate = 0.5"))
-                .replace("migrants = 2", &format!("migrants = 2\nreplacement = \"{replacement}\""));
+                .replace(
+                    "population = 12",
+                    &format!("population = 12\nselection = \"{selection}\"\nmutation_rate = 0.5"),
+                )
+                .replace(
+                    "migrants = 2",
+                    &format!("migrants = 2\nreplacement = \"{replacement}\""),
+                );
             let r = run(&text, 2, 3);
             for pair in r.history.windows(2) {
                 assert!(pair[1].best_fitness <= pair[0].best_fitness);
                 for (a, b) in pair[0].islands.iter().zip(&pair[1].islands) {
-                    assert!(b.best <= a.best, "{selection}/{replacement}: island {} got worse at generation {}", a.island, b.generation);
+                    assert!(
+                        b.best <= a.best,
+                        "{selection}/{replacement}: island {} got worse at generation {}",
+                        a.island,
+                        b.generation
+                    );
                 }
             }
         }
@@ -85,7 +101,8 @@ impl BatchEvaluator for Recording {
         requests
             .iter()
             .map(|r| {
-                self.seen.push(r.genes.iter().map(|g| g.to_bits()).collect());
+                self.seen
+                    .push(r.genes.iter().map(|g| g.to_bits()).collect());
                 self.problem.evaluate(&r.genes)
             })
             .collect()
@@ -95,11 +112,18 @@ impl BatchEvaluator for Recording {
 #[test]
 fn cache_never_evaluates_a_genome_twice_and_counts_hits() {
     // A coarse binary code makes duplicates common.
-    let text = RASTRIGIN.replace("population = 12", "population = 12\nencoding = \"binary\"\nprecision = 1.0");
+    let text = RASTRIGIN.replace(
+        "population = 12",
+        "population = 12\nencoding = \"binary\"\nprecision = 1.0",
+    );
     let d = doc(&text);
     let p = problem::build(&d).unwrap();
     let mut ga = Archipelago::from_document(&d, p.variables(), None).unwrap();
-    let mut rec = Recording { problem: p, seen: Vec::new(), batches: 0 };
+    let mut rec = Recording {
+        problem: p,
+        seen: Vec::new(),
+        batches: 0,
+    };
     let r = ga.run(&mut rec, |_| ControlFlow::Continue(())).unwrap();
     let distinct: HashSet<_> = rec.seen.iter().collect();
     assert_eq!(distinct.len(), rec.seen.len(), "a genome went out twice");
@@ -111,9 +135,12 @@ fn cache_never_evaluates_a_genome_twice_and_counts_hits() {
     let per_island: u64 = r.island_rows().map(|i| i.evaluations + i.cache_hits).sum();
     assert_eq!(per_island, r.evaluations + r.cache_hits);
     // The requests carry their keys.
-    let mut again = Archipelago::from_document(&d, &rec.problem.variables().to_vec(), None).unwrap();
+    let mut again =
+        Archipelago::from_document(&d, &rec.problem.variables().to_vec(), None).unwrap();
     let batch = again.begin_generation().unwrap().to_vec();
-    assert!(batch.iter().all(|q| q.generation == 0 && q.island < 4 && q.index < 12));
+    assert!(batch
+        .iter()
+        .all(|q| q.generation == 0 && q.island < 4 && q.index < 12));
     let keys: HashSet<_> = batch.iter().map(|q| (q.island, q.index)).collect();
     assert_eq!(keys.len(), batch.len());
 }
@@ -140,12 +167,19 @@ impl Problem for Fragile {
 #[test]
 fn failed_evaluations_get_the_penalty_and_are_counted() {
     let vars: Vec<Variable> = (0..3)
-        .map(|i| Variable { name: format!("x{i}"), lower: -1.0, upper: 1.0, integer: false })
+        .map(|i| Variable {
+            name: format!("x{i}"),
+            lower: -1.0,
+            upper: 1.0,
+            integer: false,
+        })
         .collect();
     let problem: Arc<dyn Problem> = Arc::new(Fragile(vars.clone()));
     // The solver crashes print a panic message; the pool turns them into failures.
     for penalty in ["", "failure_penalty = 1e6"] {
-        let d = doc(&format!("[ga]\npopulation = 10\ngenerations = 15\n{penalty}\n[islands]\ncount = 2"));
+        let d = doc(&format!(
+            "[ga]\npopulation = 10\ngenerations = 15\n{penalty}\n[islands]\ncount = 2"
+        ));
         let mut ga = Archipelago::from_document(&d, &vars, None).unwrap();
         let mut pool = ThreadPoolEvaluator::new(problem.clone(), 2);
         let r = ga.run(&mut pool, |_| ControlFlow::Continue(())).unwrap();
@@ -156,7 +190,14 @@ fn failed_evaluations_get_the_penalty_and_are_counted() {
             for m in island.members() {
                 assert!(!m.fitness.is_nan());
                 if m.genes[1] < 0.0 || m.genes[0] > 0.9 {
-                    assert_eq!(m.fitness, if penalty.is_empty() { f64::INFINITY } else { 1e6 });
+                    assert_eq!(
+                        m.fitness,
+                        if penalty.is_empty() {
+                            f64::INFINITY
+                        } else {
+                            1e6
+                        }
+                    );
                 }
             }
         }
@@ -166,17 +207,35 @@ fn failed_evaluations_get_the_penalty_and_are_counted() {
 #[test]
 fn termination_criteria() {
     let base = RASTRIGIN.replace("generations = 30", "generations = 1000");
-    let r = run(&base.replace("population = 12", "population = 12\nmax_evaluations = 500"), 1, 1);
+    let r = run(
+        &base.replace("population = 12", "population = 12\nmax_evaluations = 500"),
+        1,
+        1,
+    );
     assert_eq!(r.stop, StopReason::Evaluations);
     assert!(r.evaluations >= 500 && r.evaluations < 500 + 48);
-    let r = run(&base.replace("population = 12", "population = 12\ntarget_fitness = 20.0"), 1, 1);
+    let r = run(
+        &base.replace("population = 12", "population = 12\ntarget_fitness = 20.0"),
+        1,
+        1,
+    );
     assert_eq!(r.stop, StopReason::Target);
     assert!(r.best_fitness <= 20.0);
-    let r = run(&base.replace("population = 12", "population = 12\nstagnation = 5"), 1, 1);
+    let r = run(
+        &base.replace("population = 12", "population = 12\nstagnation = 5"),
+        1,
+        1,
+    );
     assert_eq!(r.stop, StopReason::Stagnation);
     let n = r.history.len();
-    assert!(r.history[n - 6..].iter().all(|g| g.best_fitness == r.best_fitness));
-    let r = run(&base.replace("population = 12", "population = 12\ntime_limit = 1e-9"), 1, 1);
+    assert!(r.history[n - 6..]
+        .iter()
+        .all(|g| g.best_fitness == r.best_fitness));
+    let r = run(
+        &base.replace("population = 12", "population = 12\ntime_limit = 1e-9"),
+        1,
+        1,
+    );
     assert_eq!((r.stop, r.generations), (StopReason::TimeLimit, 1));
     let r = run(RASTRIGIN, 1, 1);
     assert_eq!((r.stop, r.generations), (StopReason::Generations, 30));
@@ -187,11 +246,20 @@ fn termination_criteria() {
     let mut ga = Archipelago::from_document(&d, p.variables(), Some(1)).unwrap();
     let mut pool = ThreadPoolEvaluator::new(p, 1);
     let short = ga
-        .run(&mut pool, |g| if g.generation == 9 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) })
+        .run(&mut pool, |g| {
+            if g.generation == 9 {
+                ControlFlow::Break(())
+            } else {
+                ControlFlow::Continue(())
+            }
+        })
         .unwrap();
     assert_eq!((short.stop, short.generations), (StopReason::Stopped, 10));
     assert_eq!(short.history[..], r.history[..10]);
-    assert!(matches!(ga.begin_generation(), Err(StepError::Finished(StopReason::Stopped))));
+    assert!(matches!(
+        ga.begin_generation(),
+        Err(StepError::Finished(StopReason::Stopped))
+    ));
 }
 
 #[test]
@@ -199,15 +267,30 @@ fn begin_finish_protocol_checks_its_caller() {
     let d = doc(RASTRIGIN);
     let p = problem::build(&d).unwrap();
     let mut ga = Archipelago::from_document(&d, p.variables(), None).unwrap();
-    assert_eq!(ga.finish_generation(&[]).unwrap_err(), StepError::NothingPending);
+    assert_eq!(
+        ga.finish_generation(&[]).unwrap_err(),
+        StepError::NothingPending
+    );
     let n = ga.begin_generation().unwrap().len();
     assert_eq!(n, 48);
-    assert_eq!(ga.begin_generation().unwrap().len(), n, "asking again gives the same batch");
+    assert_eq!(
+        ga.begin_generation().unwrap().len(),
+        n,
+        "asking again gives the same batch"
+    );
     assert_eq!(
         ga.finish_generation(&[1.0]).unwrap_err(),
-        StepError::WrongCount { expected: 48, got: 1 }
+        StepError::WrongCount {
+            expected: 48,
+            got: 1
+        }
     );
-    let fitness: Vec<f64> = ga.begin_generation().unwrap().iter().map(|r| p.evaluate(&r.genes)).collect();
+    let fitness: Vec<f64> = ga
+        .begin_generation()
+        .unwrap()
+        .iter()
+        .map(|r| p.evaluate(&r.genes))
+        .collect();
     let record = ga.finish_generation(&fitness).unwrap();
     assert_eq!((record.generation, record.evaluations), (0, 48));
     assert_eq!(ga.generation(), 1);
@@ -216,14 +299,30 @@ fn begin_finish_protocol_checks_its_caller() {
 #[test]
 fn binary_ga_and_integer_variables_run() {
     let vars = vec![
-        Variable { name: "n".into(), lower: -10.0, upper: 10.0, integer: true },
-        Variable { name: "x".into(), lower: -5.0, upper: 5.0, integer: false },
+        Variable {
+            name: "n".into(),
+            lower: -10.0,
+            upper: 10.0,
+            integer: true,
+        },
+        Variable {
+            name: "x".into(),
+            lower: -5.0,
+            upper: 5.0,
+            integer: false,
+        },
     ];
     for encoding in ["real", "binary"] {
-        let d = doc(&format!("[ga]\nencoding = \"{encoding}\"\npopulation = 20\ngenerations = 40"));
+        let d = doc(&format!(
+            "[ga]\nencoding = \"{encoding}\"\npopulation = 20\ngenerations = 40"
+        ));
         let mut ga = Archipelago::from_document(&d, &vars, None).unwrap();
         let p: Arc<dyn Problem> = Arc::new(Sphere2(vars.clone()));
-        let r = ga.run(&mut ThreadPoolEvaluator::new(p, 1), |_| ControlFlow::Continue(())).unwrap();
+        let r = ga
+            .run(&mut ThreadPoolEvaluator::new(p, 1), |_| {
+                ControlFlow::Continue(())
+            })
+            .unwrap();
         assert_eq!(r.best_genes[0].fract(), 0.0, "{encoding}");
         assert!(r.best_fitness < 0.5, "{encoding}: {}", r.best_fitness);
     }

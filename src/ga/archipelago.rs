@@ -77,14 +77,22 @@ pub struct Archipelago {
 impl Archipelago {
     /// Builds a run from the `[ga]` and `[islands]` tables of the document, for a problem with
     /// these variables; `seed_override` replaces `[ga] seed`.
-    pub fn from_document(doc: &toml::Table, variables: &[Variable], seed_override: Option<u64>) -> Result<Archipelago, FieldError> {
+    pub fn from_document(
+        doc: &toml::Table,
+        variables: &[Variable],
+        seed_override: Option<u64>,
+    ) -> Result<Archipelago, FieldError> {
         let ga = GaConfig::from_document(doc, seed_override)?;
         let islands = IslandsConfig::from_document(doc, ga.population)?;
         Archipelago::new(&ga, &islands, variables)
     }
 
     /// Builds a run from checked configurations.
-    pub fn new(ga: &GaConfig, islands: &IslandsConfig, variables: &[Variable]) -> Result<Archipelago, FieldError> {
+    pub fn new(
+        ga: &GaConfig,
+        islands: &IslandsConfig,
+        variables: &[Variable],
+    ) -> Result<Archipelago, FieldError> {
         ga.check_variables(variables)?;
         let breeding = Breeding::new(ga, variables.into()).map_err(|allowed| FieldError {
             table: "ga".into(),
@@ -94,7 +102,9 @@ impl Archipelago {
         })?;
         Ok(Archipelago {
             seed: ga.seed,
-            islands: (0..islands.count as u32).map(|i| Island::new(i, ga.seed)).collect(),
+            islands: (0..islands.count as u32)
+                .map(|i| Island::new(i, ga.seed))
+                .collect(),
             topology: Topology::build(&islands.topology, islands.count, ga.seed),
             migration: Migration {
                 migrants: islands.migrants,
@@ -177,7 +187,10 @@ impl Archipelago {
                     }
                     if self.cache.is_some() {
                         if let Some(&r) = in_batch.get(&key) {
-                            sources.push(Source::Request { index: r, first: false });
+                            sources.push(Source::Request {
+                                index: r,
+                                first: false,
+                            });
                             continue;
                         }
                         in_batch.insert(key.clone(), pending.requests.len());
@@ -236,7 +249,12 @@ impl Archipelago {
                 };
             }
             island.accept_offspring(b);
-            let mut record = IslandRecord::new(self.generation, island.index(), island.members(), &b.variables);
+            let mut record = IslandRecord::new(
+                self.generation,
+                island.index(),
+                island.members(),
+                &b.variables,
+            );
             record.evaluations = evaluations;
             record.cache_hits = hits;
             record.failures = failures;
@@ -273,7 +291,12 @@ impl Archipelago {
             }
             // Records describe the populations that breed the next generation.
             for (r, island) in records.iter_mut().zip(&self.islands) {
-                let fresh = IslandRecord::new(r.generation, r.island, island.members(), &self.breeding.variables);
+                let fresh = IslandRecord::new(
+                    r.generation,
+                    r.island,
+                    island.members(),
+                    &self.breeding.variables,
+                );
                 *r = IslandRecord {
                     evaluations: r.evaluations,
                     cache_hits: r.cache_hits,
@@ -303,7 +326,11 @@ impl Archipelago {
             evaluations: self.evaluations,
             cache_hits: self.cache_hits,
             failures: self.failures,
-            migrants: self.last_moves.iter().filter(|m| m.replaced.is_some()).count() as u64,
+            migrants: self
+                .last_moves
+                .iter()
+                .filter(|m| m.replaced.is_some())
+                .count() as u64,
         });
         self.generation = done;
         Ok(self.history.last().expect("just pushed"))
@@ -324,19 +351,34 @@ impl Archipelago {
                 improved = true;
             }
         }
-        self.without_improvement = if improved { 0 } else { self.without_improvement + 1 };
+        self.without_improvement = if improved {
+            0
+        } else {
+            self.without_improvement + 1
+        };
     }
 
     /// One generation with `evaluator`.
-    pub fn step<E: BatchEvaluator + ?Sized>(&mut self, evaluator: &mut E) -> Result<&GenerationRecord, StepError> {
+    pub fn step<E: BatchEvaluator + ?Sized>(
+        &mut self,
+        evaluator: &mut E,
+    ) -> Result<&GenerationRecord, StepError> {
         let batch = self.begin_generation()?;
-        let fitness = if batch.is_empty() { Vec::new() } else { evaluator.evaluate_batch(batch) };
+        let fitness = if batch.is_empty() {
+            Vec::new()
+        } else {
+            evaluator.evaluate_batch(batch)
+        };
         self.finish_generation(&fitness)
     }
 
     /// Runs to a stopping criterion; `on_generation` sees each generation's record and may stop
     /// the run early by returning `ControlFlow::Break(())`.
-    pub fn run<E, F>(&mut self, evaluator: &mut E, mut on_generation: F) -> Result<RunResult, StepError>
+    pub fn run<E, F>(
+        &mut self,
+        evaluator: &mut E,
+        mut on_generation: F,
+    ) -> Result<RunResult, StepError>
     where
         E: BatchEvaluator + ?Sized,
         F: FnMut(&GenerationRecord) -> ControlFlow<()>,
@@ -358,7 +400,12 @@ impl Archipelago {
         };
         RunResult {
             seed: self.seed,
-            variables: self.breeding.variables.iter().map(|v| v.name.clone()).collect(),
+            variables: self
+                .breeding
+                .variables
+                .iter()
+                .map(|v| v.name.clone())
+                .collect(),
             best_fitness: fitness,
             best_genes: genes,
             best_island: island,

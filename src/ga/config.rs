@@ -30,7 +30,10 @@ pub enum EncodingConfig {
     Real,
     /// `precision`: the largest acceptable step, one value for all variables or one per variable;
     /// empty means 16 bits per variable.
-    Binary { precision: Vec<f64>, gray: bool },
+    Binary {
+        precision: Vec<f64>,
+        gray: bool,
+    },
 }
 
 /// Crossover for the configured encoding.
@@ -94,7 +97,10 @@ const REAL_MUTATIONS: [&str; 4] = ["uniform", "gaussian", "non_uniform", "polyno
 
 impl GaConfig {
     /// Reads `[ga]`; `seed_override` (e.g. from the command line) replaces `[ga] seed`.
-    pub fn from_document(doc: &toml::Table, seed_override: Option<u64>) -> Result<GaConfig, FieldError> {
+    pub fn from_document(
+        doc: &toml::Table,
+        seed_override: Option<u64>,
+    ) -> Result<GaConfig, FieldError> {
         let empty = toml::Table::new();
         let mut f = Fields::new("ga", table(doc, "ga", &empty)?);
         let seed = f.u64_or("seed", 1, 0, u64::MAX)?;
@@ -102,19 +108,39 @@ impl GaConfig {
         let precision = precision(&mut f)?;
         let gray = f.bool_or("gray", true)?;
         if !binary && (f.raw("precision").is_some() || f.raw("gray").is_some()) {
-            let field = if f.raw("precision").is_some() { "precision" } else { "gray" };
-            return Err(f.error(field, "only for encoding = \"binary\"; remove it or set the encoding"));
+            let field = if f.raw("precision").is_some() {
+                "precision"
+            } else {
+                "gray"
+            };
+            return Err(f.error(
+                field,
+                "only for encoding = \"binary\"; remove it or set the encoding",
+            ));
         }
         let population = f.usize_or("population", 20, 2, MAX_POPULATION)?;
-        let elitism = f.usize_or("elitism", 1, 0, population - 1)?;
+        let elitism = f
+            .usize_or("elitism", 1, 0, population - 1)
+            .map_err(|e| e.hint(format!("(fewer than population = {population})")))?;
 
-        let selection = match f.choice_or("selection", "tournament", &["tournament", "roulette", "sus", "ranking"])? {
+        let selection = match f.choice_or(
+            "selection",
+            "tournament",
+            &["tournament", "roulette", "sus", "ranking"],
+        )? {
             "roulette" => Selection::Roulette,
             "sus" => Selection::Sus,
             "ranking" => Selection::Ranking { pressure: 0.0 },
             _ => Selection::Tournament { size: 0 },
         };
-        let size = f.usize_or("tournament_size", DEFAULT_TOURNAMENT.min(population), 1, population)?;
+        let size = f
+            .usize_or(
+                "tournament_size",
+                DEFAULT_TOURNAMENT.min(population),
+                1,
+                population,
+            )
+            .map_err(|e| e.hint(format!("(at most population = {population})")))?;
         let pressure = f.f64_or("ranking_pressure", 1.7, 1.0, 2.0)?;
         let selection = match selection {
             Selection::Tournament { .. } => Selection::Tournament { size },
@@ -126,19 +152,29 @@ impl GaConfig {
         let alpha = f.f64_or("blx_alpha", 0.5, 0.0, 10.0)?;
         let sbx_eta = f.f64_or("sbx_eta", 15.0, 0.0, 1000.0)?;
         let crossover = if binary {
-            CrossoverConfig::Binary(match f.choice_or("crossover", "uniform", &BINARY_CROSSOVERS)? {
-                "one_point" => BinaryCrossover::OnePoint,
-                "two_point" => BinaryCrossover::TwoPoint,
-                _ => BinaryCrossover::Uniform,
-            })
+            CrossoverConfig::Binary(
+                match f
+                    .choice_or("crossover", "uniform", &BINARY_CROSSOVERS)
+                    .map_err(|e| e.hint("for encoding = \"binary\""))?
+                {
+                    "one_point" => BinaryCrossover::OnePoint,
+                    "two_point" => BinaryCrossover::TwoPoint,
+                    _ => BinaryCrossover::Uniform,
+                },
+            )
         } else {
-            CrossoverConfig::Real(match f.choice_or("crossover", "multi_point", &REAL_CROSSOVERS)? {
-                "one_point" => RealCrossover::OnePoint,
-                "arithmetic" => RealCrossover::Arithmetic,
-                "blx" => RealCrossover::Blx { alpha },
-                "sbx" => RealCrossover::Sbx { eta: sbx_eta },
-                _ => RealCrossover::MultiPoint { points },
-            })
+            CrossoverConfig::Real(
+                match f
+                    .choice_or("crossover", "multi_point", &REAL_CROSSOVERS)
+                    .map_err(|e| e.hint("for encoding = \"real\""))?
+                {
+                    "one_point" => RealCrossover::OnePoint,
+                    "arithmetic" => RealCrossover::Arithmetic,
+                    "blx" => RealCrossover::Blx { alpha },
+                    "sbx" => RealCrossover::Sbx { eta: sbx_eta },
+                    _ => RealCrossover::MultiPoint { points },
+                },
+            )
         };
         let crossover_rate = f.f64_or("crossover_rate", 0.9, 0.0, 1.0)?;
 
@@ -146,15 +182,21 @@ impl GaConfig {
         let b = f.opt_f64_above("non_uniform_b", 0.0, 100.0)?.unwrap_or(5.0);
         let poly_eta = f.f64_or("polynomial_eta", 20.0, 0.0, 1000.0)?;
         let mutation = if binary {
-            f.choice_or("mutation", "bit_flip", &["bit_flip"])?;
+            f.choice_or("mutation", "bit_flip", &["bit_flip"])
+                .map_err(|e| e.hint("for encoding = \"binary\""))?;
             MutationConfig::BitFlip
         } else {
-            MutationConfig::Real(match f.choice_or("mutation", "polynomial", &REAL_MUTATIONS)? {
-                "uniform" => RealMutation::Uniform,
-                "gaussian" => RealMutation::Gaussian { sigma },
-                "non_uniform" => RealMutation::NonUniform { b },
-                _ => RealMutation::Polynomial { eta: poly_eta },
-            })
+            MutationConfig::Real(
+                match f
+                    .choice_or("mutation", "polynomial", &REAL_MUTATIONS)
+                    .map_err(|e| e.hint("for encoding = \"real\""))?
+                {
+                    "uniform" => RealMutation::Uniform,
+                    "gaussian" => RealMutation::Gaussian { sigma },
+                    "non_uniform" => RealMutation::NonUniform { b },
+                    _ => RealMutation::Polynomial { eta: poly_eta },
+                },
+            )
         };
         let mutation_rate = f.opt_f64("mutation_rate", 0.0, 1.0)?;
         let bounds = match f.choice_or("bounds", "reflect", &["reflect", "clamp"])? {
@@ -167,7 +209,12 @@ impl GaConfig {
                 .as_float()
                 .or_else(|| v.as_integer().map(|i| i as f64))
                 .filter(|x| !x.is_nan())
-                .ok_or_else(|| f.error("failure_penalty", "a number (or inf) worse than any real fitness"))?,
+                .ok_or_else(|| {
+                    f.error(
+                        "failure_penalty",
+                        "a number (or inf) worse than any real fitness",
+                    )
+                })?,
         };
         let cache = f.bool_or("cache", true)?;
         let termination = Termination::from_fields(&mut f)?;
@@ -203,9 +250,16 @@ impl GaConfig {
             allowed,
         };
         if variables.is_empty() {
-            return Err(bad("(problem)", "no variables".into(), "the problem must have at least one variable".into()));
+            return Err(bad(
+                "(problem)",
+                "no variables".into(),
+                "the problem must have at least one variable".into(),
+            ));
         }
-        if let Some(v) = variables.iter().find(|v| !(v.lower.is_finite() && v.upper.is_finite() && v.lower < v.upper)) {
+        if let Some(v) = variables
+            .iter()
+            .find(|v| !(v.lower.is_finite() && v.upper.is_finite() && v.lower < v.upper))
+        {
             return Err(bad(
                 "(problem)",
                 format!("variable `{}` in [{}, {}]", v.name, v.lower, v.upper),
@@ -217,7 +271,10 @@ impl GaConfig {
                 return Err(bad(
                     "precision",
                     format!("{} values", precision.len()),
-                    format!("one number for all variables or one per variable ({})", variables.len()),
+                    format!(
+                        "one number for all variables or one per variable ({})",
+                        variables.len()
+                    ),
                 ));
             }
         }
@@ -238,23 +295,39 @@ fn precision(f: &mut Fields) -> Result<Vec<f64>, FieldError> {
             .iter()
             .map(|v| positive(v).ok_or_else(|| f.error("precision", allowed)))
             .collect(),
-        Some(v) => positive(v).map(|x| vec![x]).ok_or_else(|| f.error("precision", allowed)),
+        Some(v) => positive(v)
+            .map(|x| vec![x])
+            .ok_or_else(|| f.error("precision", allowed)),
     }
 }
 
 impl IslandsConfig {
     /// Reads `[islands]`; a missing table means one island (no migration). `population` is the
     /// island size from `[ga]`, which bounds the number of migrants.
-    pub fn from_document(doc: &toml::Table, population: usize) -> Result<IslandsConfig, FieldError> {
+    pub fn from_document(
+        doc: &toml::Table,
+        population: usize,
+    ) -> Result<IslandsConfig, FieldError> {
         let empty = toml::Table::new();
         let mut f = Fields::new("islands", table(doc, "islands", &empty)?);
         let count = f.usize_or("count", 1, 1, MAX_ISLANDS)?;
         let default_topology = if count == 1 { "none" } else { "ring" };
-        let kinds = ["ring", "ring_two_way", "fully_connected", "star", "random", "none", "adjacency"];
+        let kinds = [
+            "ring",
+            "ring_two_way",
+            "fully_connected",
+            "star",
+            "random",
+            "none",
+            "adjacency",
+        ];
         let kind = f.choice_or("topology", default_topology, &kinds)?;
         let degree = f.usize_or("random_degree", 1, 1, MAX_ISLANDS)?;
         if kind == "random" && degree >= count {
-            return Err(f.error("random_degree", format!("from 1 to {} (the other islands)", count.saturating_sub(1))));
+            return Err(f.error(
+                "random_degree",
+                format!("from 1 to {} (the other islands)", count.saturating_sub(1)),
+            ));
         }
         let adjacency = adjacency(&mut f, count, kind == "adjacency")?;
         let topology = match kind {
@@ -267,7 +340,9 @@ impl IslandsConfig {
             _ => TopologySpec::None,
         };
         let interval = f.u64_or("migration_interval", 10, 1, u64::MAX)?;
-        let migrants = f.usize_or("migrants", 1, 0, population - 1)?;
+        let migrants = f
+            .usize_or("migrants", 1, 0, population - 1)
+            .map_err(|e| e.hint(format!("(fewer than [ga] population = {population})")))?;
         let emigrants = match f.choice_or("emigrants", "best", &["best", "random", "tournament"])? {
             "random" => EmigrantPolicy::Random,
             "tournament" => EmigrantPolicy::Tournament { size: 0 },
@@ -278,11 +353,12 @@ impl IslandsConfig {
             EmigrantPolicy::Tournament { .. } => EmigrantPolicy::Tournament { size },
             other => other,
         };
-        let replacement = match f.choice_or("replacement", "worst", &["worst", "random", "if_better"])? {
-            "random" => ReplacementPolicy::Random,
-            "if_better" => ReplacementPolicy::IfBetter,
-            _ => ReplacementPolicy::Worst,
-        };
+        let replacement =
+            match f.choice_or("replacement", "worst", &["worst", "random", "if_better"])? {
+                "random" => ReplacementPolicy::Random,
+                "if_better" => ReplacementPolicy::IfBetter,
+                _ => ReplacementPolicy::Worst,
+            };
         f.finish()?;
         Ok(IslandsConfig {
             count,
@@ -302,15 +378,24 @@ fn adjacency(f: &mut Fields, count: usize, required: bool) -> Result<Vec<Vec<usi
     );
     let raw = f.raw("adjacency");
     let Some(value) = raw else {
-        return if required { Err(f.error("adjacency", allowed)) } else { Ok(Vec::new()) };
+        return if required {
+            Err(f.error("adjacency", allowed))
+        } else {
+            Ok(Vec::new())
+        };
     };
     if !required {
         return Err(f.error("adjacency", "only with topology = \"adjacency\""));
     }
-    let rows = value.as_array().filter(|r| r.len() == count).ok_or_else(|| f.error("adjacency", allowed.clone()))?;
+    let rows = value
+        .as_array()
+        .filter(|r| r.len() == count)
+        .ok_or_else(|| f.error("adjacency", allowed.clone()))?;
     let mut out = Vec::with_capacity(count);
     for (i, row) in rows.iter().enumerate() {
-        let row = row.as_array().ok_or_else(|| f.error("adjacency", allowed.clone()))?;
+        let row = row
+            .as_array()
+            .ok_or_else(|| f.error("adjacency", allowed.clone()))?;
         let mut dest = Vec::with_capacity(row.len());
         for d in row {
             let j = d

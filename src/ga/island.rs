@@ -62,7 +62,10 @@ impl Breeding {
             super::config::EncodingConfig::Binary { precision, gray } => {
                 let precision: Vec<f64> = if precision.is_empty() {
                     // 16 bits per variable.
-                    variables.iter().map(|v| (v.upper - v.lower) / 65535.0).collect()
+                    variables
+                        .iter()
+                        .map(|v| (v.upper - v.lower) / 65535.0)
+                        .collect()
                 } else {
                     precision.clone()
                 };
@@ -167,21 +170,36 @@ impl Island {
         let children = b.population - b.elitism.min(b.population);
         let fitness: Vec<f64> = self.members.iter().map(|m| m.fitness).collect();
         let mut parents = Vec::with_capacity(children + 1);
-        b.selection.select(&fitness, children.div_ceil(2) * 2, &mut self.rng, &mut parents);
+        b.selection.select(
+            &fitness,
+            children.div_ceil(2) * 2,
+            &mut self.rng,
+            &mut parents,
+        );
         let progress = generation as f64 / b.last_generation.max(1) as f64;
         for pair in parents.chunks_exact(2) {
             let mut c1 = self.members[pair[0]].clone();
             let mut c2 = self.members[pair[1]].clone();
             if self.rng.random::<f64>() < b.crossover_rate {
                 match b.crossover {
-                    CrossoverConfig::Real(x) => x.cross(&mut c1.genes, &mut c2.genes, &mut self.rng),
-                    CrossoverConfig::Binary(x) => x.cross(&mut c1.bits, &mut c2.bits, &mut self.rng),
+                    CrossoverConfig::Real(x) => {
+                        x.cross(&mut c1.genes, &mut c2.genes, &mut self.rng)
+                    }
+                    CrossoverConfig::Binary(x) => {
+                        x.cross(&mut c1.bits, &mut c2.bits, &mut self.rng)
+                    }
                 }
             }
             for c in [&mut c1, &mut c2] {
                 match b.mutation {
                     MutationConfig::Real(m) => {
-                        m.mutate(&mut c.genes, &b.variables, b.mutation_rate, progress, &mut self.rng);
+                        m.mutate(
+                            &mut c.genes,
+                            &b.variables,
+                            b.mutation_rate,
+                            progress,
+                            &mut self.rng,
+                        );
                     }
                     MutationConfig::BitFlip => {
                         super::mutation::bit_flip(&mut c.bits, b.mutation_rate, &mut self.rng);
@@ -205,11 +223,14 @@ impl Island {
         match &b.encoding {
             Encoding::Real => {
                 for v in b.variables.iter() {
-                    m.genes.push(v.lower + self.rng.random::<f64>() * (v.upper - v.lower));
+                    m.genes
+                        .push(v.lower + self.rng.random::<f64>() * (v.upper - v.lower));
                 }
             }
             Encoding::Binary(code) => {
-                m.bits = (0..code.total_bits()).map(|_| self.rng.random::<bool>()).collect();
+                m.bits = (0..code.total_bits())
+                    .map(|_| self.rng.random::<bool>())
+                    .collect();
             }
         }
         finish_child(&mut m, b);
@@ -218,7 +239,11 @@ impl Island {
 
     /// The next population: the `elitism` best current members, then the (evaluated) offspring.
     pub fn accept_offspring(&mut self, b: &Breeding) {
-        let elites = if self.members.is_empty() { 0 } else { b.elitism };
+        let elites = if self.members.is_empty() {
+            0
+        } else {
+            b.elitism
+        };
         let mut next: Vec<Member> = Vec::with_capacity(b.population);
         for &i in ranked(&self.fitness()).iter().take(elites) {
             next.push(self.members[i].clone());
@@ -233,7 +258,8 @@ impl Island {
 
     /// The index of the best member (the first of equals), if any.
     pub fn best(&self) -> Option<usize> {
-        (0..self.members.len()).min_by(|&a, &b| self.members[a].fitness.total_cmp(&self.members[b].fitness))
+        (0..self.members.len())
+            .min_by(|&a, &b| self.members[a].fitness.total_cmp(&self.members[b].fitness))
     }
 }
 

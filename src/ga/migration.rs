@@ -21,7 +21,9 @@ pub enum EmigrantPolicy {
     Best,
     Random,
     /// Each emigrant is the winner of a tournament of `size` among the members not yet chosen.
-    Tournament { size: usize },
+    Tournament {
+        size: usize,
+    },
 }
 
 /// Which members the immigrants replace.
@@ -72,7 +74,10 @@ impl Migration {
                     Vec::new()
                 } else {
                     let picks = self.choose_emigrants(island);
-                    picks.into_iter().map(|e| (e, island.members()[e].clone())).collect()
+                    picks
+                        .into_iter()
+                        .map(|e| (e, island.members()[e].clone()))
+                        .collect()
                 }
             })
             .collect();
@@ -135,7 +140,11 @@ impl Migration {
     }
 
     /// The place each immigrant (best first) takes in `island`, or `None`.
-    fn replace(&self, island: &mut Island, immigrants: impl Iterator<Item = f64>) -> Vec<Option<usize>> {
+    fn replace(
+        &self,
+        island: &mut Island,
+        immigrants: impl Iterator<Item = f64>,
+    ) -> Vec<Option<usize>> {
         let order = ranked(&island.fitness()); // best first
         let protected = self.protected.max(1).min(order.len());
         let mut open: Vec<usize> = order[protected..].to_vec(); // worst last
@@ -144,7 +153,10 @@ impl Migration {
             ReplacementPolicy::Random => {
                 let rng = island.rng();
                 immigrants
-                    .map(|_| (!open.is_empty()).then(|| open.swap_remove(rng.random_range(0..open.len()))))
+                    .map(|_| {
+                        (!open.is_empty())
+                            .then(|| open.swap_remove(rng.random_range(0..open.len())))
+                    })
                     .collect()
             }
             ReplacementPolicy::IfBetter => {

@@ -45,7 +45,10 @@ impl BatchEvaluator for ThreadPoolEvaluator {
         let workers = self.threads.min(requests.len());
         let problem = &*self.problem;
         if workers <= 1 {
-            return requests.iter().map(|r| evaluate_one(problem, &r.genes)).collect();
+            return requests
+                .iter()
+                .map(|r| evaluate_one(problem, &r.genes))
+                .collect();
         }
         let next = AtomicUsize::new(0);
         let mut out = vec![f64::NAN; requests.len()];

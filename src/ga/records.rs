@@ -32,9 +32,21 @@ pub struct IslandRecord {
 }
 
 impl IslandRecord {
-    pub(crate) fn new(generation: u64, island: u32, members: &[Member], variables: &[Variable]) -> IslandRecord {
-        let finite: Vec<f64> = members.iter().map(|m| m.fitness).filter(|f| f.is_finite()).collect();
-        let best = members.iter().map(|m| m.fitness).fold(f64::INFINITY, f64::min);
+    pub(crate) fn new(
+        generation: u64,
+        island: u32,
+        members: &[Member],
+        variables: &[Variable],
+    ) -> IslandRecord {
+        let finite: Vec<f64> = members
+            .iter()
+            .map(|m| m.fitness)
+            .filter(|f| f.is_finite())
+            .collect();
+        let best = members
+            .iter()
+            .map(|m| m.fitness)
+            .fold(f64::INFINITY, f64::min);
         let (mean, std) = mean_std(&finite);
         let diversity = if members.is_empty() {
             0.0

@@ -65,7 +65,10 @@ impl Termination {
             Some(StopReason::Generations)
         } else if self.max_evaluations.is_some_and(|m| p.evaluations >= m) {
             Some(StopReason::Evaluations)
-        } else if self.stagnation.is_some_and(|s| p.generations_without_improvement >= s) {
+        } else if self
+            .stagnation
+            .is_some_and(|s| p.generations_without_improvement >= s)
+        {
             Some(StopReason::Stagnation)
         } else if self.time_limit.is_some_and(|t| p.elapsed_seconds >= t) {
             Some(StopReason::TimeLimit)
@@ -96,13 +99,40 @@ mod tests {
             elapsed_seconds: 0.0,
         };
         assert_eq!(t.check(&p), None);
-        assert_eq!(t.check(&Progress { best_fitness: 0.5, ..p }), Some(StopReason::Target));
-        assert_eq!(t.check(&Progress { generations_done: 10, ..p }), Some(StopReason::Generations));
-        assert_eq!(t.check(&Progress { evaluations: 100, ..p }), Some(StopReason::Evaluations));
         assert_eq!(
-            t.check(&Progress { generations_without_improvement: 3, ..p }),
+            t.check(&Progress {
+                best_fitness: 0.5,
+                ..p
+            }),
+            Some(StopReason::Target)
+        );
+        assert_eq!(
+            t.check(&Progress {
+                generations_done: 10,
+                ..p
+            }),
+            Some(StopReason::Generations)
+        );
+        assert_eq!(
+            t.check(&Progress {
+                evaluations: 100,
+                ..p
+            }),
+            Some(StopReason::Evaluations)
+        );
+        assert_eq!(
+            t.check(&Progress {
+                generations_without_improvement: 3,
+                ..p
+            }),
             Some(StopReason::Stagnation)
         );
-        assert_eq!(t.check(&Progress { elapsed_seconds: 61.0, ..p }), Some(StopReason::TimeLimit));
+        assert_eq!(
+            t.check(&Progress {
+                elapsed_seconds: 61.0,
+                ..p
+            }),
+            Some(StopReason::TimeLimit)
+        );
     }
 }

@@ -17,7 +17,9 @@ pub enum TopologySpec {
     FullyConnected,
     /// 0 sends to every other island, every other island sends to 0.
     Star,
-    Random { degree: usize },
+    Random {
+        degree: usize,
+    },
     None,
     /// Entry i lists the islands that i sends to.
     Adjacency(Vec<Vec<usize>>),
@@ -98,27 +100,49 @@ mod tests {
         let t = Topology::build(&TopologySpec::RingTwoWay, 4, 0);
         assert_eq!(t.destinations(0), &[1, 3]);
         let t = Topology::build(&TopologySpec::RingTwoWay, 2, 0);
-        assert_eq!(t.destinations(0), &[1], "two neighbours that are the same island count once");
+        assert_eq!(
+            t.destinations(0),
+            &[1],
+            "two neighbours that are the same island count once"
+        );
         let t = Topology::build(&TopologySpec::FullyConnected, 3, 0);
         assert_eq!(t.destinations(1), &[0, 2]);
         let t = Topology::build(&TopologySpec::Star, 4, 0);
-        assert_eq!((t.destinations(0), t.destinations(2)), (&[1, 2, 3][..], &[0][..]));
+        assert_eq!(
+            (t.destinations(0), t.destinations(2)),
+            (&[1, 2, 3][..], &[0][..])
+        );
         let t = Topology::build(&TopologySpec::None, 4, 0);
         assert!(t.destinations(0).is_empty());
-        let t = Topology::build(&TopologySpec::Adjacency(vec![vec![2], vec![], vec![0, 1]]), 3, 0);
-        assert_eq!((t.destinations(0), t.destinations(2)), (&[2][..], &[0, 1][..]));
-        assert_eq!(Topology::build(&TopologySpec::Ring, 1, 0).destinations(0), &[] as &[usize]);
+        let t = Topology::build(
+            &TopologySpec::Adjacency(vec![vec![2], vec![], vec![0, 1]]),
+            3,
+            0,
+        );
+        assert_eq!(
+            (t.destinations(0), t.destinations(2)),
+            (&[2][..], &[0, 1][..])
+        );
+        assert_eq!(
+            Topology::build(&TopologySpec::Ring, 1, 0).destinations(0),
+            &[] as &[usize]
+        );
     }
 
     #[test]
     fn random_is_seeded_and_has_the_degree() {
         let a = Topology::build(&TopologySpec::Random { degree: 2 }, 6, 42);
-        assert_eq!(a, Topology::build(&TopologySpec::Random { degree: 2 }, 6, 42));
+        assert_eq!(
+            a,
+            Topology::build(&TopologySpec::Random { degree: 2 }, 6, 42)
+        );
         for i in 0..6 {
             assert_eq!(a.destinations(i).len(), 2);
             assert!(!a.destinations(i).contains(&i));
         }
-        let others: Vec<_> = (0..20).map(|s| Topology::build(&TopologySpec::Random { degree: 2 }, 6, s)).collect();
+        let others: Vec<_> = (0..20)
+            .map(|s| Topology::build(&TopologySpec::Random { degree: 2 }, 6, s))
+            .collect();
         assert!(others.iter().any(|t| *t != a), "the seed matters");
     }
 }

@@ -17,6 +17,14 @@ pub struct FieldError {
     pub allowed: String,
 }
 
+impl FieldError {
+    /// The same error with more advice after what is allowed.
+    pub fn hint(mut self, more: impl std::fmt::Display) -> FieldError {
+        self.allowed = format!("{} {more}", self.allowed);
+        self
+    }
+}
+
 /// One table being read. Every field read is remembered so that [`Fields::finish`] can reject
 /// misspelt keys (a silently ignored `mutaton_rate` would be worse than an error).
 pub struct Fields<'a> {
