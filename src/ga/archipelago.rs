@@ -18,7 +18,7 @@ use super::termination::{Progress, StopReason};
 use super::topology::Topology;
 use crate::problem::fields::FieldError;
 use crate::problem::Variable;
-use std::collections::HashMap;
+use super::cache::{Entry, FitnessCache, GenesKey};
 use std::ops::ControlFlow;
 use std::time::Instant;
 
@@ -47,7 +47,8 @@ struct Pending {
     requests: Vec<EvalRequest>,
     /// Per island, per offspring.
     sources: Vec<Vec<Source>>,
-    keys: Vec<Vec<u64>>,
+    /// The cache key of each request (empty when the cache is off).
+    keys: Vec<GenesKey>,
 }
 
 /// The island model: populations, topology, migration, cache, records.
@@ -60,7 +61,7 @@ pub struct Archipelago {
     migration: Migration,
     interval: u64,
     termination: super::termination::Termination,
-    cache: Option<HashMap<Vec<u64>, f64>>,
+    cache: Option<FitnessCache>,
     generation: u64,
     pending: Option<Pending>,
     best: Option<(Member, u32)>,
@@ -114,7 +115,7 @@ impl Archipelago {
             },
             interval: islands.interval,
             termination: ga.termination.clone(),
-            cache: ga.cache.then(HashMap::new),
+            cache: ga.cache.then(FitnessCache::default),
             breeding,
             generation: 0,
             pending: None,
@@ -175,37 +176,39 @@ impl Archipelago {
                 sources: Vec::with_capacity(self.islands.len()),
                 keys: Vec::new(),
             };
-            let mut in_batch: HashMap<Vec<u64>, usize> = HashMap::new();
             for island in &mut self.islands {
                 island.breed(&self.breeding, self.generation);
+                let island_index = island.index();
                 let mut sources = Vec::with_capacity(island.offspring().len());
-                for (index, child) in island.offspring().iter().enumerate() {
-                    let key: Vec<u64> = child.genes.iter().map(|g| g.to_bits()).collect();
-                    if let Some(&f) = self.cache.as_ref().and_then(|c| c.get(&key)) {
-                        sources.push(Source::Cached(f));
-                        continue;
-                    }
-                    if self.cache.is_some() {
-                        if let Some(&r) = in_batch.get(&key) {
-                            sources.push(Source::Request {
-                                index: r,
-                                first: false,
-                            });
-                            continue;
+                for (index, child) in island.offspring_mut().iter_mut().enumerate() {
+                    let next = pending.requests.len();
+                    let source = match &mut self.cache {
+                        None => Source::Request { index: next, first: true },
+                        Some(cache) => {
+                            // The child's genes serve as the lookup key without a copy.
+                            let key = GenesKey(std::mem::take(&mut child.genes));
+                            let source = match cache.get(&key) {
+                                Some(Entry::Known(f)) => Source::Cached(f),
+                                Some(Entry::Pending(r)) => Source::Request { index: r, first: false },
+                                None => {
+                                    cache.insert(key.clone(), Entry::Pending(next));
+                                    pending.keys.push(key.clone());
+                                    Source::Request { index: next, first: true }
+                                }
+                            };
+                            child.genes = key.0;
+                            source
                         }
-                        in_batch.insert(key.clone(), pending.requests.len());
-                        pending.keys.push(key);
+                    };
+                    if let Source::Request { first: true, .. } = source {
+                        pending.requests.push(EvalRequest {
+                            island: island_index,
+                            generation: self.generation,
+                            index: index as u32,
+                            genes: child.genes.clone(),
+                        });
                     }
-                    sources.push(Source::Request {
-                        index: pending.requests.len(),
-                        first: true,
-                    });
-                    pending.requests.push(EvalRequest {
-                        island: island.index(),
-                        generation: self.generation,
-                        index: index as u32,
-                        genes: child.genes.clone(),
-                    });
+                    sources.push(source);
                 }
                 pending.sources.push(sources);
             }
@@ -262,7 +265,7 @@ impl Archipelago {
         }
         if let Some(cache) = &mut self.cache {
             for (key, &raw) in pending.keys.into_iter().zip(fitness) {
-                cache.insert(key, b.penalised(raw));
+                cache.insert(key, Entry::Known(b.penalised(raw)));
             }
         }
         for r in &records {

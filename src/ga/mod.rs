@@ -8,13 +8,14 @@
 //! - [`island`]: one island's population and generation step (elitism, penalty for failures).
 //! - [`topology`], [`migration`]: who sends migrants to whom, which leave, which they replace.
 //! - [`termination`]: when a run stops.
-//! - [`archipelago`]: N islands, the fitness cache and the generation loop around one
-//!   [`evaluate::BatchEvaluator`].
+//! - [`cache`]: the run's fitness cache.
+//! - [`archipelago`]: N islands and the generation loop around one [`evaluate::BatchEvaluator`].
 //! - [`records`]: per island and generation statistics, and the result (serde, no file I/O).
 //! - [`pool`]: a thread-pool [`evaluate::BatchEvaluator`] for local runs.
 
 pub mod archipelago;
 pub mod bounds;
+pub mod cache;
 pub mod config;
 pub mod crossover;
 pub mod encoding;

@@ -38,23 +38,15 @@ impl IslandRecord {
         members: &[Member],
         variables: &[Variable],
     ) -> IslandRecord {
-        let finite: Vec<f64> = members
-            .iter()
-            .map(|m| m.fitness)
-            .filter(|f| f.is_finite())
-            .collect();
-        let best = members
-            .iter()
-            .map(|m| m.fitness)
-            .fold(f64::INFINITY, f64::min);
-        let (mean, std) = mean_std(&finite);
+        let best = members.iter().map(|m| m.fitness).fold(f64::INFINITY, f64::min);
+        let (mean, std) = mean_std(members.iter().map(|m| m.fitness).filter(|f| f.is_finite()));
         let diversity = if members.is_empty() {
             0.0
         } else {
-            let per_variable = variables.iter().enumerate().map(|(k, v)| {
-                let column: Vec<f64> = members.iter().map(|m| m.genes[k]).collect();
-                mean_std(&column).1 / (v.upper - v.lower)
-            });
+            let per_variable = variables
+                .iter()
+                .enumerate()
+                .map(|(k, v)| mean_std(members.iter().map(|m| m.genes[k])).1 / (v.upper - v.lower));
             per_variable.sum::<f64>() / variables.len().max(1) as f64
         };
         IslandRecord {
@@ -72,14 +64,15 @@ impl IslandRecord {
     }
 }
 
-/// Mean and population standard deviation (NaN for an empty slice).
-pub fn mean_std(xs: &[f64]) -> (f64, f64) {
-    if xs.is_empty() {
+/// Mean and population standard deviation, two passes over a re-iterable sequence (NaN when
+/// empty).
+pub fn mean_std<I: Iterator<Item = f64> + Clone>(xs: I) -> (f64, f64) {
+    let (n, sum) = xs.clone().fold((0usize, 0.0), |(n, s), x| (n + 1, s + x));
+    if n == 0 {
         return (f64::NAN, f64::NAN);
     }
-    let n = xs.len() as f64;
-    let mean = xs.iter().sum::<f64>() / n;
-    let var = xs.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / n;
+    let mean = sum / n as f64;
+    let var = xs.map(|x| (x - mean) * (x - mean)).sum::<f64>() / n as f64;
     (mean, var.sqrt())
 }
 
