@@ -18,7 +18,7 @@ use super::termination::{Progress, StopReason};
 use super::topology::Topology;
 use crate::problem::fields::FieldError;
 use crate::problem::Variable;
-use super::cache::{Entry, FitnessCache, GenesKey};
+use super::cache::{FitnessCache, GenesKey, Lookup};
 use std::ops::ControlFlow;
 use std::time::Instant;
 
@@ -47,8 +47,6 @@ struct Pending {
     requests: Vec<EvalRequest>,
     /// Per island, per offspring.
     sources: Vec<Vec<Source>>,
-    /// The cache key of each request (empty when the cache is off).
-    keys: Vec<GenesKey>,
 }
 
 /// The island model: populations, topology, migration, cache, records.
@@ -174,7 +172,6 @@ impl Archipelago {
             let mut pending = Pending {
                 requests: Vec::new(),
                 sources: Vec::with_capacity(self.islands.len()),
-                keys: Vec::new(),
             };
             for island in &mut self.islands {
                 island.breed(&self.breeding, self.generation);
@@ -188,12 +185,12 @@ impl Archipelago {
                             // The child's genes serve as the lookup key without a copy.
                             let key = GenesKey(std::mem::take(&mut child.genes));
                             let source = match cache.get(&key) {
-                                Some(Entry::Known(f)) => Source::Cached(f),
-                                Some(Entry::Pending(r)) => Source::Request { index: r, first: false },
-                                None => {
-                                    cache.insert(key.clone(), Entry::Pending(next));
-                                    pending.keys.push(key.clone());
-                                    Source::Request { index: next, first: true }
+                                Lookup::Known(f) => Source::Cached(f),
+                                Lookup::Pending(r) => Source::Request { index: r, first: false },
+                                Lookup::Unknown => {
+                                    let r = cache.reserve(key.clone());
+                                    debug_assert_eq!(r, next);
+                                    Source::Request { index: r, first: true }
                                 }
                             };
                             child.genes = key.0;
@@ -201,11 +198,13 @@ impl Archipelago {
                         }
                     };
                     if let Source::Request { first: true, .. } = source {
+                        // The genes travel in the request and come back to the child when the
+                        // batch is finished (one copy fewer per evaluation).
                         pending.requests.push(EvalRequest {
                             island: island_index,
                             generation: self.generation,
                             index: index as u32,
-                            genes: child.genes.clone(),
+                            genes: std::mem::take(&mut child.genes),
                         });
                     }
                     sources.push(source);
@@ -228,7 +227,7 @@ impl Archipelago {
                 got: fitness.len(),
             });
         }
-        let pending = self.pending.take().ok_or(StepError::NothingPending)?;
+        let mut pending = self.pending.take().ok_or(StepError::NothingPending)?;
         let b = &self.breeding;
         let mut records = Vec::with_capacity(self.islands.len());
         for (island, sources) in self.islands.iter_mut().zip(&pending.sources) {
@@ -242,6 +241,7 @@ impl Archipelago {
                     Source::Request { index, first } => {
                         let raw = fitness[index];
                         if first {
+                            child.genes = std::mem::take(&mut pending.requests[index].genes);
                             evaluations += 1;
                             failures += u64::from(!raw.is_finite());
                         } else {
@@ -264,9 +264,7 @@ impl Archipelago {
             records.push(record);
         }
         if let Some(cache) = &mut self.cache {
-            for (key, &raw) in pending.keys.into_iter().zip(fitness) {
-                cache.insert(key, Entry::Known(b.penalised(raw)));
-            }
+            cache.complete(fitness.iter().map(|&raw| b.penalised(raw)));
         }
         for r in &records {
             self.evaluations += r.evaluations;

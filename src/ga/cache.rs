@@ -52,36 +52,58 @@ impl Hasher for FxHasher {
     }
 }
 
-/// Where a cached genome's fitness is.
+/// What the cache knows of a genome.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Entry {
+pub enum Lookup {
     Known(f64),
-    /// Request `index` of the batch now out.
+    /// Request `index` of the batch now out will give it.
     Pending(usize),
+    Unknown,
 }
 
-/// Genome to fitness (or to the pending request that will give it).
+/// Genome to fitness. Each genome has a slot: slots below `fitness.len()` are known, the others
+/// are the requests of the batch now out, in order, so completing a batch needs no hashing.
 #[derive(Debug, Clone, Default)]
 pub struct FitnessCache {
-    map: HashMap<GenesKey, Entry, BuildHasherDefault<FxHasher>>,
+    map: HashMap<GenesKey, usize, BuildHasherDefault<FxHasher>>,
+    fitness: Vec<f64>,
+    pending: usize,
 }
 
 impl FitnessCache {
-    pub fn get(&self, key: &GenesKey) -> Option<Entry> {
-        self.map.get(key).copied()
+    pub fn get(&self, key: &GenesKey) -> Lookup {
+        match self.map.get(key) {
+            None => Lookup::Unknown,
+            Some(&slot) if slot < self.fitness.len() => Lookup::Known(self.fitness[slot]),
+            Some(&slot) => Lookup::Pending(slot - self.fitness.len()),
+        }
     }
 
-    pub fn insert(&mut self, key: GenesKey, entry: Entry) {
-        self.map.insert(key, entry);
+    /// Records `key` as the next request of the batch; returns its index in the batch.
+    pub fn reserve(&mut self, key: GenesKey) -> usize {
+        let request = self.pending;
+        self.map.insert(key, self.fitness.len() + request);
+        self.pending += 1;
+        request
     }
 
-    /// Genomes stored.
+    /// The batch's fitness, one per reserved request, in order.
+    pub fn complete(&mut self, fitness: impl IntoIterator<Item = f64>) {
+        let start = self.fitness.len();
+        self.fitness.extend(fitness.into_iter().take(self.pending));
+        // Fewer results than requests cannot happen (the archipelago checks the count); were it
+        // to, the missing ones would stay unknown rather than take a wrong slot.
+        self.fitness.truncate(start + self.pending);
+        self.pending = 0;
+    }
+
+    /// Genomes with a known fitness.
     pub fn len(&self) -> usize {
-        self.map.len()
+        self.fitness.len()
     }
 
     pub fn is_empty(&self) -> bool {
-        self.map.is_empty()
+        self.fitness.is_empty()
     }
 }
 
@@ -90,12 +112,18 @@ mod tests {
     use super::*;
 
     #[test]
-    fn keys_compare_bits() {
+    fn keys_compare_bits_and_batches_resolve() {
         let mut c = FitnessCache::default();
-        c.insert(GenesKey(vec![1.0, 0.0]), Entry::Known(3.0));
-        assert_eq!(c.get(&GenesKey(vec![1.0, 0.0])), Some(Entry::Known(3.0)));
-        assert_eq!(c.get(&GenesKey(vec![1.0, -0.0])), None);
-        assert_eq!(c.get(&GenesKey(vec![1.0])), None);
-        assert_eq!(c.len(), 1);
+        assert_eq!(c.reserve(GenesKey(vec![1.0, 0.0])), 0);
+        assert_eq!(c.reserve(GenesKey(vec![2.0, 0.0])), 1);
+        assert_eq!(c.get(&GenesKey(vec![2.0, 0.0])), Lookup::Pending(1));
+        c.complete([3.0, 4.0]);
+        assert_eq!(c.get(&GenesKey(vec![1.0, 0.0])), Lookup::Known(3.0));
+        assert_eq!(c.get(&GenesKey(vec![2.0, 0.0])), Lookup::Known(4.0));
+        assert_eq!(c.get(&GenesKey(vec![1.0, -0.0])), Lookup::Unknown);
+        assert_eq!(c.get(&GenesKey(vec![1.0])), Lookup::Unknown);
+        assert_eq!(c.reserve(GenesKey(vec![5.0])), 0);
+        assert_eq!(c.get(&GenesKey(vec![5.0])), Lookup::Pending(0));
+        assert_eq!(c.len(), 2);
     }
 }

@@ -147,8 +147,9 @@ impl Island {
         &mut self.rng
     }
 
-    /// Offspring waiting for their fitness.
-    pub fn offspring(&self) -> &[Member] {
+    /// Offspring waiting for their fitness (while a batch is out, the genes of those being
+    /// evaluated travel in the batch's requests).
+    pub(crate) fn offspring(&self) -> &[Member] {
         &self.offspring
     }
 
