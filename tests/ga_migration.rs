@@ -46,8 +46,8 @@ fn best_emigrants_replace_the_worst_along_a_ring() {
         let from = (i + 3) % 4;
         let genes: Vec<_> = island.members().iter().map(|m| m.genes.clone()).collect();
         // Members 0..4 untouched; the two worst (4, 5) now hold the source's 0 and 1, best in the worst's place.
-        for k in 0..4 {
-            assert_eq!(genes[k], vec![i as f64, k as f64]);
+        for (k, g) in genes.iter().take(4).enumerate() {
+            assert_eq!(*g, vec![i as f64, k as f64]);
         }
         assert_eq!(genes[5], vec![from as f64, 0.0]);
         assert_eq!(genes[4], vec![from as f64, 1.0]);

@@ -135,8 +135,7 @@ fn cache_never_evaluates_a_genome_twice_and_counts_hits() {
     let per_island: u64 = r.island_rows().map(|i| i.evaluations + i.cache_hits).sum();
     assert_eq!(per_island, r.evaluations + r.cache_hits);
     // The requests carry their keys.
-    let mut again =
-        Archipelago::from_document(&d, &rec.problem.variables().to_vec(), None).unwrap();
+    let mut again = Archipelago::from_document(&d, rec.problem.variables(), None).unwrap();
     let batch = again.begin_generation().unwrap().to_vec();
     assert!(batch
         .iter()

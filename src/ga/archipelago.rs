@@ -9,6 +9,7 @@
 //! callback, or, for an asynchronous caller, [`Archipelago::begin_generation`] (the batch to
 //! evaluate) and [`Archipelago::finish_generation`] (its fitness, in request order).
 
+use super::cache::{FitnessCache, GenesKey, Lookup};
 use super::config::{GaConfig, IslandsConfig};
 use super::evaluate::{BatchEvaluator, EvalRequest};
 use super::island::{Breeding, Island, Member};
@@ -18,7 +19,6 @@ use super::termination::{Progress, StopReason};
 use super::topology::Topology;
 use crate::problem::fields::FieldError;
 use crate::problem::Variable;
-use super::cache::{FitnessCache, GenesKey, Lookup};
 use std::ops::ControlFlow;
 use std::time::Instant;
 
@@ -96,7 +96,10 @@ impl Archipelago {
         let breeding = Breeding::new(ga, variables.into()).map_err(|allowed| FieldError {
             table: "ga".into(),
             field: "precision".into(),
-            value: format!("{:?}", ga.encoding),
+            value: match &ga.encoding {
+                super::config::EncodingConfig::Binary { precision, .. } => format!("{precision:?}"),
+                super::config::EncodingConfig::Real => "(real encoding)".into(),
+            },
             allowed,
         })?;
         Ok(Archipelago {
@@ -180,17 +183,26 @@ impl Archipelago {
                 for (index, child) in island.offspring_mut().iter_mut().enumerate() {
                     let next = pending.requests.len();
                     let source = match &mut self.cache {
-                        None => Source::Request { index: next, first: true },
+                        None => Source::Request {
+                            index: next,
+                            first: true,
+                        },
                         Some(cache) => {
                             // The child's genes serve as the lookup key without a copy.
                             let key = GenesKey(std::mem::take(&mut child.genes));
                             let source = match cache.get(&key) {
                                 Lookup::Known(f) => Source::Cached(f),
-                                Lookup::Pending(r) => Source::Request { index: r, first: false },
+                                Lookup::Pending(r) => Source::Request {
+                                    index: r,
+                                    first: false,
+                                },
                                 Lookup::Unknown => {
                                     let r = cache.reserve(key.clone());
                                     debug_assert_eq!(r, next);
-                                    Source::Request { index: r, first: true }
+                                    Source::Request {
+                                        index: r,
+                                        first: true,
+                                    }
                                 }
                             };
                             child.genes = key.0;

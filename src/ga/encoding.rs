@@ -45,7 +45,7 @@ impl BinaryCode {
             let range = v.upper - v.lower;
             let levels = (range / p).ceil() + 1.0; // levels needed, >= 2 when range > 0
             let b = levels.log2().ceil().max(1.0);
-            if !(b <= MAX_BITS as f64) {
+            if b.is_nan() || b > MAX_BITS as f64 {
                 return Err(format!(
                     "variable `{}` needs {b} bits for precision {p} over [{}, {}]; at most {MAX_BITS} are supported: ask for a coarser precision",
                     v.name, v.lower, v.upper

@@ -82,7 +82,7 @@ impl Migration {
             })
             .collect();
         let mut moves = Vec::new();
-        for to in 0..islands.len() {
+        for (to, island) in islands.iter_mut().enumerate() {
             let mut incoming: Vec<(usize, usize, Member)> = Vec::new();
             for from in topology.sources(to) {
                 for (e, member) in &chosen[from] {
@@ -94,7 +94,7 @@ impl Migration {
             }
             // Best first (stable: ties keep source order), so that a cap keeps the best.
             incoming.sort_by(|a, b| a.2.fitness.total_cmp(&b.2.fitness));
-            let places = self.replace(&mut islands[to], incoming.iter().map(|m| m.2.fitness));
+            let places = self.replace(island, incoming.iter().map(|m| m.2.fitness));
             for ((from, e, member), place) in incoming.into_iter().zip(places) {
                 moves.push(Move {
                     from: from as u32,
@@ -105,7 +105,7 @@ impl Migration {
                     fitness: member.fitness,
                 });
                 if let Some(p) = place {
-                    islands[to].members_mut()[p] = member;
+                    island.members_mut()[p] = member;
                 }
             }
         }

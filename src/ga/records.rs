@@ -38,7 +38,10 @@ impl IslandRecord {
         members: &[Member],
         variables: &[Variable],
     ) -> IslandRecord {
-        let best = members.iter().map(|m| m.fitness).fold(f64::INFINITY, f64::min);
+        let best = members
+            .iter()
+            .map(|m| m.fitness)
+            .fold(f64::INFINITY, f64::min);
         let (mean, std) = mean_std(members.iter().map(|m| m.fitness).filter(|f| f.is_finite()));
         let diversity = if members.is_empty() {
             0.0

@@ -232,8 +232,8 @@ mod tests {
         for _ in 0..100 {
             let mut out = Vec::new();
             Selection::Sus.select(&fitness, 10, &mut rng, &mut out);
-            for i in 0..fitness.len() {
-                let e = 10.0 * w[i] / total;
+            for (i, wi) in w.iter().enumerate() {
+                let e = 10.0 * wi / total;
                 let got = out.iter().filter(|&&j| j == i).count() as f64;
                 assert!(got >= e.floor() && got <= e.ceil(), "{i}: {got} vs {e}");
             }

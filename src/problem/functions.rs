@@ -60,7 +60,7 @@ impl Function {
         match self {
             Function::Rosenbrock => 1.0,
             // The classical 420.9687 is rounded; this is the stationary point to f64 precision.
-            Function::Schwefel => 420.968_746_359_982_0,
+            Function::Schwefel => 420.968_746_359_982,
             _ => 0.0,
         }
     }
