@@ -337,3 +337,58 @@ impl Problem for Sphere2 {
         genes.iter().map(|g| g * g).sum()
     }
 }
+
+#[test]
+fn a_resumed_run_continues_exactly() {
+    for text in [
+        RASTRIGIN.to_string(),
+        RASTRIGIN.replace("population = 12", "population = 12\nencoding = \"binary\""),
+    ] {
+        let full = run(&text, 1, 5);
+        let d = doc(&text);
+        let p = problem::build(&d).unwrap();
+        let mut pool = ThreadPoolEvaluator::new(p.clone(), 2);
+        let mut first = Archipelago::from_document(&d, p.variables(), Some(5)).unwrap();
+        // Stop after generation 10 (11 done, between two migrations) and resume from there.
+        first
+            .run(&mut pool, |g| {
+                if g.generation == 10 {
+                    ControlFlow::Break(())
+                } else {
+                    ControlFlow::Continue(())
+                }
+            })
+            .unwrap();
+        let mut checkpoint = first.checkpoint().unwrap();
+        checkpoint.stop = None; // it was stopped by the callback; resume as if it had not been
+        let bytes =
+            bincode::serde::encode_to_vec(&checkpoint, bincode::config::standard()).unwrap();
+        let (restored, _): (dlga::ga::Checkpoint, _) =
+            bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).unwrap();
+        assert_eq!(
+            serde_json::to_string(&restored).unwrap(),
+            serde_json::to_string(&checkpoint).unwrap()
+        );
+        let mut second = Archipelago::from_document(&d, p.variables(), Some(5))
+            .unwrap()
+            .resume(restored)
+            .unwrap();
+        let resumed = second
+            .run(&mut pool, |_| ControlFlow::Continue(()))
+            .unwrap();
+        assert_eq!(
+            serde_json::to_string(&resumed).unwrap(),
+            serde_json::to_string(&full).unwrap()
+        );
+
+        // Checkpoints are refused mid-batch and from another configuration.
+        let mut busy = Archipelago::from_document(&d, p.variables(), Some(5)).unwrap();
+        busy.begin_generation().unwrap();
+        assert_eq!(busy.checkpoint().unwrap_err(), StepError::BatchPending);
+        let other = Archipelago::from_document(&d, p.variables(), Some(6)).unwrap();
+        assert!(matches!(
+            other.resume(checkpoint.clone()),
+            Err(StepError::Checkpoint(_))
+        ));
+    }
+}

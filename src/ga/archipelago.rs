@@ -8,6 +8,11 @@
 //! Two ways to drive it: [`Archipelago::run`] with a [`BatchEvaluator`] and a per-generation
 //! callback, or, for an asynchronous caller, [`Archipelago::begin_generation`] (the batch to
 //! evaluate) and [`Archipelago::finish_generation`] (its fitness, in request order).
+//!
+//! Between generations the whole state can be taken as a [`Checkpoint`] (serde) and a run resumed
+//! from it with the same configuration; the resumed run continues exactly as the original would
+//! have. Fitness values may be infinite (the default failure penalty) and statistics NaN, so store
+//! checkpoints in a format that keeps non-finite floats (bincode does; plain JSON does not).
 
 use super::cache::{FitnessCache, GenesKey, Lookup};
 use super::config::{GaConfig, IslandsConfig};
@@ -19,8 +24,9 @@ use super::termination::{Progress, StopReason};
 use super::topology::Topology;
 use crate::problem::fields::FieldError;
 use crate::problem::Variable;
+use serde::{Deserialize, Serialize};
 use std::ops::ControlFlow;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// A call out of order, or a batch answered with the wrong number of results.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -31,6 +37,10 @@ pub enum StepError {
     Finished(StopReason),
     #[error("the evaluator returned {got} fitness values for a batch of {expected}; it must return one per request, in order")]
     WrongCount { expected: usize, got: usize },
+    #[error("a checkpoint is taken between generations: finish the pending batch first")]
+    BatchPending,
+    #[error("the checkpoint does not fit this configuration: {0}; resume with the configuration the run was started with")]
+    Checkpoint(String),
 }
 
 /// Where an offspring's fitness comes from.
@@ -47,6 +57,33 @@ struct Pending {
     requests: Vec<EvalRequest>,
     /// Per island, per offspring.
     sources: Vec<Vec<Source>>,
+}
+
+/// One island's state in a checkpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct IslandState {
+    pub members: Vec<Member>,
+    pub rng_word_pos: u128,
+}
+
+/// A run's whole state between two generations.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    pub seed: u64,
+    /// The next generation to run.
+    pub generation: u64,
+    pub islands: Vec<IslandState>,
+    /// Known genomes and their fitness, in evaluation order (empty when the cache is off).
+    pub cache: Vec<(Vec<f64>, f64)>,
+    pub best: Option<(Member, u32)>,
+    pub evaluations: u64,
+    pub cache_hits: u64,
+    pub failures: u64,
+    pub generations_without_improvement: u64,
+    /// Wall-clock seconds run so far (for `time_limit`).
+    pub elapsed_seconds: f64,
+    pub stop: Option<StopReason>,
+    pub history: Vec<GenerationRecord>,
 }
 
 /// The island model: populations, topology, migration, cache, records.
@@ -403,6 +440,96 @@ impl Archipelago {
             }
         }
         Ok(self.result())
+    }
+
+    /// The run's state, to resume from later; only between generations.
+    pub fn checkpoint(&self) -> Result<Checkpoint, StepError> {
+        if self.pending.is_some() {
+            return Err(StepError::BatchPending);
+        }
+        Ok(Checkpoint {
+            seed: self.seed,
+            generation: self.generation,
+            islands: self
+                .islands
+                .iter()
+                .map(|i| IslandState {
+                    members: i.members().to_vec(),
+                    rng_word_pos: i.rng_word_pos(),
+                })
+                .collect(),
+            cache: self
+                .cache
+                .as_ref()
+                .map(FitnessCache::entries)
+                .unwrap_or_default(),
+            best: self.best.clone(),
+            evaluations: self.evaluations,
+            cache_hits: self.cache_hits,
+            failures: self.failures,
+            generations_without_improvement: self.without_improvement,
+            elapsed_seconds: self.started.map_or(0.0, |s| s.elapsed().as_secs_f64()),
+            stop: self.stop,
+            history: self.history.clone(),
+        })
+    }
+
+    /// This (freshly built) archipelago continued from `checkpoint`, which must come from a run
+    /// with the same configuration and variables.
+    pub fn resume(mut self, checkpoint: Checkpoint) -> Result<Archipelago, StepError> {
+        let bad = |what: String| Err(StepError::Checkpoint(what));
+        if checkpoint.seed != self.seed {
+            return bad(format!(
+                "its seed is {}, this run's {}",
+                checkpoint.seed, self.seed
+            ));
+        }
+        if checkpoint.islands.len() != self.islands.len() {
+            return bad(format!(
+                "it has {} islands, this run {}",
+                checkpoint.islands.len(),
+                self.islands.len()
+            ));
+        }
+        let n = self.breeding.variables.len();
+        let genes_fit = |m: &Member| m.genes.len() == n;
+        if !checkpoint
+            .islands
+            .iter()
+            .all(|i| i.members.len() <= self.breeding.population && i.members.iter().all(genes_fit))
+            || !checkpoint.cache.iter().all(|(g, _)| g.len() == n)
+            || !checkpoint.best.iter().all(|(m, _)| genes_fit(m))
+        {
+            return bad(format!(
+                "its members do not have {n} genes or the islands are larger than the population"
+            ));
+        }
+        if checkpoint.generation != checkpoint.history.len() as u64 {
+            return bad("its history does not end at its generation".into());
+        }
+        for (island, state) in self.islands.iter_mut().zip(checkpoint.islands) {
+            let mut restored = Island::with_members(island.index(), self.seed, state.members);
+            restored.set_rng_word_pos(state.rng_word_pos);
+            *island = restored;
+        }
+        if self.cache.is_some() {
+            self.cache = Some(FitnessCache::from_entries(checkpoint.cache));
+        }
+        self.generation = checkpoint.generation;
+        self.best = checkpoint.best;
+        self.evaluations = checkpoint.evaluations;
+        self.cache_hits = checkpoint.cache_hits;
+        self.failures = checkpoint.failures;
+        self.without_improvement = checkpoint.generations_without_improvement;
+        let elapsed = Duration::try_from_secs_f64(checkpoint.elapsed_seconds).unwrap_or_default();
+        self.started = (checkpoint.generation > 0).then(|| {
+            Instant::now()
+                .checked_sub(elapsed)
+                .unwrap_or_else(Instant::now)
+        });
+        self.stop = checkpoint.stop;
+        self.history = checkpoint.history;
+        Ok(self)
     }
 
     /// The result so far (complete once the run has stopped).

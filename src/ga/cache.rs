@@ -102,6 +102,31 @@ impl FitnessCache {
         self.pending = 0;
     }
 
+    /// Every known genome with its fitness, in the order they were first evaluated.
+    pub fn entries(&self) -> Vec<(Vec<f64>, f64)> {
+        let mut known: Vec<(usize, &GenesKey)> = self
+            .map
+            .iter()
+            .filter(|(_, &slot)| slot < self.fitness.len())
+            .map(|(k, &slot)| (slot, k))
+            .collect();
+        known.sort_unstable_by_key(|(slot, _)| *slot);
+        known
+            .into_iter()
+            .map(|(slot, k)| (k.0.clone(), self.fitness[slot]))
+            .collect()
+    }
+
+    /// A cache holding `entries` (as returned by [`FitnessCache::entries`]).
+    pub fn from_entries(entries: Vec<(Vec<f64>, f64)>) -> FitnessCache {
+        let mut cache = FitnessCache::default();
+        for (genes, fitness) in entries {
+            cache.map.insert(GenesKey(genes), cache.fitness.len());
+            cache.fitness.push(fitness);
+        }
+        cache
+    }
+
     /// Genomes with a known fitness.
     pub fn len(&self) -> usize {
         self.fitness.len()

@@ -143,6 +143,16 @@ impl Island {
         &mut self.members
     }
 
+    /// How far the island's random stream has been used (for checkpoints).
+    pub fn rng_word_pos(&self) -> u128 {
+        self.rng.get_word_pos()
+    }
+
+    /// Continues the random stream from a checkpoint's position.
+    pub fn set_rng_word_pos(&mut self, pos: u128) {
+        self.rng.set_word_pos(pos);
+    }
+
     pub(crate) fn rng(&mut self) -> &mut ChaCha8Rng {
         &mut self.rng
     }

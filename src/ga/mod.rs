@@ -29,7 +29,7 @@ pub mod selection;
 pub mod termination;
 pub mod topology;
 
-pub use archipelago::{Archipelago, StepError};
+pub use archipelago::{Archipelago, Checkpoint, StepError};
 pub use config::{GaConfig, IslandsConfig};
 pub use evaluate::{BatchEvaluator, EvalRequest};
 pub use pool::ThreadPoolEvaluator;
