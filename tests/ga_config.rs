@@ -37,9 +37,8 @@ fn example_configs_build() {
     assert_eq!(ga.islands().len(), 4);
     assert_eq!(ga.topology().destinations(3), &[0]);
 
-    let paper =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/PAPER_GA_TABLES.toml"))
-            .unwrap();
+    let paper = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper.toml"))
+        .unwrap();
     let d = doc(&paper);
     let spec = problem::ProblemSpec::from_document(&d).unwrap();
     let problem::ProblemSpec::Driveline(spec) = spec else {
@@ -274,7 +273,7 @@ fn problem_dependent_checks() {
 }
 
 #[test]
-fn problem_table_builds_standard_functions_only_here() {
+fn problem_table_builds_standard_functions_and_checks_the_driveline_model() {
     let p = problem::build(&doc("[problem]\nkind = \"ackley\"\ndimension = 3")).unwrap();
     assert_eq!(p.variables().len(), 3);
     assert_eq!(p.variables()[0].upper, 32.768);
@@ -283,8 +282,5 @@ fn problem_table_builds_standard_functions_only_here() {
     ))
     .err()
     .unwrap();
-    assert!(
-        err.to_string().contains("driveline problem not built"),
-        "{err}"
-    );
+    assert!(err.to_string().contains("the model is not valid"), "{err}");
 }
