@@ -158,8 +158,9 @@ enum Side {
 struct Attachment {
     side: Side,
     ratio: f64,
-    /// The node at the coupling's other end.
-    other: usize,
+    /// The group and speed ratio of the node at the coupling's other end.
+    other_group: usize,
+    other_ratio: f64,
     kind: AttachmentKind,
 }
 
@@ -273,8 +274,8 @@ enum CouplingRun {
     Shaft(usize),
 }
 
-/// Lashes attached to one group that the massless solve handles (a chain has at most two).
-const MAX_LASHES_PER_GROUP: usize = 4;
+/// Lashes attached to one group (a node has at most one coupling on each side).
+const MAX_LASHES_PER_GROUP: usize = 2;
 
 /// One lash's term in a group's torque balance.
 #[derive(Clone, Copy, Default)]
@@ -451,10 +452,12 @@ impl<'a> Simulator<'a> {
                 (coupling.right, Side::Right, coupling.left),
             ] {
                 let n = &driveline.nodes[node];
+                let o = &driveline.nodes[other];
                 attachments[n.group].push(Attachment {
                     side,
                     ratio: n.ratio,
-                    other,
+                    other_group: o.group,
+                    other_ratio: o.ratio,
                     kind,
                 });
             }
@@ -530,7 +533,7 @@ impl<'a> Simulator<'a> {
         };
         for a in &self.attachments[g] {
             let r = a.ratio;
-            let other = self.node_speed(a.other, scratch);
+            let other = a.other_ratio * scratch.group_speed[a.other_group];
             // Torque on this node: Left gets -T, Right gets +T of the coupling's T.
             let sign = match a.side {
                 Side::Left => -1.0,
