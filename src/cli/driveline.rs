@@ -159,7 +159,11 @@ fn simulate_command(common: &Common, step: Option<f64>, duration: Option<f64>) -
     let driveline = common.load()?;
     let trace = run_simulation(&driveline, step, duration)?;
     let objectives = objectives::compute(&trace, driveline.spec.objectives.first_peak_drop);
-    write_trace(&file(&common.out, "trace.csv"), &trace)?;
+    let every = match driveline.spec.simulation.output_interval {
+        Some(interval) => ((interval / trace.step).round() as usize).max(1),
+        None => 1,
+    };
+    write_trace(&file(&common.out, "trace.csv"), &trace, every)?;
     write_json(
         &file(&common.out, "summary.json"),
         &Summary {
@@ -214,8 +218,8 @@ fn simulate_command(common: &Common, step: Option<f64>, duration: Option<f64>) -
     Ok(())
 }
 
-/// Writes a trace as CSV: time, speeds, accelerations, torques.
-pub fn write_trace(path: &Path, trace: &Trace) -> Result<()> {
+/// Writes every `every`-th row of a trace as CSV: time, speeds, accelerations, torques.
+pub fn write_trace(path: &Path, trace: &Trace, every: usize) -> Result<()> {
     let mut header = vec!["time_s".to_string()];
     let mut columns: Vec<&[f64]> = vec![&trace.time];
     for (i, node) in trace.node_names.iter().enumerate() {
@@ -230,7 +234,15 @@ pub fn write_trace(path: &Path, trace: &Trace) -> Result<()> {
         header.push(name.clone());
         columns.push(&trace.torque[i]);
     }
-    write_columns(path, &header, &columns)
+    if every <= 1 {
+        return write_columns(path, &header, &columns);
+    }
+    let thinned: Vec<Vec<f64>> = columns
+        .iter()
+        .map(|c| c.iter().step_by(every).copied().collect())
+        .collect();
+    let thinned: Vec<&[f64]> = thinned.iter().map(Vec::as_slice).collect();
+    write_columns(path, &header, &thinned)
 }
 
 /// Nodes the paper plots: the gearbox output and the differential, as far as the chain has them.
