@@ -777,7 +777,7 @@ impl<'a> Simulator<'a> {
                 // to well within rounding of the flank after a few tries.
                 let (mut lo, mut g_lo) = (0.0, y[twist] - flank);
                 let (mut hi, mut g_hi) = (1.0, next[twist] - flank);
-                for _ in 0..EVENT_ITERATIONS {
+                for attempt in 0..=EVENT_ITERATIONS {
                     self.rk4(
                         t,
                         position,
@@ -789,7 +789,7 @@ impl<'a> Simulator<'a> {
                         &mut scratch,
                     );
                     let g = middle[twist] - flank;
-                    if g == 0.0 {
+                    if g == 0.0 || attempt == EVENT_ITERATIONS {
                         break;
                     }
                     if g.signum() == g_lo.signum() {
@@ -799,16 +799,6 @@ impl<'a> Simulator<'a> {
                     }
                     fraction = lo - g_lo * (hi - lo) / (g_hi - g_lo);
                 }
-                self.rk4(
-                    t,
-                    position,
-                    fraction,
-                    &y,
-                    &k1,
-                    &mut middle,
-                    &mut stages,
-                    &mut scratch,
-                );
                 let (t_mid, p_mid) = (t + fraction * h, position + fraction);
                 self.derivative(t_mid + inside, p_mid, &middle, &mut k_mid, &mut scratch);
                 self.rk4(
