@@ -10,6 +10,8 @@
 //!   frequencies, spectra and objectives from a trace.
 //! - [`problem`]: what the GA minimises: named bounded variables and `evaluate(genes) -> fitness`;
 //!   the driveline problem and the standard test functions.
+//! - [`sensitivity`]: one-at-a-time and Morris screening of model parameters, on the GA's
+//!   evaluation path.
 //! - [`ga`]: the genetic algorithm without I/O: encodings, operators, islands, topologies, migration.
 //!   It hands out batches of genomes and takes back their fitness ([`ga::evaluate`]).
 //! - [`config`]: splits one project TOML file into its model, problem, GA and island tables.
@@ -24,3 +26,4 @@ pub mod ga;
 pub mod model;
 pub mod plot;
 pub mod problem;
+pub mod sensitivity;

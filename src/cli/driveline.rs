@@ -77,6 +77,31 @@ pub enum Command {
         #[command(flatten)]
         common: Common,
     },
+    /// Sensitivity of an objective to every numeric parameter: one-at-a-time +-change and Morris
+    /// screening over +-range: sensitivity.csv, sensitivity.json (and sensitivity.png with --plot).
+    Sensitivity {
+        #[command(flatten)]
+        common: Common,
+        /// Objective (default: the [problem] objective, else gearbox_out_speed_first_peak).
+        #[arg(long)]
+        objective: Option<String>,
+        /// One-at-a-time change, percent of the nominal value.
+        #[arg(long, default_value_t = 10.0)]
+        change: f64,
+        /// Morris range, percent either side of the nominal value.
+        #[arg(long, default_value_t = 20.0)]
+        range: f64,
+        /// Morris trajectories (0: one-at-a-time only).
+        #[arg(long, default_value_t = 10)]
+        trajectories: usize,
+        #[arg(long, default_value_t = 4)]
+        levels: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Worker threads (default: one per core).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
 }
 
 #[derive(Args, Debug, Clone)]
@@ -96,16 +121,20 @@ pub struct Common {
 }
 
 impl Common {
-    fn load(&self) -> Result<Driveline> {
+    /// The project after overrides, with the output directory created.
+    pub fn project(&self) -> Result<Project> {
         let overrides = self
             .overrides
             .iter()
             .map(|s| s.parse::<Override>())
             .collect::<Result<Vec<_>, _>>()?;
         let project = Project::load(self.config.as_deref(), &overrides)?;
-        let driveline = project.driveline()?;
         ensure_dir(&self.out)?;
-        Ok(driveline)
+        Ok(project)
+    }
+
+    fn load(&self) -> Result<Driveline> {
+        Ok(self.project()?.driveline()?)
     }
 }
 
@@ -131,6 +160,28 @@ pub fn run(cli: Cli) -> Result<()> {
             duration,
         } => spectrum_command(&common, fmax, step, duration),
         Command::Constants { common } => constants_command(&common),
+        Command::Sensitivity {
+            common,
+            objective,
+            change,
+            range,
+            trajectories,
+            levels,
+            seed,
+            threads,
+        } => super::sensitivity::run(
+            &common,
+            objective,
+            change,
+            range,
+            &crate::sensitivity::StudySettings {
+                change: change / 100.0,
+                trajectories,
+                levels,
+                seed,
+            },
+            threads,
+        ),
     }
 }
 

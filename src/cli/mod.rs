@@ -3,3 +3,4 @@
 
 pub mod driveline;
 pub mod output;
+pub mod sensitivity;

@@ -156,3 +156,32 @@ fn component_names(doc: &toml::Table) -> Vec<String> {
         })
         .unwrap_or_default()
 }
+
+/// Every numeric field written in the components and `[input]`, as (path, value), in file order:
+/// the candidate factors of a sensitivity study. Integer counts are left out.
+pub fn numeric_fields(doc: &toml::Table) -> Vec<(String, f64)> {
+    let mut out = Vec::new();
+    let components = doc.get("component").and_then(toml::Value::as_array);
+    for component in components
+        .into_iter()
+        .flatten()
+        .filter_map(toml::Value::as_table)
+    {
+        let Some(name) = component.get("name").and_then(toml::Value::as_str) else {
+            continue;
+        };
+        for (field, value) in component {
+            if let Some(v) = value.as_float() {
+                out.push((format!("{name}.{field}"), v));
+            }
+        }
+    }
+    if let Some(input) = doc.get("input").and_then(toml::Value::as_table) {
+        for (field, value) in input {
+            if let Some(v) = value.as_float() {
+                out.push((format!("input.{field}"), v));
+            }
+        }
+    }
+    out
+}

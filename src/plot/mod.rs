@@ -12,6 +12,7 @@
 //! decimated (first/min/max/last per column) so that peaks survive and 500 000-point traces draw
 //! quickly.
 
+pub mod bars;
 mod data;
 mod font;
 mod ticks;

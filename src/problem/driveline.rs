@@ -22,6 +22,20 @@ pub struct DrivelineProblem {
 }
 
 impl DrivelineProblem {
+    /// A problem over `variables` (model paths with bounds) of the model tables of `doc`.
+    pub fn new(doc: &toml::Table, variables: Vec<Variable>, objective: Objective) -> Self {
+        let model = doc
+            .iter()
+            .filter(|(key, _)| MODEL_TABLES.contains(&key.as_str()))
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect();
+        DrivelineProblem {
+            model,
+            variables,
+            objective,
+        }
+    }
+
     /// The objective value of the model with the genes set, or an error saying why not.
     pub fn objective_of(&self, genes: &[f64]) -> Result<f64, String> {
         let driveline = self.driveline_with(genes)?;
@@ -61,26 +75,17 @@ impl Problem for DrivelineProblem {
 /// Builds the driveline problem, checking that every variable names a numeric model field that
 /// the model accepts at both bounds, and that the objective exists.
 pub fn build(doc: &toml::Table, spec: &DrivelineSpec) -> Result<Arc<dyn Problem>, ProblemError> {
-    let model: toml::Table = doc
-        .iter()
-        .filter(|(key, _)| MODEL_TABLES.contains(&key.as_str()))
-        .map(|(k, v)| (k.clone(), v.clone()))
-        .collect();
-    Driveline::from_table(&model)
+    let problem = DrivelineProblem::new(doc, spec.variables.clone(), spec.objective.clone());
+    Driveline::from_table(&problem.model)
         .map_err(|e| ProblemError::Build(format!("the model is not valid: {e}")))?;
-    for variable in &spec.variables {
-        if document::get_number(&model, &variable.name).is_none() {
+    for variable in &problem.variables {
+        if document::get_number(&problem.model, &variable.name).is_none() {
             return Err(ProblemError::Build(format!(
                 "variable '{}' names no numeric field of the model; give a path such as flywheel.inertia, clutch.stiffness or lash.gap, whose field is written in the file",
                 variable.name
             )));
         }
     }
-    let problem = DrivelineProblem {
-        model,
-        variables: spec.variables.clone(),
-        objective: spec.objective.clone(),
-    };
     for (label, pick) in [("lower", 0usize), ("upper", 1)] {
         let genes: Vec<f64> = problem
             .variables
