@@ -1,0 +1,120 @@
+//! Key expressions of one run, all under `dlga/<run-id>/`.
+//!
+//! One place builds every key, so that the coordinator and the evaluators cannot drift apart and a
+//! run id that would make an invalid or wildcard key is refused before any session is opened.
+
+use std::fmt;
+
+/// The prefix shared by every key of this project.
+pub const ROOT: &str = "dlga";
+
+/// Why a run id or evaluator id cannot be used as one chunk of a key expression.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "{what} {value:?} is not usable in a Zenoh key: use 1 to 64 characters from A-Z a-z 0-9 - _ ."
+)]
+pub struct BadId {
+    pub what: &'static str,
+    pub value: String,
+}
+
+/// Checks that `value` is one plain key chunk (no `/`, no wildcard or verbatim characters).
+pub fn check_id(what: &'static str, value: &str) -> Result<(), BadId> {
+    let ok = !value.is_empty()
+        && value.len() <= 64
+        && value
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
+    if ok {
+        Ok(())
+    } else {
+        Err(BadId {
+            what,
+            value: value.to_string(),
+        })
+    }
+}
+
+/// The keys of one run.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunKeys {
+    run_id: String,
+}
+
+impl RunKeys {
+    pub fn new(run_id: &str) -> Result<Self, BadId> {
+        check_id("run id", run_id)?;
+        Ok(Self {
+            run_id: run_id.to_string(),
+        })
+    }
+
+    pub fn run_id(&self) -> &str {
+        &self.run_id
+    }
+
+    /// The coordinator's queryable that hands out leases of work (evaluators pull).
+    pub fn work(&self) -> String {
+        format!("{ROOT}/{}/work", self.run_id)
+    }
+
+    /// Where evaluators publish fitness values; the coordinator subscribes.
+    pub fn results(&self) -> String {
+        format!("{ROOT}/{}/results", self.run_id)
+    }
+
+    /// The coordinator's queryable that serves the problem spec (the project TOML text).
+    pub fn spec(&self) -> String {
+        format!("{ROOT}/{}/spec", self.run_id)
+    }
+
+    /// JSON status, published by the coordinator every batch.
+    pub fn status(&self) -> String {
+        format!("{ROOT}/{}/status", self.run_id)
+    }
+
+    /// The liveliness token of one evaluator.
+    pub fn evaluator(&self, evaluator_id: &str) -> Result<String, BadId> {
+        check_id("evaluator id", evaluator_id)?;
+        Ok(format!("{ROOT}/{}/evaluators/{evaluator_id}", self.run_id))
+    }
+
+    /// Every evaluator's liveliness token (the coordinator's liveliness subscriber).
+    pub fn evaluators(&self) -> String {
+        format!("{ROOT}/{}/evaluators/*", self.run_id)
+    }
+
+    /// The evaluator id at the end of a liveliness key, if the key is one of this run's.
+    pub fn evaluator_of<'a>(&self, key: &'a str) -> Option<&'a str> {
+        let prefix = format!("{ROOT}/{}/evaluators/", self.run_id);
+        key.strip_prefix(prefix.as_str())
+            .filter(|id| check_id("evaluator id", id).is_ok())
+    }
+}
+
+impl fmt::Display for RunKeys {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{ROOT}/{}", self.run_id)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_are_under_the_run() {
+        let k = RunKeys::new("r1").unwrap();
+        assert_eq!(k.work(), "dlga/r1/work");
+        assert_eq!(k.evaluator("e-1").unwrap(), "dlga/r1/evaluators/e-1");
+        assert_eq!(k.evaluator_of("dlga/r1/evaluators/e-1"), Some("e-1"));
+        assert_eq!(k.evaluator_of("dlga/r2/evaluators/e-1"), None);
+    }
+
+    #[test]
+    fn wildcards_and_slashes_are_refused() {
+        for bad in ["", "a/b", "*", "a**", "$x", "a?b", "a#b"] {
+            assert!(RunKeys::new(bad).is_err(), "{bad:?}");
+        }
+    }
+}
