@@ -80,6 +80,29 @@ pub struct BusStatus {
     pub local: Option<EvaluatorStats>,
 }
 
+/// Reads the dispatcher's figures; cheap to clone, usable from any thread.
+#[derive(Clone)]
+pub struct BusMonitor {
+    shared: Arc<Shared>,
+}
+
+impl BusMonitor {
+    /// The dispatcher's counters (rejected messages, duplicates, re-issues...).
+    pub fn counters(&self) -> Counters {
+        self.shared.lock().counters().clone()
+    }
+
+    /// Evaluators currently connected (local node included).
+    pub fn evaluators(&self) -> usize {
+        self.shared.lock().live_evaluators()
+    }
+
+    /// Items of the open batch still without a fitness (0 between batches).
+    pub fn remaining(&self) -> usize {
+        self.shared.lock().remaining()
+    }
+}
+
 /// A [`BatchEvaluator`] over the Zenoh bus. Build it with [`ZenohEvaluator::start`] inside a
 /// multi-thread tokio runtime, then call `evaluate_batch` from a blocking thread (a plain thread
 /// or `spawn_blocking`): it waits on a condition variable until every result is in.
@@ -273,14 +296,22 @@ impl ZenohEvaluator {
         })
     }
 
+    /// A handle that reads the dispatcher's figures from another thread, even while
+    /// `evaluate_batch` blocks (for progress bars and tests).
+    pub fn monitor(&self) -> BusMonitor {
+        BusMonitor {
+            shared: self.shared.clone(),
+        }
+    }
+
     /// The dispatcher's counters (rejected messages, duplicates, re-issues...).
     pub fn counters(&self) -> Counters {
-        self.shared.lock().counters().clone()
+        self.monitor().counters()
     }
 
     /// Evaluators currently connected (local node included).
     pub fn evaluators(&self) -> usize {
-        self.shared.lock().live_evaluators()
+        self.monitor().evaluators()
     }
 
     pub fn keys(&self) -> &RunKeys {

@@ -36,6 +36,21 @@ use crate::problem::Problem;
 /// evaluator binary passes `problem::build` over the parsed text; tests pass their own.
 pub type ProblemBuilder = Arc<dyn Fn(&str) -> Result<Arc<dyn Problem>, String> + Send + Sync>;
 
+/// Wraps a builder over the parsed project TOML (such as `dlga::problem::build`) into a
+/// [`ProblemBuilder`] over the spec text the coordinator serves.
+pub fn toml_builder<E, F>(build: F) -> ProblemBuilder
+where
+    E: std::fmt::Display,
+    F: Fn(&toml::Table) -> Result<Arc<dyn Problem>, E> + Send + Sync + 'static,
+{
+    Arc::new(move |text: &str| {
+        let doc: toml::Table = text
+            .parse()
+            .map_err(|e| format!("the coordinator's spec is not valid TOML: {e}"))?;
+        build(&doc).map_err(|e| e.to_string())
+    })
+}
+
 /// How an evaluator node runs.
 #[derive(Debug, Clone)]
 pub struct EvaluatorOptions {

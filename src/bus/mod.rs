@@ -20,7 +20,7 @@ pub mod keys;
 pub mod session;
 pub mod wire;
 
-pub use coordinator::{CoordinatorOptions, ZenohEvaluator};
+pub use coordinator::{BusMonitor, CoordinatorOptions, ZenohEvaluator};
 pub use evaluator::{EvaluatorNode, EvaluatorOptions, ProblemBuilder};
 pub use session::SessionOptions;
 

@@ -1,0 +1,312 @@
+//! The bus over real Zenoh sessions on loopback (peer mode, no multicast, free ports): a
+//! coordinator-side `ZenohEvaluator` and evaluator nodes computing batches of a test problem.
+
+mod bus_common;
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use bus_common::*;
+use dlga::bus::dispatcher::DispatcherConfig;
+use dlga::bus::wire::{self, spec_hash, Header, WorkBatch, WorkRequest};
+use dlga::bus::{
+    CoordinatorOptions, EvaluatorNode, EvaluatorOptions, SessionOptions, ZenohEvaluator,
+};
+use dlga::ga::evaluate::{BatchEvaluator, EvalRequest};
+use zenoh::query::ConsolidationMode;
+
+const T: Duration = Duration::from_secs(60);
+
+fn options(run: &str) -> CoordinatorOptions {
+    CoordinatorOptions::new(run, SPEC, 3)
+}
+
+/// Evaluates on a blocking thread (evaluate_batch blocks until every result is in).
+async fn evaluate(ev: Arc<Mutex<ZenohEvaluator>>, requests: Vec<EvalRequest>) -> Vec<f64> {
+    within(
+        "the batch to complete",
+        T,
+        tokio::task::spawn_blocking(move || ev.lock().unwrap().evaluate_batch(&requests)),
+    )
+    .await
+    .expect("evaluate_batch panicked")
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn two_evaluators_compute_what_direct_evaluation_computes() {
+    let endpoint = free_endpoint();
+    let coordinator = listener_session(&endpoint).await;
+    let ev = ZenohEvaluator::start(coordinator.clone(), options("two"))
+        .await
+        .unwrap();
+    let ev = Arc::new(Mutex::new(ev));
+    let mut nodes = Vec::new();
+    for _ in 0..2 {
+        let s = client_session(&endpoint).await;
+        nodes.push(
+            EvaluatorNode::start(s, EvaluatorOptions::new("two", 2), builder(2000))
+                .await
+                .unwrap(),
+        );
+    }
+    let m = ev.lock().unwrap().monitor();
+    wait_until("both evaluators asking for work", T, || {
+        m.evaluators() == 2 && m.counters().requests >= 2
+    })
+    .await;
+    for generation in 0..3 {
+        let requests = batch(generation, 300);
+        let got = evaluate(ev.clone(), requests.clone()).await;
+        assert_eq!(got, direct(&requests), "generation {generation}");
+    }
+    let counters = ev.lock().unwrap().counters();
+    assert_eq!(counters.results, 900);
+    assert_eq!(counters.duplicates, 0);
+    for node in &nodes {
+        assert!(node.stats().evaluated > 0, "every evaluator got work");
+    }
+    for node in nodes {
+        node.stop().await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn local_evaluators_take_work_over_the_bus() {
+    let endpoint = free_endpoint();
+    let session = listener_session(&endpoint).await;
+    let mut o = options("local");
+    o.local_evaluators = 2;
+    o.local_builder = Some(builder(0));
+    let ev = Arc::new(Mutex::new(ZenohEvaluator::start(session, o).await.unwrap()));
+    let requests = batch(0, 500);
+    assert_eq!(
+        evaluate(ev.clone(), requests.clone()).await,
+        direct(&requests)
+    );
+    let status = ev.lock().unwrap().bus_status();
+    assert_eq!(status.local.map(|s| s.evaluated), Some(500));
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn late_evaluator_receives_work() {
+    let endpoint = free_endpoint();
+    let coordinator = listener_session(&endpoint).await;
+    let ev = Arc::new(Mutex::new(
+        ZenohEvaluator::start(coordinator, options("late"))
+            .await
+            .unwrap(),
+    ));
+    let m = ev.lock().unwrap().monitor();
+    let requests = batch(5, 120);
+    let pending = tokio::spawn(evaluate(ev.clone(), requests.clone()));
+    // The batch is open with nobody to compute it.
+    wait_until("the batch to be submitted", T, || m.remaining() == 120).await;
+    assert_eq!(m.evaluators(), 0);
+    let node = EvaluatorNode::start(
+        client_session(&endpoint).await,
+        EvaluatorOptions::new("late", 2),
+        builder(0),
+    )
+    .await
+    .unwrap();
+    let got = within("the late evaluator to finish the batch", T, pending)
+        .await
+        .unwrap();
+    assert_eq!(got, direct(&requests));
+    assert_eq!(node.stats().evaluated, 120);
+    node.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn evaluator_closed_mid_batch_loses_nothing() {
+    let endpoint = free_endpoint();
+    let coordinator = listener_session(&endpoint).await;
+    let mut o = options("drop");
+    // Leases far longer than the test: only the vanished liveliness token can re-issue the work.
+    o.dispatcher = DispatcherConfig {
+        lease_timeout: Duration::from_secs(600),
+        ..DispatcherConfig::default()
+    };
+    let ev = Arc::new(Mutex::new(
+        ZenohEvaluator::start(coordinator, o).await.unwrap(),
+    ));
+
+    // A "thief" evaluator: declares its token, takes a lease, and its session closes.
+    let thief = client_session(&endpoint).await;
+    let _token = thief
+        .liveliness()
+        .declare_token("dlga/drop/evaluators/thief")
+        .await
+        .unwrap();
+    let m = ev.lock().unwrap().monitor();
+    wait_until("the coordinator to see the thief", T, || {
+        m.evaluators() == 1
+    })
+    .await;
+    let requests = batch(1, 200);
+    let pending = tokio::spawn(evaluate(ev.clone(), requests.clone()));
+    let stolen = within("the thief to get work", T, async {
+        loop {
+            let payload = wire::encode(&WorkRequest {
+                header: Header::new("drop"),
+                evaluator: "thief".into(),
+                max_items: 50,
+            })
+            .unwrap();
+            let replies = thief
+                .get("dlga/drop/work")
+                .payload(payload)
+                .consolidation(ConsolidationMode::None)
+                .await
+                .unwrap();
+            while let Ok(reply) = replies.recv_async().await {
+                if let Ok(sample) = reply.result() {
+                    let work: WorkBatch = wire::decode(&sample.payload().to_bytes()).unwrap();
+                    assert_eq!(work.spec_hash, spec_hash(SPEC));
+                    if !work.items.is_empty() {
+                        return work.items.len();
+                    }
+                }
+            }
+        }
+    })
+    .await;
+    assert!(stolen > 0);
+    thief.close().await.unwrap();
+
+    let node = EvaluatorNode::start(
+        client_session(&endpoint).await,
+        EvaluatorOptions::new("drop", 2),
+        builder(0),
+    )
+    .await
+    .unwrap();
+    let got = within("the batch to complete without the thief", T, pending)
+        .await
+        .unwrap();
+    assert_eq!(got, direct(&requests));
+    let counters = ev.lock().unwrap().counters();
+    assert_eq!(counters.reissued_lost, stolen as u64);
+    assert_eq!(counters.reissued_expired, 0);
+    node.stop().await;
+}
+
+/// xorshift bytes: deterministic garbage of every length up to `max`.
+fn garbage(seed: &mut u64, max: usize) -> Vec<u8> {
+    let mut next = || {
+        *seed ^= *seed << 13;
+        *seed ^= *seed >> 7;
+        *seed ^= *seed << 17;
+        *seed
+    };
+    let len = (next() as usize) % max;
+    (0..len).map(|_| next() as u8).collect()
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn garbage_on_every_key_is_counted_and_ignored() {
+    let endpoint = free_endpoint();
+    let coordinator = listener_session(&endpoint).await;
+    let ev = Arc::new(Mutex::new(
+        ZenohEvaluator::start(coordinator, options("junk"))
+            .await
+            .unwrap(),
+    ));
+    // The rogue listens too, and the evaluator connects to it: in peer mode only direct
+    // neighbours exchange data, so this is how its garbage replies can reach the evaluator.
+    let rogue_endpoint = free_endpoint();
+    let rogue = SessionOptions::loopback(vec![rogue_endpoint.clone()], vec![endpoint.clone()])
+        .open()
+        .await
+        .unwrap();
+    let evaluator_session =
+        SessionOptions::loopback(vec![], vec![endpoint.clone(), rogue_endpoint])
+            .open()
+            .await
+            .unwrap();
+    let node = EvaluatorNode::start(
+        evaluator_session,
+        EvaluatorOptions::new("junk", 2),
+        builder(500),
+    )
+    .await
+    .unwrap();
+
+    // The rogue: garbage results, garbage work and spec queries, garbage replies to the
+    // evaluators' work and spec queries, a token under the evaluators' key.
+    let _token = rogue
+        .liveliness()
+        .declare_token("dlga/junk/evaluators/rogue")
+        .await
+        .unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let mut tasks = Vec::new();
+    for key in ["dlga/junk/work", "dlga/junk/spec"] {
+        let q = rogue.declare_queryable(key).await.unwrap();
+        let stop = stop.clone();
+        tasks.push(tokio::spawn(async move {
+            let mut seed = 7u64;
+            while !stop.load(Ordering::Relaxed) {
+                if let Ok(Ok(query)) =
+                    tokio::time::timeout(Duration::from_millis(50), q.recv_async()).await
+                {
+                    let _ = query
+                        .reply(query.key_expr().clone(), garbage(&mut seed, 300))
+                        .await;
+                }
+            }
+        }));
+    }
+    {
+        let rogue = rogue.clone();
+        let stop = stop.clone();
+        tasks.push(tokio::spawn(async move {
+            let mut seed = 0x1234_5678_u64;
+            while !stop.load(Ordering::Relaxed) {
+                for key in [
+                    "dlga/junk/results",
+                    "dlga/junk/status",
+                    "dlga/junk/work",
+                    "dlga/junk/spec",
+                ] {
+                    let _ = rogue.put(key, garbage(&mut seed, 500)).await;
+                }
+                if let Ok(replies) = rogue
+                    .get("dlga/junk/work")
+                    .payload(garbage(&mut seed, 200))
+                    .consolidation(ConsolidationMode::None)
+                    .timeout(Duration::from_millis(200))
+                    .await
+                {
+                    while replies.recv_async().await.is_ok() {}
+                }
+                tokio::task::yield_now().await;
+            }
+        }));
+    }
+    let m = ev.lock().unwrap().monitor();
+    wait_until("garbage to reach the coordinator", T, || {
+        m.counters().rejected >= 20
+    })
+    .await;
+    for generation in 0..3 {
+        let requests = batch(generation, 200);
+        assert_eq!(
+            evaluate(ev.clone(), requests.clone()).await,
+            direct(&requests)
+        );
+    }
+    stop.store(true, Ordering::Relaxed);
+    for t in tasks {
+        t.await.unwrap();
+    }
+    assert!(
+        node.stats().rejected_replies > 0,
+        "the evaluator saw and refused garbage replies"
+    );
+    let counters = ev.lock().unwrap().counters();
+    assert!(counters.rejected >= 20);
+    assert_eq!(counters.results, 600);
+    node.stop().await;
+}
