@@ -7,12 +7,14 @@
 //! - [`session`]: opening a Zenoh session from endpoints and an optional Zenoh config file.
 //! - [`evaluator`]: the evaluator node: pull work, evaluate on K threads, publish fitness.
 //! - [`coordinator`]: [`ZenohEvaluator`], the GA's `BatchEvaluator` over the bus.
+//! - [`cli`]: the evaluator command's arguments and run loop (`bin/evaluator.rs` adds the problem).
 //!
 //! Pattern (see DESIGN.md, "Zenoh facts"): evaluators *pull* work by querying the coordinator's
 //! work queryable (`ConsolidationMode::None`, all targets), so each item goes to one evaluator
 //! and a fast one gets more; they publish results with `CongestionControl::Block`; their
 //! liveliness tokens tell the coordinator when one is gone.
 
+pub mod cli;
 pub mod coordinator;
 pub mod dispatcher;
 pub mod evaluator;
