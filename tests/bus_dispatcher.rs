@@ -163,24 +163,20 @@ fn lost_evaluator_work_is_reissued_at_once() {
     assert_eq!(lost.items.len(), 2);
     // b asks while a still holds its items.
     let mut token = 1;
-    let mut parked = None;
-    loop {
+    let parked = loop {
         token += 1;
         let mut replies = d.on_work_request(token, &request("b", 100), t0);
         match replies.pop() {
             Some((_, work)) => d.on_results(&results_of("b", &work), t0),
-            None => {
-                parked = Some(token);
-                break;
-            }
+            None => break token,
         }
-    }
+    };
     assert!(!d.is_complete());
     // a's token vanishes: its items go straight to b's parked request.
     let replies = d.on_evaluator_lost("a", t0);
     assert_eq!(d.counters().reissued_lost, 2);
     assert_eq!(replies.len(), 1);
-    assert_eq!(Some(replies[0].0), parked);
+    assert_eq!(replies[0].0, parked);
     d.on_results(&results_of("b", &replies[0].1), t0);
     while !d.is_complete() {
         token += 1;

@@ -310,3 +310,42 @@ async fn garbage_on_every_key_is_counted_and_ignored() {
     assert_eq!(counters.results, 600);
     node.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread")]
+async fn evaluator_keeps_serving_across_a_coordinator_restart() {
+    let endpoint = free_endpoint();
+    let first = listener_session(&endpoint).await;
+    let ev = ZenohEvaluator::start(first.clone(), options("restart"))
+        .await
+        .unwrap();
+    let ev = Arc::new(Mutex::new(ev));
+    let node = EvaluatorNode::start(
+        client_session(&endpoint).await,
+        EvaluatorOptions::new("restart", 2),
+        builder(0),
+    )
+    .await
+    .unwrap();
+    let requests = batch(0, 100);
+    assert_eq!(
+        evaluate(ev.clone(), requests.clone()).await,
+        direct(&requests)
+    );
+
+    // The coordinator goes away (its process would exit) and a new one listens on the same port.
+    let ev = Arc::into_inner(ev).unwrap().into_inner().unwrap();
+    ev.close().await;
+    first.close().await.unwrap();
+    let second = listener_session(&endpoint).await;
+    let ev = ZenohEvaluator::start(second, options("restart"))
+        .await
+        .unwrap();
+    let ev = Arc::new(Mutex::new(ev));
+    let requests = batch(1, 100);
+    assert_eq!(
+        evaluate(ev.clone(), requests.clone()).await,
+        direct(&requests)
+    );
+    assert_eq!(node.stats().evaluated, 200);
+    node.stop().await;
+}
