@@ -11,7 +11,7 @@
 //!   evaluator, which asks more often, gets more work and the last items of a batch are spread out.
 //! - A request that finds nothing queued is parked until work arrives or `park_timeout` passes
 //!   (long polling: evaluators neither spin nor wait a poll interval).
-//! - Every lease has a deadline, renewed whenever its holder returns a result (an evaluator that
+//! - Every lease has a deadline, extended whenever its holder returns a result (an evaluator that
 //!   makes progress keeps its prefetched items); an expired lease, or any lease of an evaluator
 //!   whose liveliness token vanished, goes back to the front of the queue.
 //! - Exactly one fitness is kept per key (island, generation, index); later copies are dropped and
@@ -21,6 +21,7 @@
 //!   penalises it.
 
 use std::collections::{HashMap, VecDeque};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
@@ -79,9 +80,10 @@ pub struct BatchOpen {
 #[derive(Debug)]
 enum State {
     Queued,
+    /// Granted at `issued`; the holder's last progress (`Dispatcher::progress`) extends it.
     Leased {
-        evaluator: String,
-        deadline: Instant,
+        evaluator: Arc<str>,
+        issued: Instant,
     },
     Done(f64),
 }
@@ -115,6 +117,9 @@ pub struct Dispatcher<T> {
     queue: VecDeque<ItemKey>,
     parked: VecDeque<Parked<T>>,
     evaluators: HashMap<String, Instant>,
+    /// When each evaluator last returned a result: one entry per evaluator rather than a
+    /// deadline per lease, so a result batch renews all of its holder's leases in O(1).
+    progress: HashMap<Arc<str>, Instant>,
     counters: Counters,
 }
 
@@ -134,6 +139,7 @@ impl<T> Dispatcher<T> {
             queue: VecDeque::new(),
             parked: VecDeque::new(),
             evaluators: HashMap::new(),
+            progress: HashMap::new(),
             counters: Counters::default(),
         }
     }
@@ -225,11 +231,12 @@ impl<T> Dispatcher<T> {
     /// An evaluator's liveliness token vanished: its leases go back to the queue at once.
     pub fn on_evaluator_lost(&mut self, evaluator: &str, now: Instant) -> Vec<Reply<T>> {
         self.evaluators.remove(evaluator);
+        self.progress.remove(evaluator);
         self.parked.retain(|p| p.evaluator != evaluator);
         let mut lost: Vec<ItemKey> = self
             .entries
             .iter()
-            .filter(|(_, e)| matches!(&e.state, State::Leased { evaluator: holder, .. } if holder == evaluator))
+            .filter(|(_, e)| matches!(&e.state, State::Leased { evaluator: holder, .. } if &**holder == evaluator))
             .map(|(k, _)| *k)
             .collect();
         lost.sort_unstable();
@@ -314,17 +321,8 @@ impl<T> Dispatcher<T> {
         }
         if progressed {
             // The holder is alive and working: its other leases (prefetched items) stay its own.
-            let deadline = now + self.config.lease_timeout;
-            for entry in self.entries.values_mut() {
-                if let State::Leased {
-                    evaluator,
-                    deadline: d,
-                } = &mut entry.state
-                {
-                    if *evaluator == batch.evaluator {
-                        *d = deadline;
-                    }
-                }
+            if let Some(last) = self.progress.get_mut(batch.evaluator.as_str()) {
+                *last = now;
             }
         }
     }
@@ -332,10 +330,20 @@ impl<T> Dispatcher<T> {
     /// Time passed: expired leases go back to the queue, requests parked too long get an empty
     /// reply (so the evaluator asks again rather than its query timing out).
     pub fn on_tick(&mut self, now: Instant) -> Vec<Reply<T>> {
+        let timeout = self.config.lease_timeout;
+        let progress = &self.progress;
         let mut expired: Vec<ItemKey> = self
             .entries
             .iter()
-            .filter(|(_, e)| matches!(e.state, State::Leased { deadline, .. } if deadline <= now))
+            .filter(|(_, e)| match &e.state {
+                State::Leased { evaluator, issued } => {
+                    let last = progress
+                        .get(evaluator)
+                        .map_or(*issued, |p| (*p).max(*issued));
+                    last + timeout <= now
+                }
+                _ => false,
+            })
             .map(|(k, _)| *k)
             .collect();
         expired.sort_unstable();
@@ -384,7 +392,15 @@ impl<T> Dispatcher<T> {
         let queued = self.queue.len();
         let share = queued.div_ceil(2 * self.evaluators.len().max(1)).max(1);
         let n = max_items.min(share).min(self.config.max_items_per_lease);
-        let deadline = now + self.config.lease_timeout;
+        let holder: Arc<str> = match self.progress.get_key_value(evaluator) {
+            Some((k, _)) => k.clone(),
+            None => {
+                let k: Arc<str> = Arc::from(evaluator);
+                // No result yet: until one comes, each lease's own issue time counts.
+                self.progress.insert(k.clone(), now);
+                k
+            }
+        };
         let mut items = Vec::with_capacity(n);
         while items.len() < n {
             let Some(key) = self.queue.pop_front() else {
@@ -397,8 +413,8 @@ impl<T> Dispatcher<T> {
                 continue;
             }
             entry.state = State::Leased {
-                evaluator: evaluator.to_string(),
-                deadline,
+                evaluator: holder.clone(),
+                issued: now,
             };
             items.push(WorkItem {
                 key,
