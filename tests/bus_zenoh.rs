@@ -78,14 +78,36 @@ async fn local_evaluators_take_work_over_the_bus() {
     let mut o = options("local");
     o.local_evaluators = 2;
     o.local_builder = Some(builder(0));
+    // Any Zenoh client can follow the run: here another session on the status key.
+    let watcher = client_session(&endpoint).await;
+    let status = watcher
+        .declare_subscriber("dlga/local/status")
+        .await
+        .unwrap();
     let ev = Arc::new(Mutex::new(ZenohEvaluator::start(session, o).await.unwrap()));
     let requests = batch(0, 500);
     assert_eq!(
         evaluate(ev.clone(), requests.clone()).await,
         direct(&requests)
     );
-    let status = ev.lock().unwrap().bus_status();
-    assert_eq!(status.local.map(|s| s.evaluated), Some(500));
+    let bus = ev.lock().unwrap().bus_status();
+    assert_eq!(bus.local.map(|s| s.evaluated), Some(500));
+    ev.lock()
+        .unwrap()
+        .publish_status(serde_json::json!({"generation": 1}));
+    let json = within("a status message", T, async {
+        loop {
+            let sample = status.recv_async().await.unwrap();
+            let v: serde_json::Value =
+                serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
+            if v["ga"]["generation"] == 1 {
+                break v;
+            }
+        }
+    })
+    .await;
+    assert_eq!(json["evaluations"], 500);
+    assert_eq!(json["run_id"], "local");
 }
 
 #[tokio::test(flavor = "multi_thread")]

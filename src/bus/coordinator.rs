@@ -17,7 +17,9 @@ use zenoh::sample::SampleKind;
 use zenoh::Session;
 
 use super::dispatcher::{Counters, Dispatcher, DispatcherConfig, Reply};
-use super::evaluator::{EvaluatorNode, EvaluatorOptions, EvaluatorStats, ProblemBuilder};
+use super::evaluator::{
+    EvaluatorNode, EvaluatorOptions, EvaluatorStats, ProblemBuilder, StatsHandle,
+};
 use super::keys::RunKeys;
 use super::wire::{self, spec_hash, Header, SpecReply};
 use super::BusError;
@@ -57,6 +59,8 @@ impl CoordinatorOptions {
 struct Shared {
     dispatcher: Mutex<Dispatcher<Query>>,
     done: Condvar,
+    /// Rate of the last batch (evaluations per second) and the GA's part of the status.
+    status: Mutex<(f64, serde_json::Value)>,
 }
 
 impl Shared {
@@ -80,10 +84,15 @@ pub struct BusStatus {
     pub local: Option<EvaluatorStats>,
 }
 
-/// Reads the dispatcher's figures; cheap to clone, usable from any thread.
+/// Reads the dispatcher's figures and publishes the status; cheap to clone, usable from any
+/// thread even while `evaluate_batch` blocks (progress bars, the GA's per-generation status).
 #[derive(Clone)]
 pub struct BusMonitor {
     shared: Arc<Shared>,
+    status_tx: mpsc::UnboundedSender<String>,
+    run_id: String,
+    started: Instant,
+    local: Option<StatsHandle>,
 }
 
 impl BusMonitor {
@@ -101,6 +110,40 @@ impl BusMonitor {
     pub fn remaining(&self) -> usize {
         self.shared.lock().remaining()
     }
+
+    /// The bus part of the status JSON.
+    pub fn bus_status(&self) -> BusStatus {
+        let rate = lock(&self.shared.status).0;
+        let d = self.shared.lock();
+        BusStatus {
+            run_id: self.run_id.clone(),
+            evaluators: d.live_evaluators(),
+            evaluations: d.counters().results,
+            rate,
+            elapsed_s: self.started.elapsed().as_secs_f64(),
+            counters: d.counters().clone(),
+            local: self.local.as_ref().map(StatsHandle::get),
+        }
+    }
+
+    /// Publishes the status JSON on `dlga/<run-id>/status`: the bus figures, plus `ga` (island
+    /// bests and generation, from the GA), which is kept and repeated in every per-batch status.
+    pub fn publish_status(&self, ga: serde_json::Value) {
+        lock(&self.shared.status).1 = ga;
+        self.send_status();
+    }
+
+    fn send_status(&self) {
+        let mut status = serde_json::to_value(self.bus_status()).unwrap_or_default();
+        if let Some(map) = status.as_object_mut() {
+            map.insert("ga".into(), lock(&self.shared.status).1.clone());
+        }
+        let _ = self.status_tx.send(status.to_string());
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 /// A [`BatchEvaluator`] over the Zenoh bus. Build it with [`ZenohEvaluator::start`] inside a
@@ -110,13 +153,10 @@ pub struct ZenohEvaluator {
     session: Session,
     keys: RunKeys,
     shared: Arc<Shared>,
+    monitor: BusMonitor,
     replies: mpsc::UnboundedSender<Reply<Query>>,
-    status: mpsc::UnboundedSender<String>,
     tasks: Vec<tokio::task::JoinHandle<()>>,
     local: Option<EvaluatorNode>,
-    started: Instant,
-    last_rate: f64,
-    extra: serde_json::Value,
 }
 
 impl ZenohEvaluator {
@@ -132,6 +172,7 @@ impl ZenohEvaluator {
                 options.dispatcher.clone(),
             )),
             done: Condvar::new(),
+            status: Mutex::new((0.0, serde_json::Value::Null)),
         });
         let zerr = |what: &str, e: zenoh::Error| {
             BusError::Zenoh(format!("cannot declare the {what}: {e}"))
@@ -282,36 +323,37 @@ impl ZenohEvaluator {
             None
         };
 
+        let monitor = BusMonitor {
+            shared: shared.clone(),
+            status_tx,
+            run_id: keys.run_id().to_string(),
+            started: Instant::now(),
+            local: local.as_ref().map(EvaluatorNode::stats_handle),
+        };
         Ok(Self {
             session,
             keys,
             shared,
+            monitor,
             replies: reply_tx,
-            status: status_tx,
             tasks,
             local,
-            started: Instant::now(),
-            last_rate: 0.0,
-            extra: serde_json::Value::Null,
         })
     }
 
-    /// A handle that reads the dispatcher's figures from another thread, even while
-    /// `evaluate_batch` blocks (for progress bars and tests).
+    /// A handle on the figures and the status, for other threads (see [`BusMonitor`]).
     pub fn monitor(&self) -> BusMonitor {
-        BusMonitor {
-            shared: self.shared.clone(),
-        }
+        self.monitor.clone()
     }
 
     /// The dispatcher's counters (rejected messages, duplicates, re-issues...).
     pub fn counters(&self) -> Counters {
-        self.monitor().counters()
+        self.monitor.counters()
     }
 
     /// Evaluators currently connected (local node included).
     pub fn evaluators(&self) -> usize {
-        self.monitor().evaluators()
+        self.monitor.evaluators()
     }
 
     pub fn keys(&self) -> &RunKeys {
@@ -320,31 +362,12 @@ impl ZenohEvaluator {
 
     /// The bus part of the status JSON.
     pub fn bus_status(&self) -> BusStatus {
-        let d = self.shared.lock();
-        BusStatus {
-            run_id: self.keys.run_id().to_string(),
-            evaluators: d.live_evaluators(),
-            evaluations: d.counters().results,
-            rate: self.last_rate,
-            elapsed_s: self.started.elapsed().as_secs_f64(),
-            counters: d.counters().clone(),
-            local: self.local.as_ref().map(EvaluatorNode::stats),
-        }
+        self.monitor.bus_status()
     }
 
-    /// Publishes the status JSON on `dlga/<run-id>/status`: the bus figures, plus `extra` (island
-    /// bests and generation, from the GA) under `"ga"`; `extra` is kept for the per-batch status.
-    pub fn publish_status(&mut self, extra: serde_json::Value) {
-        self.extra = extra;
-        self.send_status();
-    }
-
-    fn send_status(&self) {
-        let mut status = serde_json::to_value(self.bus_status()).unwrap_or_default();
-        if let Some(map) = status.as_object_mut() {
-            map.insert("ga".into(), self.extra.clone());
-        }
-        let _ = self.status.send(status.to_string());
+    /// See [`BusMonitor::publish_status`].
+    pub fn publish_status(&self, ga: serde_json::Value) {
+        self.monitor.publish_status(ga);
     }
 
     /// Stops the local evaluators and the tasks; undeclares everything of this run.
@@ -414,8 +437,9 @@ impl BatchEvaluator for ZenohEvaluator {
             }
         };
         drop(d);
-        self.last_rate = requests.len() as f64 / begun.elapsed().as_secs_f64().max(1e-9);
-        self.send_status();
+        lock(&self.shared.status).0 =
+            requests.len() as f64 / begun.elapsed().as_secs_f64().max(1e-9);
+        self.monitor.send_status();
         results
     }
 }

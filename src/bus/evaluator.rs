@@ -88,6 +88,16 @@ pub struct EvaluatorStats {
     pub published: u64,
 }
 
+/// Reads an [`EvaluatorNode`]'s figures from anywhere.
+#[derive(Clone)]
+pub struct StatsHandle(Arc<Stats>);
+
+impl StatsHandle {
+    pub fn get(&self) -> EvaluatorStats {
+        self.0.snapshot()
+    }
+}
+
 #[derive(Default)]
 struct Stats {
     evaluated: AtomicU64,
@@ -237,6 +247,11 @@ impl EvaluatorNode {
 
     pub fn stats(&self) -> EvaluatorStats {
         self.stats.snapshot()
+    }
+
+    /// A handle that reads this node's figures after the node has moved elsewhere.
+    pub fn stats_handle(&self) -> StatsHandle {
+        StatsHandle(self.stats.clone())
     }
 
     /// Stops cleanly: no more work is fetched, running evaluations finish and are published,
