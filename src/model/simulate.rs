@@ -3,8 +3,8 @@
 //! Each shaft end acts on its node as a damper of its characteristic impedance xi plus a torque
 //! source carried by the wave that left the other end one delay earlier (MODEL.md section 4). Since
 //! every delay spans at least [`MIN_STEPS_PER_DELAY`] steps, the arriving waves of a step are known
-//! from history: they are read with 4-point (cubic) Lagrange interpolation, whose amplitude error
-//! per pass is 0.0234 (omega h)^4 at worst. The lumped parts then form an ordinary differential
+//! from history: they are read with 6-point (quintic) Lagrange interpolation, whose amplitude
+//! error per pass is about 4.9e-3 (omega h)^6 at worst. The lumped parts then form an ordinary differential
 //! equation in the speeds of the inertial groups and the twists of the springs and lashes, which
 //! classical fourth-order Runge-Kutta integrates; massless and held groups (joints, the junction
 //! between a lash and a shaft, the paper's wheels with damping 1e15) have no state: their speed is
@@ -78,16 +78,20 @@ impl Trace {
 /// The step the model asks for: the largest value of the R10 series (1, 1.25, 1.6, 2, 2.5, 3.15,
 /// 4, 5, 6.3, 8 x 10^k) that keeps every delay at least [`MIN_STEPS_PER_DELAY`] steps long, keeps
 /// the wave-interpolation loss at 1 kHz within [`INTERPOLATION_LOSS_BUDGET`] over the window,
-/// resolves the fastest lumped oscillation (omega h <= 0.1) and relaxation (rate h <= 0.5).
+/// keeps omega h <= 0.1 at 1 kHz and at the fastest lumped oscillation, and resolves the fastest
+/// relaxation (rate h <= 0.5).
 pub fn auto_step(driveline: &Driveline, window: f64) -> f64 {
     let mut limit = window / 100.0;
     if let Some(delay) = driveline.shortest_delay() {
         limit = limit.min(delay / MIN_STEPS_PER_DELAY);
         let passes = (window / delay).max(1.0);
         let omega = 2.0 * std::f64::consts::PI * ACCURATE_FREQUENCY_HZ;
-        let theta = (INTERPOLATION_LOSS_BUDGET / (0.0234 * passes)).powf(0.25);
+        let theta = (INTERPOLATION_LOSS_BUDGET / (4.9e-3 * passes)).powf(1.0 / 6.0);
         limit = limit.min(theta / omega);
     }
+    // Runge-Kutta's own amplitude error at the accurate band: omega h <= 0.1 keeps the loss of a
+    // 1 kHz swing over 0.5 s near 0.2 % (measured: 0.44 % at omega h = 0.126, 0.04 % at 0.063).
+    limit = limit.min(0.1 / (2.0 * std::f64::consts::PI * ACCURATE_FREQUENCY_HZ));
     for (g, group) in driveline.groups.iter().enumerate() {
         let (mut stiffness, mut damping) = (0.0, group.damping);
         for coupling in driveline.couplings_of_group(g) {
@@ -98,11 +102,18 @@ pub fn auto_step(driveline: &Driveline, window: f64) -> f64 {
             };
             let r2 = driveline.nodes[node].ratio.powi(2);
             match &coupling.kind {
-                CouplingKind::Spring { stiffness: k, damping: c } => {
+                CouplingKind::Spring {
+                    stiffness: k,
+                    damping: c,
+                } => {
                     stiffness += k * r2;
                     damping += c * r2;
                 }
-                CouplingKind::Lash { stiffness: k, damping: c, .. } => {
+                CouplingKind::Lash {
+                    stiffness: k,
+                    damping: c,
+                    ..
+                } => {
                     stiffness += k * r2;
                     damping += c * r2;
                 }
@@ -145,9 +156,32 @@ enum Side {
 
 #[derive(Clone, Copy)]
 struct Attachment {
-    coupling: usize,
     side: Side,
     ratio: f64,
+    /// The group and speed ratio of the node at the coupling's other end.
+    other_group: usize,
+    other_ratio: f64,
+    kind: AttachmentKind,
+}
+
+/// A coupling as seen from one of its ends, with what its torque needs.
+#[derive(Clone, Copy)]
+enum AttachmentKind {
+    Spring {
+        stiffness: f64,
+        damping: f64,
+        twist: usize,
+    },
+    Lash {
+        gap: f64,
+        stiffness: f64,
+        damping: f64,
+        twist: usize,
+    },
+    Shaft {
+        impedance: f64,
+        shaft: usize,
+    },
 }
 
 struct ShaftRun {
@@ -157,6 +191,80 @@ struct ShaftRun {
     out_left: Vec<f64>,
     /// Wave leaving the right end into the shaft, T_b - xi w_b, at every step so far.
     out_right: Vec<f64>,
+    /// Interpolation stencils for the two stage offsets of a whole step (0 and 1/2): the first
+    /// sample's index relative to the stage's whole step, and the six weights.
+    stencils: [(isize, [f64; 6]); 2],
+}
+
+impl ShaftRun {
+    fn new(impedance: f64, delay_steps: f64, capacity: usize) -> Self {
+        let stencil = |offset: f64| {
+            let back = offset - delay_steps;
+            let k = back.floor();
+            (k as isize - 2, lagrange6(back - k))
+        };
+        ShaftRun {
+            impedance,
+            delay_steps,
+            out_left: Vec::with_capacity(capacity),
+            out_right: Vec::with_capacity(capacity),
+            stencils: [stencil(0.0), stencil(0.5)],
+        }
+    }
+
+    /// Waves arriving at (the right end, the left end) at fractional step index `position`.
+    #[inline]
+    fn arriving(&self, position: f64) -> (f64, f64) {
+        let whole = position.floor();
+        let offset = position - whole;
+        let (first, weights) = if offset == 0.0 {
+            let (d, w) = self.stencils[0];
+            (whole as isize + d, w)
+        } else if offset == 0.5 {
+            let (d, w) = self.stencils[1];
+            (whole as isize + d, w)
+        } else {
+            let back = position - self.delay_steps;
+            let k = back.floor();
+            (k as isize - 2, lagrange6(back - k))
+        };
+        (
+            apply_stencil(&self.out_left, first, &weights),
+            apply_stencil(&self.out_right, first, &weights),
+        )
+    }
+}
+
+/// Weights of 6-point Lagrange interpolation on the nodes -2 ..= 3 at x in [0, 1).
+#[inline]
+fn lagrange6(x: f64) -> [f64; 6] {
+    let (a, b, c, d, e, f) = (x + 2.0, x + 1.0, x, x - 1.0, x - 2.0, x - 3.0);
+    let (ab, de, ef) = (a * b, d * e, e * f);
+    [
+        -b * c * d * ef / 120.0,
+        a * c * d * ef / 24.0,
+        -ab * de * f / 12.0,
+        ab * c * ef / 12.0,
+        -ab * c * d * f / 24.0,
+        ab * c * de / 120.0,
+    ]
+}
+
+/// Weighted sum of history[first ..first + 6], samples before the start counting as zero (the
+/// driveline is at rest until t = 0).
+#[inline]
+fn apply_stencil(history: &[f64], first: isize, weights: &[f64; 6]) -> f64 {
+    if first >= 0 {
+        let window = &history[first as usize..first as usize + 6];
+        window.iter().zip(weights).map(|(h, w)| h * w).sum()
+    } else {
+        (0..6)
+            .filter_map(|j| {
+                let i = first + j as isize;
+                (i >= 0).then(|| history[i as usize] * weights[j])
+            })
+            .sum()
+    }
 }
 
 /// Per-coupling runtime data: which state holds its twist or which shaft run it is.
@@ -164,6 +272,61 @@ struct ShaftRun {
 enum CouplingRun {
     Twist(usize),
     Shaft(usize),
+}
+
+/// Lashes attached to one group (a node has at most one coupling on each side).
+const MAX_LASHES_PER_GROUP: usize = 2;
+
+/// One lash's term in a group's torque balance.
+#[derive(Clone, Copy, Default)]
+struct LashTerm {
+    gap: f64,
+    stiffness: f64,
+    damping: f64,
+    twist: f64,
+    ratio: f64,
+    /// -1 when the group is on the lash's left side, +1 on its right.
+    sign: f64,
+    /// Speed of the node at the lash's other end.
+    other: f64,
+}
+
+/// A group's net torque as a function of its speed w: constant + slope w + the lash terms.
+struct Balance {
+    constant: f64,
+    slope: f64,
+    lashes: [LashTerm; MAX_LASHES_PER_GROUP],
+    lash_count: usize,
+}
+
+impl Balance {
+    #[inline]
+    fn at(&self, w: f64) -> f64 {
+        let mut total = self.constant + self.slope * w;
+        for term in &self.lashes[..self.lash_count] {
+            let own = term.ratio * w;
+            let w_rel = if term.sign < 0.0 {
+                own - term.other
+            } else {
+                term.other - own
+            };
+            total += term.sign
+                * term.ratio
+                * lash::torque(term.gap, term.stiffness, term.damping, term.twist, w_rel);
+        }
+        total
+    }
+}
+
+/// Partial steps tried to place a lash contact instant on a sub-step boundary.
+const EVENT_ITERATIONS: usize = 4;
+
+/// Work vectors of a Runge-Kutta step.
+struct Stages<'s> {
+    k2: &'s mut Vec<f64>,
+    k3: &'s mut Vec<f64>,
+    k4: &'s mut Vec<f64>,
+    tmp: &'s mut Vec<f64>,
 }
 
 /// Values of one derivative evaluation that outputs need.
@@ -192,7 +355,12 @@ impl<'a> Simulator<'a> {
             .duration
             .unwrap_or(driveline.spec.simulation.duration);
         if !(window.is_finite() && window > 0.0) {
-            return Err(ModelError::field("[simulation]", "duration", window, "must be positive and finite (s)"));
+            return Err(ModelError::field(
+                "[simulation]",
+                "duration",
+                window,
+                "must be positive and finite (s)",
+            ));
         }
         let step = options
             .step
@@ -209,17 +377,6 @@ impl<'a> Simulator<'a> {
         driveline.check_step(step)?;
         let steps = (window / step).round() as usize;
 
-        let mut attachments = vec![Vec::new(); driveline.groups.len()];
-        for (c, coupling) in driveline.couplings.iter().enumerate() {
-            for (node, side) in [(coupling.left, Side::Left), (coupling.right, Side::Right)] {
-                let n = &driveline.nodes[node];
-                attachments[n.group].push(Attachment {
-                    coupling: c,
-                    side,
-                    ratio: n.ratio,
-                });
-            }
-        }
         let mut state_len = 0;
         let group_state = driveline
             .groups
@@ -233,17 +390,16 @@ impl<'a> Simulator<'a> {
             .collect();
         let mut shafts = Vec::new();
         let mut initial = vec![0.0; state_len];
-        let runs = driveline
+        let runs: Vec<CouplingRun> = driveline
             .couplings
             .iter()
             .map(|coupling| match &coupling.kind {
                 CouplingKind::Shaft(s) => {
-                    shafts.push(ShaftRun {
-                        impedance: s.total_impedance(),
-                        delay_steps: s.delay / step,
-                        out_left: Vec::with_capacity(steps + 1),
-                        out_right: Vec::with_capacity(steps + 1),
-                    });
+                    shafts.push(ShaftRun::new(
+                        s.total_impedance(),
+                        s.delay / step,
+                        steps + 1,
+                    ));
                     CouplingRun::Shaft(shafts.len() - 1)
                 }
                 other => {
@@ -261,6 +417,51 @@ impl<'a> Simulator<'a> {
                 }
             })
             .collect();
+        let mut attachments = vec![Vec::new(); driveline.groups.len()];
+        for (c, coupling) in driveline.couplings.iter().enumerate() {
+            let kind = match (&coupling.kind, runs[c]) {
+                (CouplingKind::Spring { stiffness, damping }, CouplingRun::Twist(twist)) => {
+                    AttachmentKind::Spring {
+                        stiffness: *stiffness,
+                        damping: *damping,
+                        twist,
+                    }
+                }
+                (
+                    CouplingKind::Lash {
+                        gap,
+                        stiffness,
+                        damping,
+                        ..
+                    },
+                    CouplingRun::Twist(twist),
+                ) => AttachmentKind::Lash {
+                    gap: *gap,
+                    stiffness: *stiffness,
+                    damping: *damping,
+                    twist,
+                },
+                (_, CouplingRun::Shaft(shaft)) => AttachmentKind::Shaft {
+                    impedance: shafts[shaft].impedance,
+                    shaft,
+                },
+                _ => unreachable!("runs are built from the couplings"),
+            };
+            for (node, side, other) in [
+                (coupling.left, Side::Left, coupling.right),
+                (coupling.right, Side::Right, coupling.left),
+            ] {
+                let n = &driveline.nodes[node];
+                let o = &driveline.nodes[other];
+                attachments[n.group].push(Attachment {
+                    side,
+                    ratio: n.ratio,
+                    other_group: o.group,
+                    other_ratio: o.ratio,
+                    kind,
+                });
+            }
+        }
         Ok(Simulator {
             driveline,
             step,
@@ -278,39 +479,30 @@ impl<'a> Simulator<'a> {
         self.step
     }
 
-    /// Wave value of a history at fractional step index `position` (zero before the start:
-    /// the driveline is at rest until t = 0).
-    #[inline]
-    fn interpolate(history: &[f64], position: f64) -> f64 {
-        if position <= -2.0 {
-            return 0.0;
-        }
-        let k = position.floor();
-        let x = position - k;
-        let k = k as isize;
-        let at = |i: isize| -> f64 {
-            if i < 0 {
-                0.0
-            } else {
-                history[i as usize]
-            }
-        };
-        let (pm, p0, p1, p2) = (at(k - 1), at(k), at(k + 1), at(k + 2));
-        let (xm, x1, x2) = (x + 1.0, x - 1.0, x - 2.0);
-        // Lagrange weights on the nodes -1, 0, 1, 2.
-        -pm * x * x1 * x2 / 6.0 + p0 * xm * x1 * x2 / 2.0 - p1 * xm * x * x2 / 2.0
-            + p2 * xm * x * x1 / 6.0
-    }
-
     /// Torques on the (left, right) nodes of coupling `c`, given both end speeds.
     #[inline]
-    fn coupling_torques(&self, c: usize, y: &[f64], scratch: &Scratch, w_left: f64, w_right: f64) -> (f64, f64) {
+    fn coupling_torques(
+        &self,
+        c: usize,
+        y: &[f64],
+        scratch: &Scratch,
+        w_left: f64,
+        w_right: f64,
+    ) -> (f64, f64) {
         match (&self.driveline.couplings[c].kind, self.runs[c]) {
             (CouplingKind::Spring { stiffness, damping }, CouplingRun::Twist(i)) => {
                 let t = stiffness * y[i] + damping * (w_left - w_right);
                 (-t, t)
             }
-            (CouplingKind::Lash { gap, stiffness, damping, .. }, CouplingRun::Twist(i)) => {
+            (
+                CouplingKind::Lash {
+                    gap,
+                    stiffness,
+                    damping,
+                    ..
+                },
+                CouplingRun::Twist(i),
+            ) => {
                 let t = lash::torque(*gap, *stiffness, *damping, y[i], w_left - w_right);
                 (-t, t)
             }
@@ -328,58 +520,95 @@ impl<'a> Simulator<'a> {
         n.ratio * scratch.group_speed[n.group]
     }
 
-    /// Net torque on group `g` referred to its speed, were its speed `w`.
-    fn net_torque(&self, g: usize, w: f64, t: f64, y: &[f64], scratch: &Scratch) -> f64 {
+    /// The torque balance of group `g` as a function of its speed: an affine part gathered in
+    /// one pass, plus the lashes, whose torque is piecewise linear in the speed.
+    #[inline]
+    fn balance(&self, g: usize, t: f64, y: &[f64], scratch: &Scratch) -> Balance {
         let dl = self.driveline;
-        let mut total = -dl.groups[g].damping * w;
+        let mut balance = Balance {
+            constant: 0.0,
+            slope: -dl.groups[g].damping,
+            lashes: [LashTerm::default(); MAX_LASHES_PER_GROUP],
+            lash_count: 0,
+        };
         for a in &self.attachments[g] {
-            let coupling = &dl.couplings[a.coupling];
-            let own = a.ratio * w;
-            let total_here = match a.side {
-                Side::Left => {
-                    let other = self.node_speed(coupling.right, scratch);
-                    self.coupling_torques(a.coupling, y, scratch, own, other).0
-                }
-                Side::Right => {
-                    let other = self.node_speed(coupling.left, scratch);
-                    self.coupling_torques(a.coupling, y, scratch, other, own).1
-                }
+            let r = a.ratio;
+            let other = a.other_ratio * scratch.group_speed[a.other_group];
+            // Torque on this node: Left gets -T, Right gets +T of the coupling's T.
+            let sign = match a.side {
+                Side::Left => -1.0,
+                Side::Right => 1.0,
             };
-            total += a.ratio * total_here;
+            match a.kind {
+                AttachmentKind::Spring {
+                    stiffness,
+                    damping,
+                    twist,
+                } => {
+                    // T = k phi + c (w_left - w_right), with this node's speed r w on its side.
+                    balance.constant += r * (sign * stiffness * y[twist] + damping * other);
+                    balance.slope -= damping * r * r;
+                }
+                AttachmentKind::Shaft { impedance, shaft } => {
+                    let (at_right, at_left) = scratch.arriving[shaft];
+                    balance.constant += r * match a.side {
+                        Side::Left => -at_left,
+                        Side::Right => at_right,
+                    };
+                    balance.slope -= impedance * r * r;
+                }
+                AttachmentKind::Lash {
+                    gap,
+                    stiffness,
+                    damping,
+                    twist,
+                } => {
+                    if balance.lash_count < MAX_LASHES_PER_GROUP {
+                        balance.lashes[balance.lash_count] = LashTerm {
+                            gap,
+                            stiffness,
+                            damping,
+                            twist: y[twist],
+                            ratio: r,
+                            sign,
+                            other,
+                        };
+                        balance.lash_count += 1;
+                    }
+                }
+            }
         }
         let input = &dl.nodes[dl.input_node];
         if input.group == g {
-            total += input.ratio * dl.spec.input.torque_at(t);
+            balance.constant += input.ratio * dl.spec.input.torque_at(t);
         }
-        total
+        balance
+    }
+
+    /// Net torque on group `g` referred to its speed, were its speed `w`.
+    fn net_torque(&self, g: usize, w: f64, t: f64, y: &[f64], scratch: &Scratch) -> f64 {
+        self.balance(g, t, y, scratch).at(w)
     }
 
     /// Speed of a massless or held group: the root of its strictly decreasing, piecewise-linear
     /// torque balance, found exactly from its values at the lash kinks.
     fn solve_group_speed(&self, g: usize, t: f64, y: &[f64], scratch: &Scratch) -> f64 {
-        let dl = self.driveline;
-        let mut kinks = [0.0f64; 8];
+        let balance = self.balance(g, t, y, scratch);
+        let mut kinks = [0.0f64; 2 * MAX_LASHES_PER_GROUP];
         let mut count = 0;
-        for a in &self.attachments[g] {
-            if let (CouplingKind::Lash { gap, stiffness, damping, .. }, CouplingRun::Twist(i)) =
-                (&dl.couplings[a.coupling].kind, self.runs[a.coupling])
-            {
-                if let Some(rel) = lash::kinks(*gap, *stiffness, *damping, y[i]) {
-                    let coupling = &dl.couplings[a.coupling];
-                    for w_rel in rel {
-                        let w = match a.side {
-                            Side::Left => (w_rel + self.node_speed(coupling.right, scratch)) / a.ratio,
-                            Side::Right => (self.node_speed(coupling.left, scratch) - w_rel) / a.ratio,
-                        };
-                        if count < kinks.len() {
-                            kinks[count] = w;
-                            count += 1;
-                        }
-                    }
+        for term in &balance.lashes[..balance.lash_count] {
+            if let Some(rel) = lash::kinks(term.gap, term.stiffness, term.damping, term.twist) {
+                for w_rel in rel {
+                    // w_rel = w_left - w_right with this node's speed r w on its own side.
+                    kinks[count] = match term.sign < 0.0 {
+                        true => (w_rel + term.other) / term.ratio,
+                        false => (term.other - w_rel) / term.ratio,
+                    };
+                    count += 1;
                 }
             }
         }
-        let f = |w: f64| self.net_torque(g, w, t, y, scratch);
+        let f = |w: f64| balance.at(w);
         let kinks = &mut kinks[..count];
         kinks.sort_by(f64::total_cmp);
         let line_root = |w0: f64, f0: f64, w1: f64, f1: f64| w0 - f0 * (w1 - w0) / (f1 - f0);
@@ -406,16 +635,12 @@ impl<'a> Simulator<'a> {
         w0
     }
 
-    /// Evaluates the state derivative at time t (fractional step index `position`), leaving the
-    /// group speeds and arriving waves of that instant in `scratch`.
+    /// Evaluates the state derivative at fractional step index `position`, with the input torque
+    /// taken at time `t`, leaving the group speeds and arriving waves in `scratch`.
     fn derivative(&self, t: f64, position: f64, y: &[f64], dy: &mut [f64], scratch: &mut Scratch) {
         let dl = self.driveline;
         for (s, shaft) in self.shafts.iter().enumerate() {
-            let back = position - shaft.delay_steps;
-            scratch.arriving[s] = (
-                Self::interpolate(&shaft.out_left, back),
-                Self::interpolate(&shaft.out_right, back),
-            );
+            scratch.arriving[s] = shaft.arriving(position);
         }
         for (g, group) in dl.groups.iter().enumerate() {
             scratch.group_speed[g] = match (group.kind, self.group_state[g]) {
@@ -435,7 +660,8 @@ impl<'a> Simulator<'a> {
         }
         for (c, coupling) in dl.couplings.iter().enumerate() {
             if let CouplingRun::Twist(i) = self.runs[c] {
-                dy[i] = self.node_speed(coupling.left, scratch) - self.node_speed(coupling.right, scratch);
+                dy[i] = self.node_speed(coupling.left, scratch)
+                    - self.node_speed(coupling.right, scratch);
             }
         }
     }
@@ -463,7 +689,9 @@ impl<'a> Simulator<'a> {
                     });
                     torque_names.push(format!("{}_torque", coupling.name));
                 }
-                CouplingKind::Spring { .. } => torque_names.push(format!("{}_torque", coupling.name)),
+                CouplingKind::Spring { .. } => {
+                    torque_names.push(format!("{}_torque", coupling.name))
+                }
             }
         }
         let rows = self.steps + 1;
@@ -480,8 +708,10 @@ impl<'a> Simulator<'a> {
         };
         let len = self.state_len;
         let mut y = self.initial.clone();
+        let zeros = || vec![0.0; len];
         let (mut k1, mut k2, mut k3, mut k4, mut tmp) =
-            (vec![0.0; len], vec![0.0; len], vec![0.0; len], vec![0.0; len], vec![0.0; len]);
+            (zeros(), zeros(), zeros(), zeros(), zeros());
+        let (mut next, mut middle, mut k_mid) = (zeros(), zeros(), zeros());
         let mut scratch = Scratch {
             group_speed: vec![0.0; dl.groups.len()],
             arriving: vec![(0.0, 0.0); self.shafts.len()],
@@ -491,7 +721,9 @@ impl<'a> Simulator<'a> {
             .iter()
             .zip(&self.runs)
             .filter_map(|(c, run)| match (&c.kind, run) {
-                (CouplingKind::Lash { gap, .. }, CouplingRun::Twist(i)) => Some(lash::in_contact(*gap, y[*i])),
+                (CouplingKind::Lash { gap, .. }, CouplingRun::Twist(i)) => {
+                    Some(lash::in_contact(*gap, y[*i]))
+                }
                 _ => None,
             })
             .collect();
@@ -499,7 +731,11 @@ impl<'a> Simulator<'a> {
         for n in 0..=self.steps {
             let t = n as f64 * h;
             let position = n as f64;
-            self.derivative(t, position, &y, &mut k1, &mut scratch);
+            // The input is sampled just inside the step at both ends, so that a pulse edge on a
+            // step boundary (the paper's pulse starts at 0 and lasts a whole number of steps) is
+            // integrated exactly instead of shifting the pulse by h/6.
+            let inside = 1e-9 * h;
+            self.derivative(t + inside, position, &y, &mut k1, &mut scratch);
             self.record(&mut trace, t, &y, &k1, &scratch, &n_out, &mut lash_contact);
             // Waves leaving each shaft end at this instant.
             for (c, coupling) in dl.couplings.iter().enumerate() {
@@ -518,24 +754,145 @@ impl<'a> Simulator<'a> {
             if n == self.steps {
                 break;
             }
-            for i in 0..len {
-                tmp[i] = y[i] + 0.5 * h * k1[i];
+            let mut stages = Stages {
+                k2: &mut k2,
+                k3: &mut k3,
+                k4: &mut k4,
+                tmp: &mut tmp,
+            };
+            self.rk4(
+                t,
+                position,
+                1.0,
+                &y,
+                &k1,
+                &mut next,
+                &mut stages,
+                &mut scratch,
+            );
+            // A lash flank reached inside the step: integrate up to the contact instant and on
+            // from there, so that the kink of the lash law falls on a sub-step boundary.
+            if let Some((mut fraction, twist, flank)) = self.first_contact_change(&y, &next) {
+                // Regula falsi on the twist at the end of a partial step: the contact instant
+                // to well within rounding of the flank after a few tries.
+                let (mut lo, mut g_lo) = (0.0, y[twist] - flank);
+                let (mut hi, mut g_hi) = (1.0, next[twist] - flank);
+                for _ in 0..EVENT_ITERATIONS {
+                    self.rk4(
+                        t,
+                        position,
+                        fraction,
+                        &y,
+                        &k1,
+                        &mut middle,
+                        &mut stages,
+                        &mut scratch,
+                    );
+                    let g = middle[twist] - flank;
+                    if g == 0.0 {
+                        break;
+                    }
+                    if g.signum() == g_lo.signum() {
+                        (lo, g_lo) = (fraction, g);
+                    } else {
+                        (hi, g_hi) = (fraction, g);
+                    }
+                    fraction = lo - g_lo * (hi - lo) / (g_hi - g_lo);
+                }
+                self.rk4(
+                    t,
+                    position,
+                    fraction,
+                    &y,
+                    &k1,
+                    &mut middle,
+                    &mut stages,
+                    &mut scratch,
+                );
+                let (t_mid, p_mid) = (t + fraction * h, position + fraction);
+                self.derivative(t_mid + inside, p_mid, &middle, &mut k_mid, &mut scratch);
+                self.rk4(
+                    t_mid,
+                    p_mid,
+                    1.0 - fraction,
+                    &middle,
+                    &k_mid,
+                    &mut next,
+                    &mut stages,
+                    &mut scratch,
+                );
             }
-            self.derivative(t + 0.5 * h, position + 0.5, &tmp, &mut k2, &mut scratch);
-            for i in 0..len {
-                tmp[i] = y[i] + 0.5 * h * k2[i];
-            }
-            self.derivative(t + 0.5 * h, position + 0.5, &tmp, &mut k3, &mut scratch);
-            for i in 0..len {
-                tmp[i] = y[i] + h * k3[i];
-            }
-            self.derivative(t + h, position + 1.0, &tmp, &mut k4, &mut scratch);
-            for i in 0..len {
-                y[i] += h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
-            }
+            std::mem::swap(&mut y, &mut next);
         }
         fill_massless_accelerations(&mut trace, dl, &n_out);
         trace
+    }
+
+    /// One classical Runge-Kutta step of `fraction` x h from (t, position), given the
+    /// derivative `k1` at its start.
+    #[allow(clippy::too_many_arguments)]
+    fn rk4(
+        &self,
+        t: f64,
+        position: f64,
+        fraction: f64,
+        y: &[f64],
+        k1: &[f64],
+        out: &mut [f64],
+        stages: &mut Stages<'_>,
+        scratch: &mut Scratch,
+    ) {
+        let dt = fraction * self.step;
+        let inside = 1e-9 * dt;
+        let Stages { k2, k3, k4, tmp } = stages;
+        for i in 0..y.len() {
+            tmp[i] = y[i] + 0.5 * dt * k1[i];
+        }
+        self.derivative(t + 0.5 * dt, position + 0.5 * fraction, tmp, k2, scratch);
+        for i in 0..y.len() {
+            tmp[i] = y[i] + 0.5 * dt * k2[i];
+        }
+        self.derivative(t + 0.5 * dt, position + 0.5 * fraction, tmp, k3, scratch);
+        for i in 0..y.len() {
+            tmp[i] = y[i] + dt * k3[i];
+        }
+        self.derivative(t + dt - inside, position + fraction, tmp, k4, scratch);
+        for i in 0..y.len() {
+            out[i] = y[i] + dt / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
+        }
+    }
+
+    /// The earliest fraction of the step at which a lash twist crosses a flank (by linear
+    /// interpolation of the twist), with the twist's state index and the flank, if any lash
+    /// changes between gap and contact in the step.
+    fn first_contact_change(&self, before: &[f64], after: &[f64]) -> Option<(f64, usize, f64)> {
+        let mut earliest: Option<(f64, usize, f64)> = None;
+        for (coupling, run) in self.driveline.couplings.iter().zip(&self.runs) {
+            let (CouplingKind::Lash { gap, .. }, CouplingRun::Twist(i)) = (&coupling.kind, run)
+            else {
+                continue;
+            };
+            let (a, b, half) = (before[*i], after[*i], 0.5 * gap);
+            let side = |phi: f64| (phi > half) as i8 - (phi < -half) as i8;
+            if *gap == 0.0 || side(a) == side(b) {
+                continue;
+            }
+            // The flank met first on the way from a to b.
+            let flank = match side(a) {
+                1 => half,
+                -1 => -half,
+                _ if b > a => half,
+                _ => -half,
+            };
+            let fraction = (flank - a) / (b - a);
+            if fraction > 1e-6
+                && fraction < 1.0 - 1e-6
+                && earliest.is_none_or(|(e, _, _)| fraction < e)
+            {
+                earliest = Some((fraction, *i, flank));
+            }
+        }
+        earliest
     }
 
     #[allow(clippy::too_many_arguments)]
@@ -612,21 +969,21 @@ impl<'a> Simulator<'a> {
                 }
                 (_, CouplingRun::Shaft(s)) => {
                     let shaft = &self.shafts[s];
-                    let now = shaft.out_left.len() as f64 - 1.0;
-                    // Trapezoid over one delay of both histories, sampled at whole steps plus the
-                    // interpolated end point.
-                    let start = now - shaft.delay_steps;
-                    let flux = |p: f64| {
-                        let a = Self::interpolate(&shaft.out_left, p);
-                        let b = Self::interpolate(&shaft.out_right, p);
-                        (a * a + b * b) / (4.0 * shaft.impedance)
-                    };
-                    let first_whole = start.ceil();
-                    let mut sum = 0.5 * (flux(start) + flux(first_whole)) * (first_whole - start);
-                    let mut p = first_whole;
-                    while p + 1.0 <= now + 1e-9 {
-                        sum += 0.5 * (flux(p) + flux(p + 1.0));
-                        p += 1.0;
+                    let now = shaft.out_left.len() - 1;
+                    let flux = |a: f64, b: f64| (a * a + b * b) / (4.0 * shaft.impedance);
+                    let at = |i: usize| flux(shaft.out_left[i], shaft.out_right[i]);
+                    // Trapezoid over the last delay of both histories: whole samples, plus the
+                    // piece back to the (interpolated) instant one delay ago.
+                    let start = now as f64 - shaft.delay_steps;
+                    let first_whole = start.ceil().max(0.0) as usize;
+                    let mut sum = 0.0;
+                    if start > 0.0 {
+                        let (a, b) = shaft.arriving(now as f64);
+                        let at_start = flux(a, b);
+                        sum += 0.5 * (at_start + at(first_whole)) * (first_whole as f64 - start);
+                    }
+                    for i in first_whole..now {
+                        sum += 0.5 * (at(i) + at(i + 1));
                     }
                     energy += sum * self.step;
                 }
