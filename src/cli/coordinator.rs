@@ -1,0 +1,342 @@
+//! The `coordinator` command: runs the GA's islands in this process and has their individuals
+//! evaluated over Zenoh, by local evaluator threads and by any `evaluator` processes that join;
+//! shows a progress bar per island and writes result.json, history.csv, the config and figures.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+use crate::bus::{wire::spec_hash, CoordinatorOptions, SessionOptions, ZenohEvaluator};
+use crate::ga::{Archipelago, GaConfig, GenerationRecord, RunResult};
+use crate::plot::{self, Figure, Panel, Series};
+use crate::problem::Problem;
+
+/// Runs a distributed GA optimisation: islands here, evaluations on any number of evaluators.
+#[derive(Debug, Parser)]
+#[command(
+    name = "coordinator",
+    version,
+    after_help = "Example: coordinator --config configs/paper.toml --islands 4 --listen tcp/0.0.0.0:7447 --out out/\n\
+                  then on other machines: evaluator --connect tcp/THIS-HOST:7447"
+)]
+pub struct Args {
+    /// Project TOML file ([problem], [ga], [islands] and the model).
+    #[arg(long, value_name = "FILE", default_value = "configs/paper.toml")]
+    pub config: PathBuf,
+    /// Number of islands (replaces [islands] count).
+    #[arg(long, value_name = "N")]
+    pub islands: Option<u64>,
+    /// Random seed (replaces [ga] seed).
+    #[arg(long, value_name = "S")]
+    pub seed: Option<u64>,
+    /// Generations (replaces [ga] generations).
+    #[arg(long, value_name = "G")]
+    pub generations: Option<u64>,
+    /// Directory for result.json, history.csv and a copy of the config.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Run id: evaluators serve the run whose id they are given.
+    #[arg(long, value_name = "ID", default_value = "default")]
+    pub run_id: String,
+    /// Endpoint to listen on for evaluators (e.g. tcp/0.0.0.0:7447); repeatable.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Endpoint to connect to (a zenohd router, or evaluators that listen); repeatable.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Evaluator threads in this process (default: one per core; 0: remote evaluators only).
+    #[arg(long, value_name = "K")]
+    pub local_evaluators: Option<usize>,
+    /// Zenoh JSON5 config file (TLS, user/password, router); see configs/zenoh-*.json5.
+    #[arg(long, value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+    /// No progress output.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+fn set(doc: &mut toml::Table, table: &str, key: &str, value: Option<u64>) -> Result<()> {
+    let Some(value) = value else { return Ok(()) };
+    let value = i64::try_from(value).with_context(|| format!("--{key} {value} is too large"))?;
+    let entry = doc
+        .entry(table)
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    let Some(t) = entry.as_table_mut() else {
+        bail!("[{table}] in the config is not a table");
+    };
+    t.insert(key.into(), toml::Value::Integer(value));
+    Ok(())
+}
+
+/// Runs the optimisation to the end.
+pub async fn run(args: Args) -> Result<()> {
+    let text = std::fs::read_to_string(&args.config)
+        .with_context(|| format!("cannot read the config {}", args.config.display()))?;
+    let mut doc: toml::Table = text
+        .parse()
+        .with_context(|| format!("{} is not valid TOML", args.config.display()))?;
+    set(&mut doc, "islands", "count", args.islands)?;
+    set(&mut doc, "ga", "generations", args.generations)?;
+    // The spec evaluators build from is the document with the overrides applied, so that its
+    // hash names exactly what is optimised.
+    let spec = toml::to_string(&doc).context("cannot re-encode the config")?;
+    let problem = crate::problem::build(&doc).context("cannot build the problem")?;
+    let mut archipelago = Archipelago::from_document(&doc, problem.variables(), args.seed)
+        .context("invalid [ga] or [islands]")?;
+
+    let local = args
+        .local_evaluators
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let session = SessionOptions {
+        listen: args.listen.clone(),
+        connect: args.connect.clone(),
+        zenoh_config: args.zenoh_config.clone(),
+        multicast_scouting: args.zenoh_config.is_none().then_some(false),
+    }
+    .open()
+    .await?;
+    let mut options = CoordinatorOptions::new(&args.run_id, &spec, problem.variables().len());
+    options.local_evaluators = local;
+    let local_problem: Arc<dyn Problem> = problem.clone();
+    options.local_builder = Some(Arc::new(move |_: &str| Ok(local_problem.clone())));
+    let mut evaluator = ZenohEvaluator::start(session.clone(), options).await?;
+    let monitor = evaluator.monitor();
+    if local == 0 && !args.quiet {
+        eprintln!(
+            "waiting for evaluators: evaluator --connect <{}> --run-id {}",
+            args.listen
+                .first()
+                .map_or("this coordinator's endpoint", String::as_str),
+            args.run_id
+        );
+    }
+
+    let generations = GaConfig::from_document(&doc, args.seed)
+        .map(|c| c.termination.generations)
+        .unwrap_or(0);
+    let progress = IslandProgress::new(archipelago.islands().len(), generations, args.quiet);
+    let started = Instant::now();
+    let (result, evaluator) =
+        tokio::task::spawn_blocking(move || -> Result<(RunResult, ZenohEvaluator)> {
+            while archipelago.stop_reason().is_none() {
+                let record = archipelago
+                    .step(&mut evaluator)
+                    .map_err(|e| anyhow::anyhow!("generation failed: {e}"))?;
+                let bus = monitor.bus_status();
+                let islands: Vec<_> = record
+                    .islands
+                    .iter()
+                    .map(
+                        |i| serde_json::json!({"island": i.island, "best": i.best, "mean": i.mean}),
+                    )
+                    .collect();
+                monitor.publish_status(serde_json::json!({
+                    "generation": record.generation,
+                    "best_fitness": record.best_fitness,
+                    "best_island": record.best_island,
+                    "evaluations": record.evaluations,
+                    "cache_hits": record.cache_hits,
+                    "evaluators": bus.evaluators,
+                    "rate": bus.rate,
+                    "islands": islands,
+                }));
+                progress.update(record, bus.evaluators, bus.rate);
+            }
+            progress.finish();
+            Ok((archipelago.result(), evaluator))
+        })
+        .await
+        .context("the optimisation thread panicked")??;
+    let wall = started.elapsed().as_secs_f64();
+    evaluator.close().await;
+    let _ = session.close().await;
+
+    println!(
+        "best fitness {} (island {})",
+        result.best_fitness, result.best_island
+    );
+    for (name, value) in result.variables.iter().zip(&result.best_genes) {
+        println!("  {name} = {value}");
+    }
+    if let Some(dir) = &args.out {
+        write_out(dir, &args.config, &text, &spec, &result, wall)?;
+        write_figures(dir, &doc, &result)?;
+    }
+    Ok(())
+}
+
+/// One progress bar per island: generation, best fitness, evaluations per second, evaluators.
+struct IslandProgress {
+    bars: Vec<ProgressBar>,
+}
+
+impl IslandProgress {
+    fn new(islands: usize, generations: u64, quiet: bool) -> Self {
+        let multi = MultiProgress::with_draw_target(if quiet {
+            ProgressDrawTarget::hidden()
+        } else {
+            ProgressDrawTarget::stderr()
+        });
+        let style =
+            ProgressStyle::with_template("island {prefix:>3} {bar:30} gen {pos}/{len} {msg}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar());
+        let bars = (0..islands)
+            .map(|i| {
+                let bar = multi.add(ProgressBar::new(generations));
+                bar.set_style(style.clone());
+                bar.set_prefix(i.to_string());
+                bar
+            })
+            .collect();
+        IslandProgress { bars }
+    }
+
+    fn update(&self, record: &GenerationRecord, evaluators: usize, rate: f64) {
+        for (bar, island) in self.bars.iter().zip(&record.islands) {
+            bar.set_position(record.generation);
+            bar.set_message(format!(
+                "best {:.6e}  {rate:.0} eval/s  {evaluators} evaluators",
+                island.best
+            ));
+        }
+    }
+
+    fn finish(&self) {
+        self.bars.iter().for_each(ProgressBar::finish);
+    }
+}
+
+/// convergence.png (best per island and generation); for the driveline problem, also the
+/// original against the optimised design: speeds and accelerations at the gearbox and the
+/// differential and their spectra (the paper's figures 7 to 14), with before_after.json.
+fn write_figures(dir: &Path, doc: &toml::Table, result: &RunResult) -> Result<()> {
+    let islands = result.history.first().map_or(0, |g| g.islands.len());
+    let series = (0..islands)
+        .map(|i| Series {
+            label: format!("island {i}"),
+            x: result.history.iter().map(|g| g.generation as f64).collect(),
+            y: result.history.iter().map(|g| g.islands[i].best).collect(),
+        })
+        .collect();
+    plot::write_png(
+        &Figure {
+            title: "Convergence".into(),
+            panels: vec![Panel {
+                title: "best fitness per island".into(),
+                x_label: "generation".into(),
+                y_label: "best fitness".into(),
+                series,
+                log_y: false,
+                log_x: false,
+            }],
+            width: 1000,
+            height_per_panel: 450,
+        },
+        &dir.join("convergence.png"),
+    )?;
+    let Ok(crate::problem::ProblemSpec::Driveline(spec)) =
+        crate::problem::ProblemSpec::from_document(doc)
+    else {
+        return Ok(());
+    };
+    let problem =
+        crate::problem::driveline::DrivelineProblem::new(doc, spec.variables, spec.objective);
+    let original = crate::model::Driveline::from_table(doc)?;
+    let optimised = problem
+        .driveline_with(&result.best_genes)
+        .map_err(|e| anyhow::anyhow!("the optimised design: {e}"))?;
+    let options = crate::model::SimOptions::default();
+    let (before, after) = (
+        crate::model::simulate(&original, &options)?,
+        crate::model::simulate(&optimised, &options)?,
+    );
+    let pairs = [("original", &before), ("optimised", &after)];
+    plot::write_png(
+        &super::driveline::time_history_figure(&before, &pairs),
+        &dir.join("before_after.png"),
+    )?;
+    let nodes: Vec<String> = before
+        .node_names
+        .iter()
+        .filter(|n| n.as_str() != "wheel")
+        .cloned()
+        .collect();
+    plot::write_png(
+        &super::driveline::spectrum_figure(&nodes, &pairs, 1500.0),
+        &dir.join("spectra_before_after.png"),
+    )?;
+    let drop = original.spec.objectives.first_peak_drop;
+    let (a, b) = (
+        crate::model::objectives::compute(&before, drop),
+        crate::model::objectives::compute(&after, drop),
+    );
+    let comparison: serde_json::Map<String, serde_json::Value> = a
+        .iter()
+        .map(|(name, &x)| {
+            let y = b[name];
+            let reduction = if x != 0.0 { 100.0 * (x - y) / x } else { 0.0 };
+            (
+                name.clone(),
+                serde_json::json!({"original": x, "optimised": y, "reduction_percent": reduction}),
+            )
+        })
+        .collect();
+    let path = dir.join("before_after.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&comparison)? + "\n")
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}
+
+fn write_out(
+    dir: &Path,
+    config: &Path,
+    text: &str,
+    spec: &str,
+    result: &RunResult,
+    wall: f64,
+) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let best: serde_json::Map<String, serde_json::Value> = result
+        .variables
+        .iter()
+        .zip(&result.best_genes)
+        .map(|(n, v)| (n.clone(), serde_json::json!(v)))
+        .collect();
+    let per_island: Vec<f64> = result
+        .history
+        .last()
+        .map(|g| g.islands.iter().map(|i| i.best).collect())
+        .unwrap_or_default();
+    let json = serde_json::json!({
+        "best_genes": best,
+        "best_fitness": result.best_fitness,
+        "best_island": result.best_island,
+        "evaluations": result.evaluations,
+        "cache_hits": result.cache_hits,
+        "failures": result.failures,
+        "generations": result.generations,
+        "per_island_best": per_island,
+        "seed": result.seed,
+        "config_hash": format!("{:016x}", spec_hash(spec)),
+        "wall_time_s": wall,
+    });
+    let path = dir.join("result.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    let path = dir.join("history.csv");
+    let mut csv = csv::Writer::from_path(&path)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    for row in result.island_rows() {
+        csv.serialize(row)?;
+    }
+    csv.flush()?;
+    let name = config
+        .file_name()
+        .map_or_else(|| "config.toml".into(), |n| n.to_os_string());
+    std::fs::write(dir.join(name), text)?;
+    Ok(())
+}
