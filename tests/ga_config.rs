@@ -284,3 +284,20 @@ fn problem_table_builds_standard_functions_and_checks_the_driveline_model() {
     .unwrap();
     assert!(err.to_string().contains("the model is not valid"), "{err}");
 }
+
+#[test]
+fn paper_bga_config_is_the_paper_with_a_binary_coding() {
+    let read = |name: &str| -> toml::Table {
+        std::fs::read_to_string(format!("{}/configs/{name}", env!("CARGO_MANIFEST_DIR")))
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let (float, binary) = (read("paper.toml"), read("paper-bga.toml"));
+    for table in ["component", "input", "simulation", "problem", "islands"] {
+        assert_eq!(float[table], binary[table], "[{table}] differs");
+    }
+    assert_eq!(binary["ga"]["encoding"].as_str(), Some("binary"));
+    let problem = problem::build(&binary).unwrap();
+    assert!(Archipelago::from_document(&binary, problem.variables(), None).is_ok());
+}
