@@ -343,6 +343,11 @@ pub struct Simulator<'a> {
     steps: usize,
     attachments: Vec<Vec<Attachment>>,
     group_state: Vec<Option<usize>>,
+    /// (group, state index) of the inertial groups; the massless and held groups; and per twist
+    /// state (index, left node's group and ratio, right node's group and ratio).
+    inertial: Vec<(usize, usize)>,
+    solved: Vec<usize>,
+    twists: Vec<(usize, usize, f64, usize, f64)>,
     runs: Vec<CouplingRun>,
     shafts: Vec<ShaftRun>,
     state_len: usize,
@@ -378,7 +383,7 @@ impl<'a> Simulator<'a> {
         let steps = (window / step).round() as usize;
 
         let mut state_len = 0;
-        let group_state = driveline
+        let group_state: Vec<Option<usize>> = driveline
             .groups
             .iter()
             .map(|g| {
@@ -462,7 +467,33 @@ impl<'a> Simulator<'a> {
                 });
             }
         }
+        let inertial = (0..driveline.groups.len())
+            .filter_map(|g| group_state[g].map(|i| (g, i)))
+            .collect();
+        let solved = (0..driveline.groups.len())
+            .filter(|&g| {
+                matches!(
+                    driveline.groups[g].kind,
+                    GroupKind::Massless | GroupKind::Held
+                )
+            })
+            .collect();
+        let twists = driveline
+            .couplings
+            .iter()
+            .zip(&runs)
+            .filter_map(|(c, run)| match run {
+                CouplingRun::Twist(i) => {
+                    let (l, r) = (&driveline.nodes[c.left], &driveline.nodes[c.right]);
+                    Some((*i, l.group, l.ratio, r.group, r.ratio))
+                }
+                CouplingRun::Shaft(_) => None,
+            })
+            .collect();
         Ok(Simulator {
+            inertial,
+            solved,
+            twists,
             driveline,
             step,
             steps,
@@ -638,31 +669,24 @@ impl<'a> Simulator<'a> {
     /// Evaluates the state derivative at fractional step index `position`, with the input torque
     /// taken at time `t`, leaving the group speeds and arriving waves in `scratch`.
     fn derivative(&self, t: f64, position: f64, y: &[f64], dy: &mut [f64], scratch: &mut Scratch) {
-        let dl = self.driveline;
         for (s, shaft) in self.shafts.iter().enumerate() {
             scratch.arriving[s] = shaft.arriving(position);
         }
-        for (g, group) in dl.groups.iter().enumerate() {
-            scratch.group_speed[g] = match (group.kind, self.group_state[g]) {
-                (GroupKind::Inertial, Some(i)) => y[i],
-                _ => 0.0,
-            };
+        // Ground groups keep speed 0; inertial ones take theirs from the state; the massless
+        // and held ones are solved from those (their neighbours' speeds enter only through
+        // couplings whose torque does not depend on a massless neighbour's speed).
+        for &(g, i) in &self.inertial {
+            scratch.group_speed[g] = y[i];
         }
-        for (g, group) in dl.groups.iter().enumerate() {
-            if matches!(group.kind, GroupKind::Massless | GroupKind::Held) {
-                scratch.group_speed[g] = self.solve_group_speed(g, t, y, scratch);
-            }
+        for &g in &self.solved {
+            scratch.group_speed[g] = self.solve_group_speed(g, t, y, scratch);
         }
-        for (g, group) in dl.groups.iter().enumerate() {
-            if let Some(i) = self.group_state[g] {
-                dy[i] = self.net_torque(g, scratch.group_speed[g], t, y, scratch) / group.inertia;
-            }
+        for &(g, i) in &self.inertial {
+            dy[i] = self.net_torque(g, scratch.group_speed[g], t, y, scratch)
+                / self.driveline.groups[g].inertia;
         }
-        for (c, coupling) in dl.couplings.iter().enumerate() {
-            if let CouplingRun::Twist(i) = self.runs[c] {
-                dy[i] = self.node_speed(coupling.left, scratch)
-                    - self.node_speed(coupling.right, scratch);
-            }
+        for &(i, lg, lr, rg, rr) in &self.twists {
+            dy[i] = lr * scratch.group_speed[lg] - rr * scratch.group_speed[rg];
         }
     }
 
