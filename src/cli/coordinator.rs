@@ -57,6 +57,9 @@ pub struct Args {
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
+    /// Override a value: PATH=VALUE, e.g. ga.population=40 or clutch.damping=5 (repeatable).
+    #[arg(long = "set", value_name = "PATH=VALUE")]
+    pub overrides: Vec<String>,
 }
 
 fn set(doc: &mut toml::Table, table: &str, key: &str, value: Option<u64>) -> Result<()> {
@@ -79,6 +82,12 @@ pub async fn run(args: Args) -> Result<()> {
     let mut doc: toml::Table = text
         .parse()
         .with_context(|| format!("{} is not valid TOML", args.config.display()))?;
+    let overrides = args
+        .overrides
+        .iter()
+        .map(|o| o.parse::<crate::model::Override>())
+        .collect::<Result<Vec<_>, _>>()?;
+    crate::model::document::apply(&mut doc, &overrides)?;
     set(&mut doc, "islands", "count", args.islands)?;
     set(&mut doc, "ga", "generations", args.generations)?;
     // The spec evaluators build from is the document with the overrides applied, so that its
