@@ -10,14 +10,16 @@
 //!   frequencies, spectra and objectives from a trace.
 //! - [`problem`]: what the GA minimises: named bounded variables and `evaluate(genes) -> fitness`;
 //!   the driveline problem and the standard test functions.
-//! - [`sensitivity`]: one-at-a-time and Morris screening of model parameters, on the GA's
-//!   evaluation path.
 //! - [`ga`]: the genetic algorithm without I/O: encodings, operators, islands, topologies, migration.
 //!   It hands out batches of genomes and takes back their fitness ([`ga::evaluate`]).
+//! - [`sensitivity`]: one-at-a-time and Morris screening of model parameters, without I/O, handing
+//!   its designs to the same batch evaluators as the GA.
 //! - [`config`]: splits one project TOML file into its model, problem, GA and island tables.
 //! - [`bus`]: Zenoh: key expressions, wire messages, the coordinator's dispatcher, the evaluator loop.
-//! - [`plot`]: PNG figures (line plots with an embedded font, so no system fonts are needed).
-//! - `bin/`: thin command-line front ends (`driveline`, `coordinator`, `evaluator`).
+//! - [`plot`]: PNG figures (line plots and bar charts with an embedded font, so no system fonts
+//!   are needed).
+//! - [`cli`]: the commands' code (arguments, files written, progress, tables on stdout).
+//! - `bin/`: thin command-line front ends (`driveline`, `coordinator`, `evaluator`, `ga-quality`).
 
 pub mod bus;
 pub mod cli;
