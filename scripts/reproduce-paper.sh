@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# Reproduces the paper's study from a fresh clone and writes report/ (or OUT_DIR): derived shaft
+# constants against the printed ones, frequency response and modes, the baseline simulation, the
+# sensitivity ranking, the GA with float and binary coding, the optimised design against the
+# original, and report/REPORT.md with the table "paper against measured".
+#
+#   scripts/reproduce-paper.sh [--quick] [--out DIR]
+#
+# --quick: a small GA (2 islands x 6, 3 generations), a 0.2 s window and no Morris screening, so
+# that CI can run the whole pipeline in seconds; its numbers are not the study's.
+# Binaries come from BIN_DIR (default target/release; built here if missing).
+set -euo pipefail
+here=$(cd "$(dirname "$0")/.." && pwd)
+quick=0
+out="$here/report"
+while [[ $# -gt 0 ]]; do
+  case $1 in
+    --quick) quick=1 ;;
+    --out) out=$2; shift ;;
+    *) sed -n '2,12p' "$0"; exit 2 ;;
+  esac
+  shift
+done
+bin_dir=${BIN_DIR:-$here/target/release}
+if [[ ! -x $bin_dir/driveline || ! -x $bin_dir/coordinator ]]; then
+  (cd "$here" && cargo build --release --bin driveline --bin coordinator)
+fi
+mkdir -p "$out"
+cfg="$here/configs/paper.toml"
+bga="$here/configs/paper-bga.toml"
+model_sets=()
+ga_sets=()
+sens_args=(--trajectories 10)
+if [[ $quick == 1 ]]; then
+  model_sets=(--set simulation.duration=0.2)
+  ga_sets=(--islands 2 --generations 3 --set ga.population=6 --set simulation.duration=0.2)
+  sens_args=(--trajectories 0)
+fi
+step() { printf '== %s\n' "$*" >&2; }
+
+step "constants, frequency response, modes"
+mkdir -p "$out/model" "$out/baseline"
+"$bin_dir/driveline" constants --config "$cfg" --out "$out/model" > "$out/model/constants.txt"
+"$bin_dir/driveline" frf --config "$cfg" --out "$out/model" --fmax 1500 --points 1500 --plot > "$out/model/frf.txt"
+"$bin_dir/driveline" modes --config "$cfg" --out "$out/model" --fmax 3000 > "$out/model/modes.txt"
+step "baseline simulation"
+"$bin_dir/driveline" simulate --config "$cfg" ${model_sets[@]+"${model_sets[@]}"} --out "$out/baseline" --plot > "$out/baseline/simulate.txt"
+step "sensitivity"
+"$bin_dir/driveline" sensitivity --config "$cfg" ${model_sets[@]+"${model_sets[@]}"} "${sens_args[@]}" --out "$out/sensitivity" --plot > "$out/sensitivity.txt"
+step "GA, float coding"
+"$bin_dir/coordinator" --config "$cfg" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "fga-$$" --out "$out/fga" > "$out/fga.txt"
+step "GA, binary coding"
+"$bin_dir/coordinator" --config "$bga" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "bga-$$" --out "$out/bga" > "$out/bga.txt"
+step "report"
+python3 "$here/scripts/write-report.py" "$out" "$quick"
+echo "wrote $out/REPORT.md" >&2

@@ -1,0 +1,57 @@
+//! The paper-reproduction pipeline in quick mode: scripts/reproduce-paper.sh runs every step
+//! (constants, FRF, modes, baseline, sensitivity, FGA and BGA over the bus, before/after) and the
+//! report's main table has a number in every measured cell.
+
+use std::path::Path;
+use std::process::Command;
+
+#[test]
+fn quick_report_fills_every_row_of_the_table_with_a_number() {
+    let bin_dir = Path::new(env!("CARGO_BIN_EXE_driveline")).parent().unwrap();
+    assert!(
+        bin_dir.join("coordinator").exists(),
+        "the coordinator binary is built beside driveline"
+    );
+    let out = tempfile::tempdir().unwrap();
+    let run = Command::new("bash")
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/scripts/reproduce-paper.sh"
+        ))
+        .args(["--quick", "--out"])
+        .arg(out.path())
+        .env("BIN_DIR", bin_dir)
+        .output()
+        .expect("bash runs the script");
+    assert!(
+        run.status.success(),
+        "script failed: {}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let report = std::fs::read_to_string(out.path().join("REPORT.md")).unwrap();
+    let rows: Vec<Vec<&str>> = report
+        .lines()
+        .skip_while(|l| !l.starts_with("| quantity |"))
+        .skip(2)
+        .take_while(|l| l.starts_with('|'))
+        .map(|l| l.trim_matches('|').split('|').map(str::trim).collect())
+        .collect();
+    assert!(rows.len() >= 18, "only {} rows:\n{report}", rows.len());
+    for row in &rows {
+        let measured: f64 = row[2]
+            .parse()
+            .unwrap_or_else(|_| panic!("row {row:?} has no number"));
+        assert!(measured.is_finite(), "row {row:?}");
+        assert!(!row[1].is_empty(), "row {row:?} has no paper value");
+    }
+    for figure in [
+        "fga/before_after.png",
+        "fga/spectra_before_after.png",
+        "fga/convergence.png",
+        "bga/convergence.png",
+        "sensitivity/sensitivity.png",
+        "model/frf.png",
+    ] {
+        assert!(out.path().join(figure).exists(), "{figure} missing");
+    }
+}
