@@ -25,7 +25,11 @@ bin_dir=${BIN_DIR:-$here/target/release}
 if [[ ! -x $bin_dir/driveline || ! -x $bin_dir/coordinator ]]; then
   (cd "$here" && cargo build --release --bin driveline --bin coordinator)
 fi
+bin_dir=$(cd "$bin_dir" && pwd)
 mkdir -p "$out"
+out=$(cd "$out" && pwd)
+# Run inside the output directory with relative paths, so the logs kept in it name no machine paths.
+cd "$out"
 cfg="$here/configs/paper.toml"
 bga="$here/configs/paper-bga.toml"
 model_sets=()
@@ -39,18 +43,18 @@ fi
 step() { printf '== %s\n' "$*" >&2; }
 
 step "constants, frequency response, modes"
-mkdir -p "$out/model" "$out/baseline"
-"$bin_dir/driveline" constants --config "$cfg" --out "$out/model" > "$out/model/constants.txt"
-"$bin_dir/driveline" frf --config "$cfg" --out "$out/model" --fmax 1500 --points 1500 --plot > "$out/model/frf.txt"
-"$bin_dir/driveline" modes --config "$cfg" --out "$out/model" --fmax 3000 > "$out/model/modes.txt"
+mkdir -p "model" "baseline"
+"$bin_dir/driveline" constants --config "$cfg" --out "model" > "model/constants.txt"
+"$bin_dir/driveline" frf --config "$cfg" --out "model" --fmax 1500 --points 1500 --plot > "model/frf.txt"
+"$bin_dir/driveline" modes --config "$cfg" --out "model" --fmax 3000 > "model/modes.txt"
 step "baseline simulation"
-"$bin_dir/driveline" simulate --config "$cfg" ${model_sets[@]+"${model_sets[@]}"} --out "$out/baseline" --plot > "$out/baseline/simulate.txt"
+"$bin_dir/driveline" simulate --config "$cfg" ${model_sets[@]+"${model_sets[@]}"} --out "baseline" --plot > "baseline/simulate.txt"
 step "sensitivity"
-"$bin_dir/driveline" sensitivity --config "$cfg" ${model_sets[@]+"${model_sets[@]}"} "${sens_args[@]}" --out "$out/sensitivity" --plot > "$out/sensitivity.txt"
+"$bin_dir/driveline" sensitivity --config "$cfg" ${model_sets[@]+"${model_sets[@]}"} "${sens_args[@]}" --out "sensitivity" --plot > "sensitivity.txt"
 step "GA, float coding"
-"$bin_dir/coordinator" --config "$cfg" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "fga-$$" --out "$out/fga" > "$out/fga.txt"
+"$bin_dir/coordinator" --config "$cfg" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "fga-$$" --out "fga" > "fga.txt"
 step "GA, binary coding"
-"$bin_dir/coordinator" --config "$bga" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "bga-$$" --out "$out/bga" > "$out/bga.txt"
+"$bin_dir/coordinator" --config "$bga" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "bga-$$" --out "bga" > "bga.txt"
 step "report"
-python3 "$here/scripts/write-report.py" "$out" "$quick"
-echo "wrote $out/REPORT.md" >&2
+python3 "$here/scripts/write-report.py" . "$quick"
+echo "wrote REPORT.md in the output directory" >&2
