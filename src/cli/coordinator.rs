@@ -57,6 +57,10 @@ pub struct Args {
     /// No progress output.
     #[arg(long)]
     pub quiet: bool,
+    /// Continue the run whose --out directory this is, from its last checkpoint (the config,
+    /// seed and overrides are those the run started with).
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["islands", "seed", "generations", "overrides"])]
+    pub resume: Option<PathBuf>,
     /// Override a value: PATH=VALUE, e.g. ga.population=40 or clutch.damping=5 (repeatable).
     #[arg(long = "set", value_name = "PATH=VALUE")]
     pub overrides: Vec<String>,
@@ -77,25 +81,48 @@ fn set(doc: &mut toml::Table, table: &str, key: &str, value: Option<u64>) -> Res
 
 /// Runs the optimisation to the end.
 pub async fn run(args: Args) -> Result<()> {
-    let text = std::fs::read_to_string(&args.config)
-        .with_context(|| format!("cannot read the config {}", args.config.display()))?;
+    // A resumed run takes its document from the run directory, so that it continues exactly
+    // what was started, whatever the config file says now.
+    let (config_path, out) = match &args.resume {
+        Some(dir) => (
+            dir.join(RUN_SPEC),
+            Some(args.out.clone().unwrap_or_else(|| dir.clone())),
+        ),
+        None => (args.config.clone(), args.out.clone()),
+    };
+    let text = std::fs::read_to_string(&config_path)
+        .with_context(|| format!("cannot read the config {}", config_path.display()))?;
     let mut doc: toml::Table = text
         .parse()
-        .with_context(|| format!("{} is not valid TOML", args.config.display()))?;
-    let overrides = args
-        .overrides
-        .iter()
-        .map(|o| o.parse::<crate::model::Override>())
-        .collect::<Result<Vec<_>, _>>()?;
-    crate::model::document::apply(&mut doc, &overrides)?;
-    set(&mut doc, "islands", "count", args.islands)?;
-    set(&mut doc, "ga", "generations", args.generations)?;
+        .with_context(|| format!("{} is not valid TOML", config_path.display()))?;
+    if args.resume.is_none() {
+        let overrides = args
+            .overrides
+            .iter()
+            .map(|o| o.parse::<crate::model::Override>())
+            .collect::<Result<Vec<_>, _>>()?;
+        crate::model::document::apply(&mut doc, &overrides)?;
+        set(&mut doc, "islands", "count", args.islands)?;
+        set(&mut doc, "ga", "generations", args.generations)?;
+        set(&mut doc, "ga", "seed", args.seed)?;
+    }
     // The spec evaluators build from is the document with the overrides applied, so that its
     // hash names exactly what is optimised.
     let spec = toml::to_string(&doc).context("cannot re-encode the config")?;
     let problem = crate::problem::build(&doc).context("cannot build the problem")?;
-    let mut archipelago = Archipelago::from_document(&doc, problem.variables(), args.seed)
+    let mut archipelago = Archipelago::from_document(&doc, problem.variables(), None)
         .context("invalid [ga] or [islands]")?;
+    if let Some(dir) = &args.resume {
+        let checkpoint = read_checkpoint(&dir.join(CHECKPOINT))?;
+        archipelago = archipelago
+            .resume(checkpoint)
+            .map_err(|e| anyhow::anyhow!("cannot resume from {}: {e}", dir.display()))?;
+    }
+    if let Some(dir) = &out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        write_atomically(&dir.join(RUN_SPEC), spec.as_bytes())?;
+    }
+    let checkpoint_dir = out.clone();
 
     let local = args
         .local_evaluators
@@ -134,7 +161,18 @@ pub async fn run(args: Args) -> Result<()> {
             while archipelago.stop_reason().is_none() {
                 let record = archipelago
                     .step(&mut evaluator)
-                    .map_err(|e| anyhow::anyhow!("generation failed: {e}"))?;
+                    .map_err(|e| anyhow::anyhow!("generation failed: {e}"))?
+                    .clone();
+                if let Some(dir) = &checkpoint_dir {
+                    let checkpoint = archipelago
+                        .checkpoint()
+                        .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
+                    let bytes =
+                        bincode::serde::encode_to_vec(&checkpoint, bincode::config::standard())
+                            .context("cannot encode the checkpoint")?;
+                    write_atomically(&dir.join(CHECKPOINT), &bytes)?;
+                }
+                let record = &record;
                 let bus = monitor.bus_status();
                 let islands: Vec<_> = record
                     .islands
@@ -171,11 +209,36 @@ pub async fn run(args: Args) -> Result<()> {
     for (name, value) in result.variables.iter().zip(&result.best_genes) {
         println!("  {name} = {value}");
     }
-    if let Some(dir) = &args.out {
-        write_out(dir, &args.config, &text, &spec, &result, wall)?;
+    if let Some(dir) = &out {
+        write_out(dir, &config_path, &text, &spec, &result, wall)?;
         write_figures(dir, &doc, &result)?;
     }
     Ok(())
+}
+
+/// In a run directory: the exact document the run optimises, and its last checkpoint.
+const RUN_SPEC: &str = "run-spec.toml";
+const CHECKPOINT: &str = "checkpoint.bin";
+
+/// Writes a file so that a reader (or a resumed run after a crash) sees the old or the new
+/// contents, never a mix: write a temporary file beside it, flush it to disk, rename.
+fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write;
+    let tmp = path.with_extension("tmp");
+    let mut file =
+        std::fs::File::create(&tmp).with_context(|| format!("cannot write {}", tmp.display()))?;
+    file.write_all(bytes)
+        .and_then(|()| file.sync_all())
+        .with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot replace {}", path.display()))
+}
+
+fn read_checkpoint(path: &Path) -> Result<crate::ga::Checkpoint> {
+    let bytes = std::fs::read(path)
+        .with_context(|| format!("cannot read the checkpoint {}", path.display()))?;
+    let (checkpoint, _) = bincode::serde::decode_from_slice(&bytes, bincode::config::standard())
+        .with_context(|| format!("{} is not a checkpoint of this version", path.display()))?;
+    Ok(checkpoint)
 }
 
 /// One progress bar per island: generation, best fitness, evaluations per second, evaluators.
