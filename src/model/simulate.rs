@@ -719,13 +719,19 @@ impl<'a> Simulator<'a> {
             }
         }
         let rows = self.steps + 1;
+        let columns = |n: usize| {
+            (0..n)
+                .map(|_| Vec::with_capacity(rows))
+                .collect::<Vec<Vec<f64>>>()
+        };
         let mut trace = Trace {
             step: h,
             time: Vec::with_capacity(rows),
-            speed: vec![Vec::with_capacity(rows); n_out.len()],
-            accel: vec![Vec::with_capacity(rows); n_out.len()],
+            // vec![v; n] would clone `v` without its capacity: build each column instead.
+            speed: columns(n_out.len()),
+            accel: columns(n_out.len()),
             node_names,
-            torque: vec![Vec::with_capacity(rows); torque_names.len()],
+            torque: columns(torque_names.len()),
             torque_names,
             lashes,
             energy: options.record_energy.then(|| Vec::with_capacity(rows)),
