@@ -1,5 +1,6 @@
 //! The `evaluator` binary as separate processes against an in-process coordinator on loopback:
-//! results equal direct evaluation, a SIGKILLed evaluator loses nothing, Ctrl-C stops cleanly.
+//! results equal direct evaluation, a SIGKILLed evaluator loses nothing, a SIGSTOPped one loses
+//! its leases and its late results are dropped, Ctrl-C stops cleanly.
 
 mod bus_common;
 
@@ -71,8 +72,14 @@ fn direct(requests: &[EvalRequest]) -> Vec<f64> {
 }
 
 async fn coordinator(endpoint: &str, run_id: &str) -> Arc<Mutex<ZenohEvaluator>> {
+    coordinator_with(endpoint, CoordinatorOptions::new(run_id, SPEC, 6)).await
+}
+
+async fn coordinator_with(
+    endpoint: &str,
+    options: CoordinatorOptions,
+) -> Arc<Mutex<ZenohEvaluator>> {
     let session = listener_session(endpoint).await;
-    let options = CoordinatorOptions::new(run_id, SPEC, 6);
     Arc::new(Mutex::new(
         ZenohEvaluator::start(session, options).await.unwrap(),
     ))
@@ -123,6 +130,69 @@ async fn killed_evaluator_process_loses_nothing() {
     drop(survivor);
 }
 
+fn signal(child: &Child, name: &str) {
+    let status = Command::new("kill")
+        .args([&format!("-{name}"), &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success(), "kill -{name}");
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn hung_evaluator_loses_its_leases_and_its_late_results_are_dropped() {
+    let endpoint = free_endpoint();
+    let mut options = CoordinatorOptions::new("hung", SPEC, 6);
+    options.dispatcher.lease_timeout = Duration::from_secs(2);
+    let ev = coordinator_with(&endpoint, options).await;
+    let monitor = ev.lock().unwrap().monitor();
+    let hung = Evaluator::spawn(&endpoint, "hung");
+    let survivor = Evaluator::spawn(&endpoint, "hung");
+    wait_until("two evaluator processes", T, || monitor.evaluators() == 2).await;
+
+    let batches: Vec<Vec<EvalRequest>> = (0..4).map(|g| batch(g, 20_000)).collect();
+    let expected: Vec<Vec<f64>> = batches.iter().map(|b| direct(b)).collect();
+    let run = {
+        let ev = ev.clone();
+        tokio::task::spawn_blocking(move || {
+            batches
+                .iter()
+                .map(|b| ev.lock().unwrap().evaluate_batch(b))
+                .collect::<Vec<_>>()
+        })
+    };
+    wait_until("the run to be under way", T, || {
+        monitor.counters().results >= 25_000
+    })
+    .await;
+    signal(&hung.0, "STOP");
+    // Its token stays (the process is alive, only silent): the lease deadline finds it.
+    wait_until("the hung evaluator's leases to go elsewhere", T, || {
+        let c = monitor.counters();
+        c.reissued_expired + c.reissued_lost > 0
+    })
+    .await;
+    let got = within("the run to complete without the hung evaluator", T, run)
+        .await
+        .unwrap();
+    assert_eq!(got, expected);
+    let before = monitor.counters();
+    signal(&hung.0, "CONT");
+    wait_until("its late results to arrive", T, || {
+        let c = monitor.counters();
+        c.duplicates + c.stale > before.duplicates + before.stale
+    })
+    .await;
+    let after = monitor.counters();
+    assert_eq!(after.results, 80_000, "every item has exactly one fitness");
+    assert!(before.reissued_expired > 0, "{before:?}");
+    eprintln!(
+        "re-issued after expiry: {}, late copies dropped: {}",
+        before.reissued_expired,
+        after.duplicates + after.stale
+    );
+    drop(survivor);
+}
+
 #[tokio::test(flavor = "multi_thread")]
 async fn evaluator_process_stops_cleanly_on_ctrl_c() {
     let endpoint = free_endpoint();
@@ -143,11 +213,7 @@ async fn evaluator_process_stops_cleanly_on_ctrl_c() {
     .await
     .unwrap();
     assert_eq!(got, direct(&requests));
-    let status = Command::new("kill")
-        .args(["-INT", &e.0.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(status.success());
+    signal(&e.0, "INT");
     let code = within("the evaluator to exit", T, async {
         loop {
             if let Some(code) = e.0.try_wait().unwrap() {

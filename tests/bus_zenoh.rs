@@ -371,3 +371,121 @@ async fn evaluator_keeps_serving_across_a_coordinator_restart() {
     assert_eq!(node.stats().evaluated, 200);
     node.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread")]
+async fn other_protocol_version_is_refused_with_both_versions_named() {
+    let endpoint = free_endpoint();
+    let ev = ZenohEvaluator::start(listener_session(&endpoint).await, options("vers"))
+        .await
+        .unwrap();
+    let newer = client_session(&endpoint).await;
+    let mut request = WorkRequest {
+        header: Header::new("vers"),
+        evaluator: "from-the-future".into(),
+        max_items: 4,
+    };
+    request.header.version = wire::PROTOCOL_VERSION + 1;
+    let payload = wire::encode(&request).unwrap();
+    let refusal = within("the refusal", T, async {
+        loop {
+            let replies = newer
+                .get("dlga/vers/work")
+                .payload(payload.clone())
+                .consolidation(ConsolidationMode::None)
+                .timeout(Duration::from_secs(5))
+                .await
+                .unwrap();
+            // The first queries may go out before the sessions have routed to each other.
+            if let Ok(reply) = replies.recv_async().await {
+                let err = reply.result().expect_err("an error reply, not work");
+                break String::from_utf8_lossy(&err.payload().to_bytes()).into_owned();
+            }
+        }
+    })
+    .await;
+    let found = format!("protocol version {}", wire::PROTOCOL_VERSION + 1);
+    let expected = format!("expected {}", wire::PROTOCOL_VERSION);
+    assert!(
+        refusal.contains(&found) && refusal.contains(&expected),
+        "{refusal}"
+    );
+    assert!(ev.counters().rejected >= 1);
+    assert_eq!(ev.counters().leased, 0);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn evaluator_refused_by_the_coordinator_stops_and_says_why() {
+    // A coordinator of another version: it refuses every work request.
+    let endpoint = free_endpoint();
+    let other = listener_session(&endpoint).await;
+    let work = other.declare_queryable("dlga/refuse/work").await.unwrap();
+    let refuser = tokio::spawn(async move {
+        while let Ok(query) = work.recv_async().await {
+            let _ = query
+                .reply_err("protocol version 1, expected 2: run the same dlga version on coordinator and evaluators")
+                .await;
+        }
+    });
+    let node = EvaluatorNode::start(
+        client_session(&endpoint).await,
+        EvaluatorOptions::new("refuse", 1),
+        builder(0),
+    )
+    .await
+    .unwrap();
+    let reason = within("the evaluator to give up", T, node.fatal()).await;
+    assert!(
+        reason.contains("refused by the coordinator")
+            && reason.contains("protocol version 1, expected 2"),
+        "{reason}"
+    );
+    node.stop().await;
+    refuser.abort();
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn evaluator_whose_spec_does_not_build_gives_its_work_back_at_once() {
+    let endpoint = free_endpoint();
+    let coordinator = listener_session(&endpoint).await;
+    let mut o = options("nobuild");
+    // Long leases: the work must come back because the node leaves, not because a lease expired.
+    o.dispatcher = DispatcherConfig {
+        lease_timeout: Duration::from_secs(3600),
+        ..DispatcherConfig::default()
+    };
+    let ev = Arc::new(Mutex::new(
+        ZenohEvaluator::start(coordinator, o).await.unwrap(),
+    ));
+    let m = ev.lock().unwrap().monitor();
+    let failing: dlga::bus::ProblemBuilder =
+        Arc::new(|_: &str| Err("unknown problem kind \"sphere-test\"".to_string()));
+    let broken = EvaluatorNode::start(
+        client_session(&endpoint).await,
+        EvaluatorOptions::new("nobuild", 2),
+        failing,
+    )
+    .await
+    .unwrap();
+    wait_until("the broken evaluator to ask for work", T, || {
+        m.counters().requests >= 1
+    })
+    .await;
+    let requests = batch(0, 100);
+    let run = tokio::spawn(evaluate(ev.clone(), requests.clone()));
+    let reason = within("the broken evaluator to give up", T, broken.fatal()).await;
+    assert!(reason.contains("does not build here"), "{reason}");
+    assert!(reason.contains("unknown problem kind"), "{reason}");
+    broken.stop().await;
+    let healthy = EvaluatorNode::start(
+        client_session(&endpoint).await,
+        EvaluatorOptions::new("nobuild", 2),
+        builder(0),
+    )
+    .await
+    .unwrap();
+    assert_eq!(run.await.unwrap(), direct(&requests));
+    let counters = m.counters();
+    assert!(counters.reissued_lost > 0, "{counters:?}");
+    assert_eq!(counters.reissued_expired, 0);
+    healthy.stop().await;
+}

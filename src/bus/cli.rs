@@ -53,7 +53,8 @@ impl EvaluatorArgs {
     }
 }
 
-/// Runs an evaluator until Ctrl-C (or SIGTERM).
+/// Runs an evaluator until Ctrl-C (or SIGTERM), or until it cannot serve the run (refused by
+/// the coordinator, or the spec does not build here), which is an error.
 pub async fn run_evaluator(args: EvaluatorArgs, builder: ProblemBuilder) -> Result<(), BusError> {
     if args.connect.is_empty() && args.listen.is_none() && args.zenoh_config.is_none() {
         return Err(BusError::Config(
@@ -74,7 +75,10 @@ pub async fn run_evaluator(args: EvaluatorArgs, builder: ProblemBuilder) -> Resu
         connect = ?args.connect,
         "evaluator ready; waiting for work"
     );
-    shutdown_signal().await;
+    let fatal = tokio::select! {
+        _ = shutdown_signal() => None,
+        reason = node.fatal() => Some(reason),
+    };
     tracing::info!("stopping: finishing running evaluations");
     let stats = node.stats();
     node.stop().await;
@@ -82,7 +86,10 @@ pub async fn run_evaluator(args: EvaluatorArgs, builder: ProblemBuilder) -> Resu
         tracing::debug!(error = %e, "session close");
     }
     tracing::info!(evaluated = stats.evaluated, "evaluator stopped");
-    Ok(())
+    match fatal {
+        Some(reason) => Err(BusError::Config(reason)),
+        None => Ok(()),
+    }
 }
 
 async fn shutdown_signal() {

@@ -196,6 +196,18 @@ impl ZenohEvaluator {
                         .payload()
                         .map(|p| p.to_bytes().into_owned())
                         .unwrap_or_default();
+                    // An evaluator of another protocol version is told so (both versions named)
+                    // and stops, rather than asking again forever for work it cannot do.
+                    if let Err(refusal @ wire::WireError::WrongVersion { .. }) =
+                        wire::check_version(&payload)
+                    {
+                        tracing::warn!(error = %refusal, "work request refused");
+                        shared.lock().note_refused_request();
+                        if let Err(e) = query.reply_err(refusal.to_string()).await {
+                            tracing::debug!(error = %e, "refusal not delivered");
+                        }
+                        continue;
+                    }
                     let replies = shared
                         .lock()
                         .on_work_request(query, &payload, Instant::now());

@@ -245,6 +245,11 @@ impl<T> Dispatcher<T> {
         self.serve_parked(now)
     }
 
+    /// A work request was refused before it reached the dispatcher (another protocol version).
+    pub fn note_refused_request(&mut self) {
+        self.counters.rejected += 1;
+    }
+
     /// A work request (the payload of a query on the work key) arrived. Returns the reply, or
     /// nothing if the request is parked; a malformed request drops `token` unanswered.
     pub fn on_work_request(&mut self, token: T, payload: &[u8], now: Instant) -> Vec<Reply<T>> {

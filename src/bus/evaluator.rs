@@ -157,6 +157,7 @@ pub struct EvaluatorNode {
     send: tokio::task::JoinHandle<()>,
     workers: Vec<std::thread::JoinHandle<()>>,
     token: zenoh::liveliness::LivelinessToken,
+    fatal: watch::Receiver<Option<String>>,
 }
 
 static NODE_COUNTER: AtomicU64 = AtomicU64::new(0);
@@ -192,6 +193,7 @@ impl EvaluatorNode {
         let stats = Arc::new(Stats::default());
         let local = Arc::new(Local::default());
         let (stop, stop_rx) = watch::channel(false);
+        let (fatal_tx, fatal) = watch::channel(None);
         let (results_tx, results_rx) = mpsc::unbounded_channel();
 
         let workers = (0..options.threads)
@@ -224,6 +226,7 @@ impl EvaluatorNode {
                 problems: HashMap::new(),
                 local: local.clone(),
                 stats: stats.clone(),
+                fatal: fatal_tx,
             }
             .run(stop_rx),
         );
@@ -237,7 +240,25 @@ impl EvaluatorNode {
             send,
             workers,
             token,
+            fatal,
         })
+    }
+
+    /// Waits until this node cannot go on and returns why: the coordinator refused it (another
+    /// protocol version) or the coordinator's spec does not build here. It has then stopped
+    /// fetching; the caller should [`stop`](Self::stop) it so that its token goes and its leases
+    /// are re-issued at once. Never returns for a healthy node.
+    pub async fn fatal(&self) -> String {
+        let mut fatal = self.fatal.clone();
+        let reason = match fatal.wait_for(Option::is_some).await {
+            Ok(reason) => reason.clone(),
+            Err(_) => None,
+        };
+        match reason {
+            Some(reason) => reason,
+            // The fetch task ended without a reason: the node was stopped.
+            None => std::future::pending().await,
+        }
     }
 
     /// This node's evaluator id (the last chunk of its liveliness key).
@@ -361,6 +382,8 @@ struct Fetcher {
     problems: HashMap<u64, Result<Arc<dyn Problem>, String>>,
     local: Arc<Local>,
     stats: Arc<Stats>,
+    /// Set once this node cannot serve the run; the fetch loop then ends.
+    fatal: watch::Sender<Option<String>>,
 }
 
 impl Fetcher {
@@ -388,6 +411,9 @@ impl Fetcher {
                 answered = self.fetch(want) => answered,
                 _ = stop.changed() => return,
             };
+            if self.fatal.borrow().is_some() {
+                return;
+            }
             if answered {
                 backoff = Duration::from_millis(50);
             } else {
@@ -433,10 +459,16 @@ impl Fetcher {
             let batch = match reply.result() {
                 Ok(sample) => wire::decode::<WorkBatch>(&sample.payload().to_bytes())
                     .and_then(|b| b.header.check_run(self.keys.run_id()).map(|()| b)),
-                Err(e) => Err(wire::WireError::Malformed(format!(
-                    "error reply: {:?}",
-                    e.payload().to_bytes()
-                ))),
+                Err(e) => {
+                    // The coordinator answers with an error only to refuse this evaluator.
+                    let refusal = wire::WireError::Refused(
+                        String::from_utf8_lossy(&e.payload().to_bytes()).into_owned(),
+                    );
+                    bump(&self.stats.rejected_replies);
+                    tracing::error!(error = %refusal, "this evaluator cannot serve the run");
+                    self.fatal.send_replace(Some(refusal.to_string()));
+                    continue;
+                }
             };
             match batch {
                 Ok(batch) => {
@@ -515,7 +547,10 @@ impl Fetcher {
                 Ok(spec) => {
                     let built = (self.builder)(&spec.text);
                     if let Err(e) = &built {
-                        tracing::error!(error = %e, "the coordinator's problem spec does not build here; is this evaluator the same dlga version?");
+                        let reason = format!("the coordinator's problem spec does not build here ({e}); run the same dlga version on coordinator and evaluators");
+                        tracing::error!("{reason}");
+                        // Holding on would keep this run's leases until they expire.
+                        self.fatal.send_replace(Some(reason));
                     }
                     let problem = built.as_ref().ok().cloned();
                     self.problems.insert(hash, built);

@@ -39,6 +39,8 @@ pub enum WireError {
     TooLarge(usize),
     #[error("protocol version {found}, expected {PROTOCOL_VERSION}: run the same dlga version on coordinator and evaluators")]
     WrongVersion { found: u16 },
+    #[error("refused by the coordinator: {0}")]
+    Refused(String),
     #[error("malformed message: {0}")]
     Malformed(String),
     #[error("message is for run {found:?}, this is run {expected:?}")]
@@ -171,8 +173,8 @@ pub fn encode<T: Serialize>(message: &T) -> Result<Vec<u8>, WireError> {
     Ok(bytes)
 }
 
-/// Decodes a message, checking size, version and that every byte was used.
-pub fn decode<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, WireError> {
+/// Checks the size and the protocol version of a message without decoding the rest.
+pub fn check_version(bytes: &[u8]) -> Result<(), WireError> {
     if bytes.len() > MAX_MESSAGE_BYTES {
         return Err(WireError::TooLarge(bytes.len()));
     }
@@ -183,6 +185,12 @@ pub fn decode<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, WireError> {
     if version != PROTOCOL_VERSION {
         return Err(WireError::WrongVersion { found: version });
     }
+    Ok(())
+}
+
+/// Decodes a message, checking size, version and that every byte was used.
+pub fn decode<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, WireError> {
+    check_version(bytes)?;
     let (message, used): (T, usize) = bincode::serde::decode_from_slice(bytes, config())
         .map_err(|e| WireError::Malformed(e.to_string()))?;
     if used != bytes.len() {
