@@ -4,7 +4,8 @@
 //! from garbage, and carries the run id so that two runs sharing a router cannot mix. Work and
 //! results also carry the content hash of the problem spec: an evaluator never computes a fitness
 //! for a model other than the coordinator's. Decoding never panics, refuses more than
-//! [`MAX_MESSAGE_BYTES`], and refuses trailing bytes.
+//! [`MAX_MESSAGE_BYTES`], refuses trailing bytes, and holds at most about 1 MiB plus 32 times
+//! the message's size whatever its length prefixes claim (`tests/wire_fuzz.rs`).
 
 use serde::{de::DeserializeOwned, Deserialize, Serialize};
 
@@ -191,8 +192,22 @@ pub fn check_version(bytes: &[u8]) -> Result<(), WireError> {
 /// Decodes a message, checking size, version and that every byte was used.
 pub fn decode<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, WireError> {
     check_version(bytes)?;
-    let (message, used): (T, usize) = bincode::serde::decode_from_slice(bytes, config())
-        .map_err(|e| WireError::Malformed(e.to_string()))?;
+    // bincode reserves a string's claimed length before reading it, up to the configured limit:
+    // with the 16 MiB limit alone, a 20-byte message claiming a 15 MiB run id would make us
+    // allocate 15 MiB. So the limit follows the message's size. It counts the decoded size
+    // (a one-byte varint decodes to a u64: eight bytes), hence eight times the size class.
+    const K: usize = 1024;
+    let decoded = match bytes.len() {
+        0..=1024 => decode_within::<T, { 8 * K }>(bytes),
+        1025..=4096 => decode_within::<T, { 32 * K }>(bytes),
+        4097..=16_384 => decode_within::<T, { 128 * K }>(bytes),
+        16_385..=65_536 => decode_within::<T, { 512 * K }>(bytes),
+        65_537..=262_144 => decode_within::<T, { 2048 * K }>(bytes),
+        262_145..=1_048_576 => decode_within::<T, { 8192 * K }>(bytes),
+        1_048_577..=4_194_304 => decode_within::<T, { 32_768 * K }>(bytes),
+        _ => decode_within::<T, { 8 * MAX_MESSAGE_BYTES }>(bytes),
+    };
+    let (message, used) = decoded.map_err(|e| WireError::Malformed(e.to_string()))?;
     if used != bytes.len() {
         return Err(WireError::Malformed(format!(
             "{} trailing bytes",
@@ -200,6 +215,12 @@ pub fn decode<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, WireError> {
         )));
     }
     Ok(message)
+}
+
+fn decode_within<T: DeserializeOwned, const LIMIT: usize>(
+    bytes: &[u8],
+) -> Result<(T, usize), bincode::error::DecodeError> {
+    bincode::serde::decode_from_slice(bytes, bincode::config::standard().with_limit::<LIMIT>())
 }
 
 #[cfg(test)]
