@@ -18,7 +18,8 @@ def load(path):
 
 
 def evaluations_to_within(run_dir, target, tolerance=1e-3):
-    """Simulations made until the best of any island is within `tolerance` of `target`."""
+    """Simulations made until the best of any island is within `tolerance` of `target`, and
+    whether it got there (if not: all the run's simulations, a lower bound)."""
     rows = list(csv.DictReader(open(os.path.join(out, run_dir, "history.csv"))))
     by_generation = {}
     for row in rows:
@@ -30,8 +31,31 @@ def evaluations_to_within(run_dir, target, tolerance=1e-3):
         best, evals = by_generation[g]
         total += evals
         if best <= target * (1 + tolerance):
-            return total
-    return total
+            return total, True
+    return total, False
+
+
+def seed_runs(coding):
+    """The seed study's runs of one coding: result, wall and CPU seconds (from bash's `time`)."""
+    runs = []
+    for name in sorted(os.listdir(os.path.join(out, "seeds")) if os.path.isdir(os.path.join(out, "seeds")) else []):
+        if not name.startswith(coding + "-"):
+            continue
+        try:
+            result = load(f"seeds/{name}/result.json")
+            with open(os.path.join(out, "seeds", name, "time.txt")) as f:
+                wall, user, system = (float(x) for x in f.read().split()[-3:])
+        except (OSError, ValueError):
+            continue  # a run still going, or cut short
+        runs.append({"dir": f"seeds/{name}", "seed": result["seed"], "result": result,
+                     "wall": wall, "cpu": user + system})
+    return sorted(runs, key=lambda r: r["seed"])
+
+
+def median(values):
+    v = sorted(values)
+    n = len(v)
+    return float("nan") if n == 0 else (v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2]))
 
 
 constants = {row["name"]: row for row in load("model/constants.json")}
@@ -40,7 +64,12 @@ baseline = load("baseline/summary.json")
 sensitivity = load("sensitivity/sensitivity.json")
 fga, bga = load("fga/result.json"), load("bga/result.json")
 fga_ba, bga_ba = load("fga/before_after.json"), load("bga/before_after.json")
-best_known = min(fga["best_fitness"], bga["best_fitness"])
+seeds = {"fga": seed_runs("fga"), "bga": seed_runs("bga")}
+best_known = min([fga["best_fitness"], bga["best_fitness"]]
+                 + [r["result"]["best_fitness"] for runs in seeds.values() for r in runs])
+for runs in seeds.values():
+    for r in runs:
+        r["to_within"], r["reached"] = evaluations_to_within(r["dir"], best_known)
 cores = os.cpu_count() or 1
 cpu = platform.processor() or platform.machine()
 try:
@@ -80,13 +109,25 @@ for key, label, paper in [
 ]:
     row(f"reduction of the {label}", f"{paper}", fga_ba[key]["reduction_percent"], "%",
         "lash stiffness, damping and location are assumptions here; they set the impact")
-seconds_per_simulation = fga["wall_time_s"] * cores / max(fga["evaluations"], 1)
-row("time per simulation", "> 600", seconds_per_simulation, "s", f"core-seconds, {cpu}")
-row("GA run, float coding", f"{143.5 * 3600:.0f}", fga["wall_time_s"], "s", f"{fga['evaluations']} simulations on {cores} cores (paper: ~800 runs, 143.5 h)")
-row("GA run, binary coding", f"{247 * 3600:.0f}", bga["wall_time_s"], "s", f"{bga['evaluations']} simulations (paper: 247 h)")
-fe, be = evaluations_to_within("fga", best_known), evaluations_to_within("bga", best_known)
-row("simulations to within 0.1 % of the best, FGA", "~800", fe, "", "one seed")
-row("simulations to within 0.1 % of the best, BGA", "about the same", be, "", "one seed")
+# Times from the seed study's CPU seconds: the machine may have been shared while it ran.
+fga_cpu = median([r["cpu"] for r in seeds["fga"]])
+bga_cpu = median([r["cpu"] for r in seeds["bga"]])
+seconds_per_simulation = median([r["cpu"] / max(r["result"]["evaluations"], 1) for r in seeds["fga"]])
+row("time per simulation", "> 600", seconds_per_simulation, "s",
+    f"CPU seconds per simulation of a whole FGA run (GA and bus included), {cpu}")
+row("GA run, float coding", f"{143.5 * 3600:.0f}", fga_cpu, "s",
+    f"median CPU seconds over the seeds, one core; {fga['evaluations']} simulations for seed 1 (paper: ~800 runs, 143.5 h)")
+row("GA run, binary coding", f"{247 * 3600:.0f}", bga_cpu, "s",
+    f"median CPU seconds over the seeds, one core; {bga['evaluations']} simulations for seed 1 (paper: 247 h)")
+n_seeds = min(len(seeds["fga"]), len(seeds["bga"]))
+for coding, label, paper in [("fga", "FGA", "~800"), ("bga", "BGA", "about the same")]:
+    runs = seeds[coding]
+    reached = sum(r["reached"] for r in runs)
+    row(f"simulations to within 0.1 % of the best, {label}, median", paper,
+        median([r["to_within"] for r in runs]), "",
+        f"{len(runs)} seeds, {reached} came within 0.1 %")
+row("CPU time of a GA run, BGA / FGA, median", f"{247 / 143.5:.2f}", bga_cpu / fga_cpu, "",
+    f"{n_seeds} seeds each; CPU seconds, which the other work on the machine does not inflate")
 
 lines = ["# The paper's study, reproduced", ""]
 if quick:
@@ -102,6 +143,36 @@ lines += ["", f"Best fitness: FGA {fga['best_fitness']:.6g}, BGA {bga['best_fitn
           "## Sensitivity ranking (one at a time, +-10 %)", "", "| rank | parameter | elasticity |", "|---|---|---|"]
 for i, f in enumerate(sensitivity["factors"][:12]):
     lines.append(f"| {i + 1} | {f['path']} | {f['elasticity']:.4f} |")
+lines += ["", "## Float against binary coding over seeds", "",
+          f"Each coding run with seeds 1 to {n_seeds} (`seeds/`), one evaluator thread each. Best known fitness "
+          f"{best_known:.6g}. \"To 0.1 %\": simulations made until the best individual of any island was within "
+          "0.1 % of it (a run that never got there counts with all its simulations). Wall times were taken while "
+          "other work shared the machine; CPU times (user + system) are the comparable figure.", "",
+          "| seed | FGA to 0.1 % | FGA best | FGA simulations | FGA wall s | FGA CPU s | BGA to 0.1 % | BGA best | BGA simulations | BGA wall s | BGA CPU s |",
+          "|---|---|---|---|---|---|---|---|---|---|---|"]
+by_seed = {c: {r["seed"]: r for r in seeds[c]} for c in seeds}
+for seed in sorted(set(by_seed["fga"]) & set(by_seed["bga"])):
+    cells = []
+    for c in ("fga", "bga"):
+        r = by_seed[c][seed]
+        cells += [f"{r['to_within']}" + ("" if r["reached"] else " (not reached)"), f"{r['result']['best_fitness']:.6g}",
+                  f"{r['result']['evaluations']}", f"{r['wall']:.0f}", f"{r['cpu']:.0f}"]
+    lines.append(f"| {seed} | " + " | ".join(cells) + " |")
+med = {c: (median([r["to_within"] for r in seeds[c]]), median([r["cpu"] for r in seeds[c]]),
+           median([r["result"]["evaluations"] for r in seeds[c]])) for c in seeds}
+if n_seeds:
+    same_evals = abs(med["bga"][0] / med["fga"][0] - 1) <= 0.3
+    lines += ["", f"Medians: to 0.1 %, FGA {med['fga'][0]:.0f} and BGA {med['bga'][0]:.0f} simulations; "
+              f"CPU per run, FGA {med['fga'][1]:.0f} s and BGA {med['bga'][1]:.0f} s (ratio {med['bga'][1] / med['fga'][1]:.2f}); "
+              f"simulations per run, FGA {med['fga'][2]:.0f} and BGA {med['bga'][2]:.0f}.", "",
+              "The paper's claims: *about the same number of evaluations* "
+              + ("holds" if same_evals else "does not hold")
+              + f" here (BGA/FGA {med['bga'][0] / med['fga'][0]:.2f}); *binary coding about twice the time* "
+              + ("holds" if med["bga"][1] / med["fga"][1] > 1.5 else "does not hold")
+              + f" (BGA/FGA CPU {med['bga'][1] / med['fga'][1]:.2f}). The binary GA's coarse grid (precision 1e-4, 0.01, 1e-5) "
+              "makes it revisit genomes, which the fitness cache answers without a simulation, and decoding a chromosome "
+              "costs microseconds against a 50 ms simulation; the paper's 247 h against 143.5 h more likely came "
+              "from its Matlab toolbox's overhead or from more generations than from the coding itself."]
 lines += ["", "## Figures", "",
           "- before and after, speed and acceleration at gearbox and differential: `fga/before_after.png`",
           "- their spectra to 1.5 kHz: `fga/spectra_before_after.png`",
