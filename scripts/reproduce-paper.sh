@@ -4,20 +4,27 @@
 # sensitivity ranking, the GA with float and binary coding, the optimised design against the
 # original, and report/REPORT.md with the table "paper against measured".
 #
-#   scripts/reproduce-paper.sh [--quick] [--out DIR]
+#   scripts/reproduce-paper.sh [--quick] [--out DIR] [--seeds N] [--seed-threads K]
 #
-# --quick: a small GA (2 islands x 6, 3 generations), a 0.2 s window and no Morris screening, so
-# that CI can run the whole pipeline in seconds; its numbers are not the study's.
+# --quick: a small GA (2 islands x 6, 3 generations), a 0.2 s window, no Morris screening and two
+# seeds, so that CI can run the whole pipeline in seconds; its numbers are not the study's.
+# --seeds N: FGA and BGA are each run with seeds 1..N (default 10) for the comparison of codings;
+# --seed-threads K: evaluator threads for those runs (default: one per core). With K=1 and another
+# job on the machine, the wall times stay comparable; the script also records CPU times.
 # Binaries come from BIN_DIR (default target/release; built here if missing).
 set -euo pipefail
 here=$(cd "$(dirname "$0")/.." && pwd)
 quick=0
 out="$here/report"
+seeds=10
+seed_threads=()
 while [[ $# -gt 0 ]]; do
   case $1 in
     --quick) quick=1 ;;
     --out) out=$2; shift ;;
-    *) sed -n '2,12p' "$0"; exit 2 ;;
+    --seeds) seeds=$2; shift ;;
+    --seed-threads) seed_threads=(--local-evaluators "$2"); shift ;;
+    *) sed -n '2,15p' "$0"; exit 2 ;;
   esac
   shift
 done
@@ -39,6 +46,7 @@ if [[ $quick == 1 ]]; then
   model_sets=(--set simulation.duration=0.2)
   ga_sets=(--islands 2 --generations 3 --set ga.population=6 --set simulation.duration=0.2)
   sens_args=(--trajectories 0)
+  seeds=2
 fi
 step() { printf '== %s\n' "$*" >&2; }
 
@@ -55,6 +63,18 @@ step "GA, float coding"
 "$bin_dir/coordinator" --config "$cfg" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "fga-$$" --out "fga" > "fga.txt"
 step "GA, binary coding"
 "$bin_dir/coordinator" --config "$bga" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "bga-$$" --out "bga" > "bga.txt"
+# Each run's wall and CPU seconds go to time.txt beside its result: bash's `time` reports both.
+TIMEFORMAT='%R %U %S'
+for seed in $(seq 1 "$seeds"); do
+  for coding in fga bga; do
+    step "seed study: $coding, seed $seed of $seeds"
+    [[ $coding == fga ]] && c=$cfg || c=$bga
+    dir="seeds/$coding-$seed"
+    mkdir -p "$dir"
+    { time "$bin_dir/coordinator" --config "$c" ${ga_sets[@]+"${ga_sets[@]}"} ${seed_threads[@]+"${seed_threads[@]}"} \
+        --seed "$seed" --quiet --run-id "$coding-$seed-$$" --out "$dir" > "$dir/run.txt" ; } 2> "$dir/time.txt"
+  done
+done
 step "report"
 python3 "$here/scripts/write-report.py" . "$quick"
 echo "wrote REPORT.md in the output directory" >&2
