@@ -1,0 +1,224 @@
+#!/usr/bin/env bash
+# Several hosts for real: a coordinator and two evaluators in three network namespaces joined by
+# veth pairs (own subnets, own addresses). Mid-run one evaluator is SIGKILLed and the other's link
+# is cut (`ip link set ... down`) for longer than Zenoh's transport lease, then restored. The run
+# must finish within a bound with result.json (but for the wall time) and history.csv identical
+# to a reference run of the same config on one local evaluator: no individual lost or doubled.
+#
+#   sudo scripts/netns-test.sh            # as root; run by .ci/run after cargo test
+#   BIN_DIR=target/release scripts/netns-test.sh
+#   KEEP_LOGS=1 scripts/netns-test.sh     # keep the temporary directory of logs and outputs
+#
+# Prints "SKIP: ..." and exits 0 where network namespaces cannot be made (not root, a container
+# without CAP_SYS_ADMIN). Binaries come from target/debug (cargo test or cargo build --bins builds
+# them) or BIN_DIR. Needs iproute2 (ip) and coreutils timeout. Takes about a minute on 2 cores.
+set -euo pipefail
+
+cd "$(dirname "$0")/.."
+bin_dir=${BIN_DIR:-target/debug}
+config=configs/paper.toml
+# Long enough to kill and cut mid-run (about 10 s of simulations on one core), short enough for CI.
+problem=(--config "$config" --set simulation.duration=0.2 --set ga.population=8
+  --islands 2 --generations 30)
+port=7447
+# Zenoh's default transport lease is 10 s: a shorter cut would only delay packets (TCP
+# retransmits them) and the session would never drop.
+outage_min_s=13
+bound_s=90 # any single wait; the whole run must also end within this after the link is back
+
+skip() {
+  echo "SKIP: netns-test: $*"
+  exit 0
+}
+[[ $(id -u) == 0 ]] || skip "needs root to create network namespaces (run it with sudo)"
+command -v ip >/dev/null || skip "the ip command (iproute2) is not installed"
+for b in coordinator evaluator; do
+  if [[ ! -x $bin_dir/$b ]]; then
+    echo "error: $bin_dir/$b not found; run 'cargo build --bins' or set BIN_DIR" >&2
+    exit 1
+  fi
+done
+bin_dir=$(cd "$bin_dir" && pwd)
+
+# Unique names, so that parallel runs on one machine do not clash (veth names: 15 chars at most).
+tag=$$
+ns_c=dlga-$tag-coord
+ns_a=dlga-$tag-eva
+ns_b=dlga-$tag-evb
+veth_ca=dl${tag}ca veth_ac=dl${tag}ac
+veth_cb=dl${tag}cb veth_bc=dl${tag}bc
+
+if ! ip netns add "$ns_c" 2>/dev/null; then
+  skip "'ip netns add' is not allowed here (no CAP_SYS_ADMIN, or a container without netns)"
+fi
+work=$(mktemp -d "${TMPDIR:-/tmp}/dlga-netns.XXXXXX")
+pids=()
+ok=0
+cleanup() {
+  local pid
+  for pid in "${pids[@]}"; do kill -9 "$pid" 2>/dev/null || true; done
+  for pid in "${pids[@]}"; do wait "$pid" 2>/dev/null || true; done
+  # Deleting a namespace destroys the veth ends in it, and with them their peers.
+  for ns in "$ns_c" "$ns_a" "$ns_b"; do ip netns del "$ns" 2>/dev/null || true; done
+  if [[ $ok == 1 && -z ${KEEP_LOGS:-} ]]; then
+    rm -rf "$work"
+  else
+    echo "netns-test: logs and outputs in $work" >&2
+  fi
+}
+trap cleanup EXIT
+trap 'exit 130' INT TERM
+
+fail() {
+  echo "FAIL: netns-test: $*" >&2
+  local f
+  shopt -s nullglob
+  for f in "$work"/*.log; do
+    echo "--- $f (last 30 lines)" >&2
+    tail -n 30 "$f" >&2 || true
+  done
+  exit 1
+}
+now() { date +%s.%N; }
+secs() { awk -v a="$1" -v b="$2" 'BEGIN { printf "%.1f", b - a }'; }
+
+# Waits until the command succeeds, polling every 50 ms; fails the test after $1 seconds.
+wait_for() {
+  local timeout=$1 what=$2
+  shift 2
+  local deadline
+  deadline=$(awk -v t="$(now)" -v d="$timeout" 'BEGIN { printf "%.3f", t + d }')
+  until "$@"; do
+    if awk -v t="$(now)" -v d="$deadline" 'BEGIN { exit !(t > d) }'; then
+      fail "timed out after ${timeout} s waiting for $what"
+    fi
+    sleep 0.05
+  done
+}
+
+# Network: the coordinator's namespace has one veth pair to each evaluator's namespace.
+ip netns add "$ns_a"
+ip netns add "$ns_b"
+ip link add "$veth_ca" netns "$ns_c" type veth peer name "$veth_ac" netns "$ns_a"
+ip link add "$veth_cb" netns "$ns_c" type veth peer name "$veth_bc" netns "$ns_b"
+ip -n "$ns_c" addr add 10.231.1.1/24 dev "$veth_ca"
+ip -n "$ns_a" addr add 10.231.1.2/24 dev "$veth_ac"
+ip -n "$ns_c" addr add 10.231.2.1/24 dev "$veth_cb"
+ip -n "$ns_b" addr add 10.231.2.2/24 dev "$veth_bc"
+for ns in "$ns_c" "$ns_a" "$ns_b"; do ip -n "$ns" link set lo up; done
+ip -n "$ns_c" link set "$veth_ca" up
+ip -n "$ns_c" link set "$veth_cb" up
+ip -n "$ns_a" link set "$veth_ac" up
+ip -n "$ns_b" link set "$veth_bc" up
+# (No ping: it is often missing; the evaluators joining below proves the links carry traffic.)
+ip -n "$ns_a" route get 10.231.1.1 >/dev/null || fail "no route from $ns_a to the coordinator"
+ip -n "$ns_b" route get 10.231.2.1 >/dev/null || fail "no route from $ns_b to the coordinator"
+
+export NO_COLOR=1 RUST_LOG=${RUST_LOG:-info,zenoh=warn}
+# The evaluators also log Zenoh's connector, which shows who re-established the cut session.
+evaluator_log=${EVALUATOR_LOG:-info,zenoh=warn,zenoh::net::runtime::orchestrator=debug}
+
+echo "netns-test: reference run (one local evaluator, no network)"
+t0=$(now)
+timeout "$bound_s" "$bin_dir/coordinator" "${problem[@]}" --local-evaluators 1 --quiet \
+  --out "$work/reference" >"$work/reference.log" 2>&1 || fail "the reference run failed"
+reference_s=$(secs "$t0" "$(now)")
+
+run_id=netns-$tag
+out=$work/distributed
+echo "netns-test: distributed run (coordinator in $ns_c, evaluators in $ns_a and $ns_b)"
+t_start=$(now)
+ip netns exec "$ns_c" "$bin_dir/coordinator" "${problem[@]}" --local-evaluators 0 --quiet \
+  --listen "tcp/0.0.0.0:$port" --run-id "$run_id" --out "$out" >"$work/coordinator.log" 2>&1 &
+coordinator=$!
+pids+=("$coordinator")
+RUST_LOG=$evaluator_log ip netns exec "$ns_a" "$bin_dir/evaluator" --connect "tcp/10.231.1.1:$port" --run-id "$run_id" \
+  --threads 1 >"$work/evaluator-a.log" 2>&1 &
+evaluator_a=$!
+pids+=("$evaluator_a")
+RUST_LOG=$evaluator_log ip netns exec "$ns_b" "$bin_dir/evaluator" --connect "tcp/10.231.2.1:$port" --run-id "$run_id" \
+  --threads 1 >"$work/evaluator-b.log" 2>&1 &
+evaluator_b=$!
+pids+=("$evaluator_b")
+
+count() { grep -c "$1" "$work/coordinator.log" || true; }
+joined_at_least() { (($(count 'evaluator joined') >= $1)); }
+left_at_least() { (($(count 'evaluator left') >= $1)); }
+running() { kill -0 "$1" 2>/dev/null; }
+
+# The coordinator replaces checkpoint.bin by rename after every generation, so a new inode is
+# a generation done (polling may miss some: this counts at least, never more).
+last_inode=
+generations_seen=0
+poll_generations() {
+  local inode
+  inode=$(stat -c %i "$out/checkpoint.bin" 2>/dev/null) || return 0
+  if [[ $inode != "$last_inode" ]]; then
+    last_inode=$inode
+    generations_seen=$((generations_seen + 1))
+  fi
+}
+generations_at_least() {
+  running "$coordinator" || fail "the coordinator ended early"
+  poll_generations
+  ((generations_seen >= $1))
+}
+
+wait_for "$bound_s" "both evaluators to join" joined_at_least 2
+wait_for "$bound_s" "3 generations" generations_at_least 3
+kill -9 "$evaluator_a"
+t_kill=$(now)
+wait "$evaluator_a" 2>/dev/null || true # reaped here, so that bash's "Killed" note stays quiet
+wait_for "$bound_s" "the coordinator to see the killed evaluator go" left_at_least 1
+wait_for "$bound_s" "3 more generations on the remaining evaluator" generations_at_least 6
+generation_at_cut=$generations_seen
+ip -n "$ns_c" link set "$veth_cb" down
+t_down=$(now)
+# The session must really drop: the coordinator sees the evaluator's liveliness token go when
+# its lease expires, and the evaluator's side expires the same lease.
+wait_for "$bound_s" "the coordinator to drop the cut evaluator (lease expiry)" left_at_least 2
+t_dropped=$(now)
+outage_reached() { awk -v a="$t_down" -v b="$(now)" -v m="$outage_min_s" 'BEGIN { exit !(b - a >= m) }'; }
+wait_for "$bound_s" "the outage to last ${outage_min_s} s" outage_reached
+poll_generations
+generation_before_up=$generations_seen
+((generation_before_up == generation_at_cut || generation_before_up == generation_at_cut + 1)) ||
+  fail "the run went on while no evaluator was connected ($generation_at_cut -> $generation_before_up generations)"
+ip -n "$ns_c" link set "$veth_cb" up
+t_up=$(now)
+running "$evaluator_b" || fail "the cut evaluator exited instead of reconnecting"
+wait_for "$bound_s" "the cut evaluator to reconnect by itself" joined_at_least 3
+t_rejoined=$(now)
+coordinator_done() { ! running "$coordinator"; }
+wait_for "$bound_s" "the run to complete after the link came back" coordinator_done
+t_end=$(now)
+status=0
+wait "$coordinator" || status=$?
+((status == 0)) || fail "the coordinator exited with status $status"
+
+# Identical result: everything in result.json but the wall time, and the whole history.
+for f in "$work/reference/result.json" "$out/result.json"; do
+  grep -v '"wall_time_s"' "$f" >"$f.cmp"
+done
+cmp -s "$work/reference/result.json.cmp" "$out/result.json.cmp" ||
+  fail "result.json differs from the reference: $(diff "$work/reference/result.json.cmp" "$out/result.json.cmp" | head -20)"
+cmp -s "$work/reference/history.csv" "$out/history.csv" ||
+  fail "history.csv differs from the reference: $(diff "$work/reference/history.csv" "$out/history.csv" | head -20)"
+running "$evaluator_b" || fail "the reconnected evaluator exited"
+# Zenoh itself re-opened the session: a peer retries its configured connect endpoints when a
+# session to one of them closes (lease expiry included), so no dlga code is involved.
+connects=$(grep -c 'Successfully connected to configured peer' "$work/evaluator-b.log" || true)
+((connects >= 2)) || fail "evaluator B's log shows $connects connections to the coordinator, expected the first and a reconnection"
+
+ok=1
+cat <<EOF
+PASS: netns-test: identical result.json (but for the wall time) and history.csv
+  reference run (1 local evaluator):           ${reference_s} s
+  distributed run, start to end:               $(secs "$t_start" "$t_end") s
+  evaluator A killed at:                       $(secs "$t_start" "$t_kill") s
+  link of evaluator B down at:                 $(secs "$t_start" "$t_down") s (generation >= $generation_at_cut)
+  coordinator dropped B after:                 $(secs "$t_down" "$t_dropped") s (lease expiry)
+  outage (link down to up):                    $(secs "$t_down" "$t_up") s
+  B rejoined after the link came back:         $(secs "$t_up" "$t_rejoined") s
+  run completed after the link came back:      $(secs "$t_up" "$t_end") s
+EOF
