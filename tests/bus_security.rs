@@ -85,13 +85,13 @@ impl Pki {
 /// Zenoh's default for peers (return at once and keep retrying in the background).
 async fn open(
     config: Option<&Path>,
-    listen: &[String],
-    connect: &[String],
+    listen: Option<&str>,
+    connect: Option<&str>,
     fail_fast: bool,
 ) -> Result<zenoh::Session, String> {
     let options = SessionOptions {
-        listen: listen.to_vec(),
-        connect: connect.to_vec(),
+        listen: listen.into_iter().map(String::from).collect(),
+        connect: connect.into_iter().map(String::from).collect(),
         zenoh_config: config.map(Path::to_path_buf),
         multicast_scouting: Some(false),
     };
@@ -120,7 +120,7 @@ struct Coordinator {
 impl Coordinator {
     async fn start(config: &Path, scheme: &str, run: &str) -> Self {
         let endpoint = free_endpoint().replacen("tcp/", scheme, 1);
-        let session = open(Some(config), &[endpoint.clone()], &[], false)
+        let session = open(Some(config), Some(&endpoint), None, false)
             .await
             .unwrap_or_else(|e| panic!("the coordinator cannot listen on {endpoint}: {e}"));
         let ev = ZenohEvaluator::start(session, CoordinatorOptions::new(run, SPEC, 3))
@@ -214,7 +214,7 @@ fn spawn_forger(
 /// Asserts that a session that gives up on failure cannot open with `rogue`, and that the
 /// error says `reason`: refused by the other side, not failed for a typo in the test's config.
 async fn assert_refused(rogue: Option<&Path>, endpoint: &str, reason: &str) {
-    match open(rogue, &[], &[endpoint.to_string()], true).await {
+    match open(rogue, None, Some(endpoint), true).await {
         Ok(_) => panic!("{rogue:?}: a session with these credentials connected to {endpoint}"),
         Err(e) => assert!(
             e.contains(reason),
@@ -235,13 +235,13 @@ async fn rogue_can_neither_join_nor_inject(
 ) {
     assert_refused(rogue, rogue_endpoint, reason).await;
 
-    let retrying = open(rogue, &[], &[rogue_endpoint.to_string()], false)
+    let retrying = open(rogue, None, Some(rogue_endpoint), false)
         .await
         .expect("a peer that retries in the background opens without a connection");
     let stop = Arc::new(AtomicBool::new(false));
     let forger = spawn_forger(retrying, &coordinator.run, 0, stop.clone());
 
-    let session = open(Some(good), &[], &[coordinator.endpoint.clone()], true)
+    let session = open(Some(good), None, Some(&coordinator.endpoint), true)
         .await
         .expect("the legitimate evaluator connects");
     let node = coordinator.join(session).await;
@@ -277,7 +277,7 @@ async fn mtls_evaluator_with_a_ca_signed_certificate_joins_and_computes() {
     )
     .await;
     let good = pki.example("zenoh-mtls-evaluator.json5", "evaluator.json5", &[]);
-    let session = open(Some(&good), &[], &[c.endpoint.clone()], true)
+    let session = open(Some(&good), None, Some(&c.endpoint), true)
         .await
         .expect("an evaluator with a CA-signed certificate connects");
     let node = c.join(session).await;
@@ -287,7 +287,7 @@ async fn mtls_evaluator_with_a_ca_signed_certificate_joins_and_computes() {
 
     // The control for the negative tests: results forged by a session with valid credentials
     // do reach the dispatcher (here as stale: generation 9 is not open).
-    let forger = open(Some(&good), &[], &[c.endpoint.clone()], true)
+    let forger = open(Some(&good), None, Some(&c.endpoint), true)
         .await
         .expect("a second session with the valid certificate connects");
     let stop = Arc::new(AtomicBool::new(false));
@@ -423,7 +423,7 @@ async fn acl_example_admits_evaluators_and_keeps_observers_from_injecting() {
             ("/evaluator.pem", "/observer.pem"),
         ],
     );
-    let watcher = open(Some(&observer), &[], &[c.endpoint.clone()], true)
+    let watcher = open(Some(&observer), None, Some(&c.endpoint), true)
         .await
         .expect("an observer with a valid certificate connects");
     let status = watcher
@@ -431,13 +431,13 @@ async fn acl_example_admits_evaluators_and_keeps_observers_from_injecting() {
         .await
         .unwrap();
     let good = pki.example("zenoh-mtls-evaluator.json5", "evaluator.json5", &[]);
-    let forger = open(Some(&observer), &[], &[c.endpoint.clone()], true)
+    let forger = open(Some(&observer), None, Some(&c.endpoint), true)
         .await
         .expect("a second observer session connects");
     let stop = Arc::new(AtomicBool::new(false));
     let task = spawn_forger(forger, &c.run, 0, stop.clone());
 
-    let session = open(Some(&good), &[], &[c.endpoint.clone()], true)
+    let session = open(Some(&good), None, Some(&c.endpoint), true)
         .await
         .expect("the evaluator connects");
     let node = c.join(session).await;
