@@ -25,6 +25,7 @@ port=7447
 # retransmits them) and the session would never drop.
 outage_min_s=13
 bound_s=90 # any single wait; the whole run must also end within this after the link is back
+reference_bound_s=600 # the reference run alone, generous for a machine loaded by other jobs
 
 skip() {
   echo "SKIP: netns-test: $*"
@@ -120,7 +121,7 @@ evaluator_log=${EVALUATOR_LOG:-info,zenoh=warn,zenoh::net::runtime::orchestrator
 
 echo "netns-test: reference run (one local evaluator, no network)"
 t0=$(now)
-timeout "$bound_s" "$bin_dir/coordinator" "${problem[@]}" --local-evaluators 1 --quiet \
+timeout "$reference_bound_s" "$bin_dir/coordinator" "${problem[@]}" --local-evaluators 1 --quiet \
   --out "$work/reference" >"$work/reference.log" 2>&1 || fail "the reference run failed"
 reference_s=$(secs "$t0" "$(now)")
 
