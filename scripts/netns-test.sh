@@ -181,10 +181,12 @@ wait_for "$bound_s" "the coordinator to drop the cut evaluator (lease expiry)" l
 t_dropped=$(now)
 outage_reached() { awk -v a="$t_down" -v b="$(now)" -v m="$outage_min_s" 'BEGIN { exit !(b - a >= m) }'; }
 wait_for "$bound_s" "the outage to last ${outage_min_s} s" outage_reached
+# Without evaluators only the generation in flight at the cut can end (if its last results were
+# already on the way), or one whose offspring are all cached: the run must still be going, or
+# the restore below would test nothing.
 poll_generations
-generation_before_up=$generations_seen
-((generation_before_up == generation_at_cut || generation_before_up == generation_at_cut + 1)) ||
-  fail "the run went on while no evaluator was connected ($generation_at_cut -> $generation_before_up generations)"
+generations_in_outage=$((generations_seen - generation_at_cut))
+running "$coordinator" || fail "the run ended during the outage; give it more generations"
 ip -n "$ns_c" link set "$veth_cb" up
 t_up=$(now)
 running "$evaluator_b" || fail "the cut evaluator exited instead of reconnecting"
@@ -219,7 +221,7 @@ PASS: netns-test: identical result.json (but for the wall time) and history.csv
   evaluator A killed at:                       $(secs "$t_start" "$t_kill") s
   link of evaluator B down at:                 $(secs "$t_start" "$t_down") s (generation >= $generation_at_cut)
   coordinator dropped B after:                 $(secs "$t_down" "$t_dropped") s (lease expiry)
-  outage (link down to up):                    $(secs "$t_down" "$t_up") s
+  outage (link down to up):                    $(secs "$t_down" "$t_up") s ($generations_in_outage generations ended in it)
   B rejoined after the link came back:         $(secs "$t_up" "$t_rejoined") s
   run completed after the link came back:      $(secs "$t_up" "$t_end") s
 EOF
