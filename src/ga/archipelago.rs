@@ -9,6 +9,13 @@
 //! callback, or, for an asynchronous caller, [`Archipelago::begin_generation`] (the batch to
 //! evaluate) and [`Archipelago::finish_generation`] (its fitness, in request order).
 //!
+//! An archipelago may host only some of its islands ([`Archipelago::host_only`]): the others are
+//! run by other processes with the same configuration, and their emigrants arrive through a
+//! [`MigrantExchange`] that the caller supplies (the bus layer moves them; nothing here does I/O).
+//! Every island draws only from its own stream, when it breeds and when it chooses emigrants or the
+//! places immigrants take, so a hosted island evolves exactly as it does in a one-process run once
+//! it is given the same immigrants.
+//!
 //! Between generations the whole state can be taken as a [`Checkpoint`] (serde) and a run resumed
 //! from it with the same configuration; the resumed run continues exactly as the original would
 //! have. Fitness values may be infinite (the default failure penalty) and statistics NaN, so store
@@ -18,7 +25,7 @@ use super::cache::{FitnessCache, GenesKey, Lookup};
 use super::config::{GaConfig, IslandsConfig};
 use super::evaluate::{BatchEvaluator, EvalRequest};
 use super::island::{Breeding, Island, Member};
-use super::migration::{Migration, Move};
+use super::migration::{Emigrants, MigrantExchange, Migration, Move, NoExchange};
 use super::records::{GenerationRecord, IslandRecord, RunResult};
 use super::termination::{Progress, StopReason};
 use super::topology::Topology;
@@ -41,6 +48,8 @@ pub enum StepError {
     BatchPending,
     #[error("the checkpoint does not fit this configuration: {0}; resume with the configuration the run was started with")]
     Checkpoint(String),
+    #[error("migration failed: {0}")]
+    Migration(String),
 }
 
 /// Where an offspring's fitness comes from.
@@ -70,6 +79,9 @@ pub struct IslandState {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Checkpoint {
     pub seed: u64,
+    /// The islands this process runs (all of them unless the run is split over processes); the
+    /// others' states are empty.
+    pub hosted: Vec<u32>,
     /// The next generation to run.
     pub generation: u64,
     pub islands: Vec<IslandState>,
@@ -108,6 +120,8 @@ pub struct Archipelago {
     stop: Option<StopReason>,
     history: Vec<GenerationRecord>,
     last_moves: Vec<Move>,
+    /// Per island: does this archipelago run it?
+    hosted: Vec<bool>,
 }
 
 impl Archipelago {
@@ -166,7 +180,70 @@ impl Archipelago {
             stop: None,
             history: Vec::new(),
             last_moves: Vec::new(),
+            hosted: vec![true; islands.count],
         })
+    }
+
+    /// Runs only `islands` of the archipelago (indices in 0..N); the others are run elsewhere and
+    /// their emigrants come through the [`MigrantExchange`] given to
+    /// [`finish_generation_with`](Self::finish_generation_with). Call it before the first
+    /// generation (or before [`resume`](Self::resume)). A split run must stop by its generation
+    /// count alone: the other criteria look at the whole archipelago, which no process sees.
+    pub fn host_only(&mut self, islands: &[u32]) -> Result<(), String> {
+        let n = self.islands.len();
+        if self.generation > 0 || self.pending.is_some() {
+            return Err("the hosted islands are chosen before the first generation".into());
+        }
+        if islands.is_empty() {
+            return Err("at least one island must be hosted".into());
+        }
+        if let Some(bad) = islands.iter().find(|&&i| i as usize >= n) {
+            return Err(format!(
+                "island {bad} does not exist: the run has islands 0..{}",
+                n - 1
+            ));
+        }
+        let t = &self.termination;
+        if islands.len() < n
+            && (t.max_evaluations.is_some()
+                || t.target_fitness.is_some()
+                || t.stagnation.is_some()
+                || t.time_limit.is_some())
+        {
+            return Err("a run split over processes stops by [ga] generations only: remove \
+                 max_evaluations, target_fitness, stagnation and time_limit from [ga]"
+                .into());
+        }
+        self.hosted = (0..n as u32).map(|i| islands.contains(&i)).collect();
+        Ok(())
+    }
+
+    /// The islands this archipelago runs, in increasing order.
+    pub fn hosted_islands(&self) -> Vec<u32> {
+        (0..self.islands.len() as u32)
+            .filter(|&i| self.hosted[i as usize])
+            .collect()
+    }
+
+    /// The islands run elsewhere that send migrants to a hosted island: the emigrants a
+    /// synchronous exchange must deliver at every migration.
+    pub fn needed_sources(&self) -> Vec<u32> {
+        (0..self.islands.len())
+            .filter(|&s| {
+                !self.hosted[s]
+                    && self
+                        .topology
+                        .destinations(s)
+                        .iter()
+                        .any(|&d| self.hosted[d])
+            })
+            .map(|s| s as u32)
+            .collect()
+    }
+
+    /// Does a migration follow the generation now being run (if the run goes on)?
+    pub fn migrates_after(&self, generation: u64) -> bool {
+        (generation + 1) % self.interval == 0 && self.migration.migrants > 0
     }
 
     pub fn islands(&self) -> &[Island] {
@@ -213,7 +290,12 @@ impl Archipelago {
                 requests: Vec::new(),
                 sources: Vec::with_capacity(self.islands.len()),
             };
-            for island in &mut self.islands {
+            let hosted = &self.hosted;
+            for island in self
+                .islands
+                .iter_mut()
+                .filter(|i| hosted[i.index() as usize])
+            {
                 island.breed(&self.breeding, self.generation);
                 let island_index = island.index();
                 let mut sources = Vec::with_capacity(island.offspring().len());
@@ -269,6 +351,18 @@ impl Archipelago {
     /// completes the generation (next populations, migration, records, termination) and returns
     /// its record.
     pub fn finish_generation(&mut self, fitness: &[f64]) -> Result<&GenerationRecord, StepError> {
+        self.finish_generation_with(fitness, &mut NoExchange)
+    }
+
+    /// [`finish_generation`](Self::finish_generation) for an archipelago that hosts only some
+    /// islands: at a migration the hosted islands' emigrants go to `exchange`, which returns the
+    /// emigrants of the other islands to take in (those of [`needed_sources`](Self::needed_sources);
+    /// a missing one is simply not applied, which only an asynchronous exchange does).
+    pub fn finish_generation_with(
+        &mut self,
+        fitness: &[f64],
+        exchange: &mut dyn MigrantExchange,
+    ) -> Result<&GenerationRecord, StepError> {
         let pending = self.pending.as_ref().ok_or(StepError::NothingPending)?;
         if fitness.len() != pending.requests.len() {
             return Err(StepError::WrongCount {
@@ -279,7 +373,12 @@ impl Archipelago {
         let mut pending = self.pending.take().ok_or(StepError::NothingPending)?;
         let b = &self.breeding;
         let mut records = Vec::with_capacity(self.islands.len());
-        for (island, sources) in self.islands.iter_mut().zip(&pending.sources) {
+        let hosted = &self.hosted;
+        let islands = self
+            .islands
+            .iter_mut()
+            .filter(|i| hosted[i.index() as usize]);
+        for (island, sources) in islands.zip(&pending.sources) {
             let (mut evaluations, mut hits, mut failures) = (0, 0, 0);
             for (child, source) in island.offspring_mut().iter_mut().zip(sources) {
                 child.fitness = match *source {
@@ -335,12 +434,15 @@ impl Archipelago {
 
         self.last_moves.clear();
         if self.stop.is_none() && done % self.interval == 0 {
-            self.last_moves = self.migration.migrate(&mut self.islands, &self.topology);
+            self.last_moves = self.migrate(exchange)?;
             for m in self.last_moves.iter().filter(|m| m.replaced.is_some()) {
-                records[m.to as usize].immigrants += 1;
+                if let Some(r) = records.iter_mut().find(|r| r.island == m.to) {
+                    r.immigrants += 1;
+                }
             }
             // Records describe the populations that breed the next generation.
-            for (r, island) in records.iter_mut().zip(&self.islands) {
+            for r in records.iter_mut() {
+                let island = &self.islands[r.island as usize];
                 let fresh = IslandRecord::new(
                     r.generation,
                     r.island,
@@ -386,6 +488,107 @@ impl Archipelago {
         Ok(self.history.last().expect("just pushed"))
     }
 
+    /// The migration at the end of this generation, for the hosted islands: their emigrants are
+    /// chosen (all before any island takes immigrants in, as in [`Migration::migrate`]), those
+    /// of the other islands come from `exchange`, and every hosted island takes in its sources'
+    /// emigrants in increasing source order.
+    fn migrate(&mut self, exchange: &mut dyn MigrantExchange) -> Result<Vec<Move>, StepError> {
+        let n = self.islands.len();
+        if self.migration.migrants == 0 {
+            return Ok(Vec::new());
+        }
+        let mut chosen: Vec<Option<Vec<(usize, Member)>>> = vec![None; n];
+        for island in &mut self.islands {
+            let i = island.index() as usize;
+            if self.hosted[i] {
+                chosen[i] = Some(self.migration.emigrants_of(island, &self.topology));
+            }
+        }
+        let outgoing: Vec<Emigrants> = (0..n)
+            .filter(|&i| {
+                self.topology
+                    .destinations(i)
+                    .iter()
+                    .any(|&d| !self.hosted[d])
+            })
+            .filter_map(|i| {
+                let members = chosen[i].clone()?;
+                Some(Emigrants {
+                    island: i as u32,
+                    generation: self.generation,
+                    members,
+                })
+            })
+            .collect();
+        let needed = self.needed_sources();
+        if !outgoing.is_empty() || !needed.is_empty() {
+            let received = exchange
+                .exchange(self.generation, &outgoing, &needed)
+                .map_err(StepError::Migration)?;
+            for e in received {
+                self.check_emigrants(&e, &needed)
+                    .map_err(StepError::Migration)?;
+                if let Some(cache) = &mut self.cache {
+                    // In one process every emigrant's genome is already in the cache (it was
+                    // evaluated on its island); knowing it here too keeps the hosted islands'
+                    // cache hits, and so their evaluation counts, those of the one-process run.
+                    for (_, m) in &e.members {
+                        cache.insert_known(&m.genes, m.fitness);
+                    }
+                }
+                chosen[e.island as usize] = Some(e.members);
+            }
+        }
+        let mut moves = Vec::new();
+        for to in 0..n {
+            if !self.hosted[to] {
+                continue;
+            }
+            let sources: Vec<(u32, &[(usize, Member)])> = self
+                .topology
+                .sources(to)
+                .into_iter()
+                .filter_map(|from| chosen[from].as_deref().map(|c| (from as u32, c)))
+                .collect();
+            moves.extend(self.migration.immigrate(&mut self.islands[to], sources));
+        }
+        moves.sort_by_key(|m| (m.from, m.to));
+        Ok(moves)
+    }
+
+    /// Refuses emigrants that cannot come from a run of this configuration.
+    fn check_emigrants(&self, e: &Emigrants, needed: &[u32]) -> Result<(), String> {
+        let from = e.island;
+        if !needed.contains(&from) {
+            return Err(format!(
+                "emigrants of island {from} arrived, but only islands {needed:?} send to the islands hosted here"
+            ));
+        }
+        if e.members.len() > self.migration.migrants {
+            return Err(format!(
+                "island {from} sent {} emigrants, the configuration allows {}: every process must run the same config",
+                e.members.len(),
+                self.migration.migrants
+            ));
+        }
+        let genes = self.breeding.variables.len();
+        let bits = match &self.breeding.encoding {
+            super::encoding::Encoding::Real => 0,
+            super::encoding::Encoding::Binary(code) => code.total_bits(),
+        };
+        for (index, m) in &e.members {
+            if m.genes.len() != genes || m.bits.len() != bits || *index >= self.breeding.population
+            {
+                return Err(format!(
+                    "an emigrant of island {from} has {} genes and {} bits, this run {genes} and {bits}: every process must run the same config",
+                    m.genes.len(),
+                    m.bits.len()
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// The run's best so far: strictly better replaces it (so the earliest of equals is kept).
     fn update_best(&mut self) {
         let mut improved = false;
@@ -413,13 +616,22 @@ impl Archipelago {
         &mut self,
         evaluator: &mut E,
     ) -> Result<&GenerationRecord, StepError> {
+        self.step_with(evaluator, &mut NoExchange)
+    }
+
+    /// One generation with `evaluator`, migrants to and from other processes through `exchange`.
+    pub fn step_with<E: BatchEvaluator + ?Sized>(
+        &mut self,
+        evaluator: &mut E,
+        exchange: &mut dyn MigrantExchange,
+    ) -> Result<&GenerationRecord, StepError> {
         let batch = self.begin_generation()?;
         let fitness = if batch.is_empty() {
             Vec::new()
         } else {
             evaluator.evaluate_batch(batch)
         };
-        self.finish_generation(&fitness)
+        self.finish_generation_with(&fitness, exchange)
     }
 
     /// Runs to a stopping criterion; `on_generation` sees each generation's record and may stop
@@ -449,6 +661,7 @@ impl Archipelago {
         }
         Ok(Checkpoint {
             seed: self.seed,
+            hosted: self.hosted_islands(),
             generation: self.generation,
             islands: self
                 .islands
@@ -489,6 +702,13 @@ impl Archipelago {
                 "it has {} islands, this run {}",
                 checkpoint.islands.len(),
                 self.islands.len()
+            ));
+        }
+        if checkpoint.hosted != self.hosted_islands() {
+            return bad(format!(
+                "it runs islands {:?}, this process {:?}",
+                checkpoint.hosted,
+                self.hosted_islands()
             ));
         }
         let n = self.breeding.variables.len();

@@ -102,6 +102,19 @@ impl FitnessCache {
         self.pending = 0;
     }
 
+    /// Records a genome whose fitness is known from elsewhere (an immigrant from an island run
+    /// by another process), unless it is known already; only between batches.
+    pub fn insert_known(&mut self, genes: &[f64], fitness: f64) {
+        if self.pending > 0 {
+            return;
+        }
+        let key = GenesKey(genes.to_vec());
+        if !self.map.contains_key(&key) {
+            self.map.insert(key, self.fitness.len());
+            self.fitness.push(fitness);
+        }
+    }
+
     /// Every known genome with its fitness, in the order they were first evaluated.
     pub fn entries(&self) -> Vec<(Vec<f64>, f64)> {
         let mut known: Vec<(usize, &GenesKey)> = self

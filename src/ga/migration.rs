@@ -58,6 +58,43 @@ pub struct Migration {
     pub protected: usize,
 }
 
+/// The emigrants one island sends at one migration: copies of its members as they were at the
+/// boundary, with their index there and their fitness. This is what crosses between processes
+/// when islands are spread over several coordinators.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Emigrants {
+    /// The source island.
+    pub island: u32,
+    /// The generation at whose end they leave.
+    pub generation: u64,
+    /// (index in the source island, the member), in the order the policy chose them.
+    pub members: Vec<(usize, Member)>,
+}
+
+/// Moves emigrants between this process's islands and those of other processes of the same run.
+/// The GA calls it at every migration and does no I/O itself; the bus layer implements it.
+pub trait MigrantExchange {
+    /// `outgoing` are the emigrants of the hosted islands that send to an island hosted
+    /// elsewhere, at the migration at the end of `generation`; the result holds emigrants of
+    /// islands listed in `needed` (a synchronous exchange returns exactly one per needed island,
+    /// of this `generation`; an asynchronous one whatever has arrived). An error stops the run.
+    fn exchange(
+        &mut self,
+        generation: u64,
+        outgoing: &[Emigrants],
+        needed: &[u32],
+    ) -> Result<Vec<Emigrants>, String>;
+}
+
+/// The exchange of a process that hosts every island: nothing to send, nothing arrives.
+pub struct NoExchange;
+
+impl MigrantExchange for NoExchange {
+    fn exchange(&mut self, _: u64, _: &[Emigrants], _: &[u32]) -> Result<Vec<Emigrants>, String> {
+        Ok(Vec::new())
+    }
+}
+
 impl Migration {
     /// Migrates along `topology`; returns every move, in source order, then destination order.
     pub fn migrate(&self, islands: &mut [Island], topology: &Topology) -> Vec<Move> {
@@ -68,48 +105,69 @@ impl Migration {
         // island takes immigrants in).
         let chosen: Vec<Vec<(usize, Member)>> = islands
             .iter_mut()
-            .enumerate()
-            .map(|(i, island)| {
-                if topology.destinations(i).is_empty() {
-                    Vec::new()
-                } else {
-                    let picks = self.choose_emigrants(island);
-                    picks
-                        .into_iter()
-                        .map(|e| (e, island.members()[e].clone()))
-                        .collect()
-                }
-            })
+            .map(|island| self.emigrants_of(island, topology))
             .collect();
         let mut moves = Vec::new();
         for (to, island) in islands.iter_mut().enumerate() {
-            let mut incoming: Vec<(usize, usize, Member)> = Vec::new();
-            for from in topology.sources(to) {
-                for (e, member) in &chosen[from] {
-                    incoming.push((from, *e, member.clone()));
-                }
-            }
-            if incoming.is_empty() {
-                continue;
-            }
-            // Best first (stable: ties keep source order), so that a cap keeps the best.
-            incoming.sort_by(|a, b| a.2.fitness.total_cmp(&b.2.fitness));
-            let places = self.replace(island, incoming.iter().map(|m| m.2.fitness));
-            for ((from, e, member), place) in incoming.into_iter().zip(places) {
-                moves.push(Move {
-                    from: from as u32,
-                    to: to as u32,
-                    emigrant: e,
-                    replaced: place,
-                    genes: member.genes.clone(),
-                    fitness: member.fitness,
-                });
-                if let Some(p) = place {
-                    island.members_mut()[p] = member;
-                }
-            }
+            let incoming = topology
+                .sources(to)
+                .into_iter()
+                .map(|from| (from as u32, chosen[from].as_slice()));
+            moves.extend(self.immigrate(island, incoming));
         }
         moves.sort_by_key(|m| (m.from, m.to));
+        moves
+    }
+
+    /// The members `island` sends at a migration (none if it sends to no island). Draws only
+    /// from the island's own stream, so it does not matter where the other islands live.
+    pub fn emigrants_of(&self, island: &mut Island, topology: &Topology) -> Vec<(usize, Member)> {
+        if self.migrants == 0 || topology.destinations(island.index() as usize).is_empty() {
+            return Vec::new();
+        }
+        let picks = self.choose_emigrants(island);
+        picks
+            .into_iter()
+            .map(|e| (e, island.members()[e].clone()))
+            .collect()
+    }
+
+    /// Takes the emigrants of `sources` (source island, its emigrants; in increasing source
+    /// order) into `island`; returns the moves, in source order. Draws only from the island's
+    /// own stream.
+    pub fn immigrate<'a>(
+        &self,
+        island: &mut Island,
+        sources: impl IntoIterator<Item = (u32, &'a [(usize, Member)])>,
+    ) -> Vec<Move> {
+        let to = island.index();
+        let mut incoming: Vec<(u32, usize, &Member)> = Vec::new();
+        for (from, emigrants) in sources {
+            for (e, member) in emigrants {
+                incoming.push((from, *e, member));
+            }
+        }
+        if incoming.is_empty() {
+            return Vec::new();
+        }
+        // Best first (stable: ties keep source order), so that a cap keeps the best.
+        incoming.sort_by(|a, b| a.2.fitness.total_cmp(&b.2.fitness));
+        let places = self.replace(island, incoming.iter().map(|m| m.2.fitness));
+        let mut moves = Vec::with_capacity(incoming.len());
+        for ((from, e, member), place) in incoming.into_iter().zip(places) {
+            moves.push(Move {
+                from,
+                to,
+                emigrant: e,
+                replaced: place,
+                genes: member.genes.clone(),
+                fitness: member.fitness,
+            });
+            if let Some(p) = place {
+                island.members_mut()[p] = member.clone();
+            }
+        }
+        moves.sort_by_key(|m| m.from);
         moves
     }
 
