@@ -40,6 +40,10 @@ pub struct CoordinatorOptions {
     pub local_builder: Option<ProblemBuilder>,
     /// Items per local thread held ahead (see [`EvaluatorOptions::prefetch_per_thread`]).
     pub local_prefetch_per_thread: usize,
+    /// The islands this process runs when a run is split over coordinator processes (`None`:
+    /// all). Results for the other islands belong to another coordinator on the same results
+    /// key: they are counted as `foreign_results` and otherwise ignored.
+    pub hosted_islands: Option<Vec<u32>>,
 }
 
 impl CoordinatorOptions {
@@ -52,6 +56,7 @@ impl CoordinatorOptions {
             local_evaluators: 0,
             local_builder: None,
             local_prefetch_per_thread: 2,
+            hosted_islands: None,
         }
     }
 }
@@ -61,6 +66,8 @@ struct Shared {
     done: Condvar,
     /// Rate of the last batch (evaluations per second) and the GA's part of the status.
     status: Mutex<(f64, serde_json::Value)>,
+    /// Results for islands another coordinator process hosts.
+    foreign_results: std::sync::atomic::AtomicU64,
 }
 
 impl Shared {
@@ -81,6 +88,8 @@ pub struct BusStatus {
     pub rate: f64,
     pub elapsed_s: f64,
     pub counters: Counters,
+    /// Results for islands hosted by another coordinator process of the run (ignored).
+    pub foreign_results: u64,
     pub local: Option<EvaluatorStats>,
 }
 
@@ -122,6 +131,10 @@ impl BusMonitor {
             rate,
             elapsed_s: self.started.elapsed().as_secs_f64(),
             counters: d.counters().clone(),
+            foreign_results: self
+                .shared
+                .foreign_results
+                .load(std::sync::atomic::Ordering::Relaxed),
             local: self.local.as_ref().map(StatsHandle::get),
         }
     }
@@ -173,6 +186,7 @@ impl ZenohEvaluator {
             )),
             done: Condvar::new(),
             status: Mutex::new((0.0, serde_json::Value::Null)),
+            foreign_results: std::sync::atomic::AtomicU64::new(0),
         });
         let zerr = |what: &str, e: zenoh::Error| {
             BusError::Zenoh(format!("cannot declare the {what}: {e}"))
@@ -213,10 +227,30 @@ impl ZenohEvaluator {
             .map_err(|e| zerr("results subscriber", e))?;
         tasks.push(tokio::spawn({
             let shared = shared.clone();
+            let hosted = options.hosted_islands.clone();
+            let run_id = keys.run_id().to_string();
             async move {
                 while let Ok(sample) = results.recv_async().await {
+                    let bytes = sample.payload().to_bytes();
+                    let bytes = match &hosted {
+                        None => bytes.into_owned(),
+                        Some(hosted) => {
+                            match without_foreign(&bytes, &run_id, hash, hosted) {
+                                Filtered::Unchanged => bytes.into_owned(),
+                                Filtered::Foreign { kept, foreign } => {
+                                    shared
+                                        .foreign_results
+                                        .fetch_add(foreign, std::sync::atomic::Ordering::Relaxed);
+                                    match kept {
+                                        Some(kept) => kept,
+                                        None => continue,
+                                    }
+                                }
+                            }
+                        }
+                    };
                     let mut d = shared.lock();
-                    d.on_results(&sample.payload().to_bytes(), Instant::now());
+                    d.on_results(&bytes, Instant::now());
                     if d.is_complete() {
                         shared.done.notify_all();
                     }
@@ -442,6 +476,35 @@ impl BatchEvaluator for ZenohEvaluator {
         self.monitor.send_status();
         results
     }
+}
+
+enum Filtered {
+    /// Not a valid batch of this run and spec (the dispatcher refuses and counts it), or no
+    /// foreign item in it.
+    Unchanged,
+    /// `foreign` items dropped; the re-encoded rest, if any.
+    Foreign { kept: Option<Vec<u8>>, foreign: u64 },
+}
+
+/// Drops the results for islands this process does not host. An evaluator serves every
+/// coordinator process of the run and may return their items in one batch.
+fn without_foreign(bytes: &[u8], run_id: &str, hash: u64, hosted: &[u32]) -> Filtered {
+    let Ok(mut batch) = wire::decode::<wire::ResultBatch>(bytes) else {
+        return Filtered::Unchanged;
+    };
+    if batch.header.check_run(run_id).is_err() || batch.spec_hash != hash {
+        return Filtered::Unchanged;
+    }
+    let before = batch.results.len();
+    batch.results.retain(|r| hosted.contains(&r.key.island));
+    let foreign = (before - batch.results.len()) as u64;
+    if foreign == 0 {
+        return Filtered::Unchanged;
+    }
+    let kept = (!batch.results.is_empty())
+        .then(|| wire::encode(&batch).ok())
+        .flatten();
+    Filtered::Foreign { kept, foreign }
 }
 
 async fn reply_loop(key: String, mut rx: mpsc::UnboundedReceiver<Reply<Query>>) {

@@ -73,6 +73,24 @@ impl RunKeys {
         format!("{ROOT}/{}/status", self.run_id)
     }
 
+    /// The emigrants one island sends at the migration at the end of `generation` (published by
+    /// the coordinator process hosting it, and served by its queryable for late joiners).
+    pub fn migrants(&self, generation: u64, island: u32) -> String {
+        format!("{ROOT}/{}/migrants/{generation}/{island}", self.run_id)
+    }
+
+    /// Every migrant message of the run (subscriber and queryable of each coordinator process).
+    pub fn all_migrants(&self) -> String {
+        format!("{ROOT}/{}/migrants/**", self.run_id)
+    }
+
+    /// (generation, island) of a migrants key of this run.
+    pub fn migrants_of(&self, key: &str) -> Option<(u64, u32)> {
+        let prefix = format!("{ROOT}/{}/migrants/", self.run_id);
+        let (generation, island) = key.strip_prefix(prefix.as_str())?.split_once('/')?;
+        Some((generation.parse().ok()?, island.parse().ok()?))
+    }
+
     /// The liveliness token of one evaluator.
     pub fn evaluator(&self, evaluator_id: &str) -> Result<String, BadId> {
         check_id("evaluator id", evaluator_id)?;
@@ -109,6 +127,10 @@ mod tests {
         assert_eq!(k.evaluator("e-1").unwrap(), "dlga/r1/evaluators/e-1");
         assert_eq!(k.evaluator_of("dlga/r1/evaluators/e-1"), Some("e-1"));
         assert_eq!(k.evaluator_of("dlga/r2/evaluators/e-1"), None);
+        assert_eq!(k.migrants(9, 2), "dlga/r1/migrants/9/2");
+        assert_eq!(k.migrants_of("dlga/r1/migrants/9/2"), Some((9, 2)));
+        assert_eq!(k.migrants_of("dlga/r1/migrants/9/x"), None);
+        assert_eq!(k.migrants_of("dlga/r2/migrants/9/2"), None);
     }
 
     #[test]

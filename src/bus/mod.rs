@@ -7,6 +7,8 @@
 //! - [`session`]: opening a Zenoh session from endpoints and an optional Zenoh config file.
 //! - [`evaluator`]: the evaluator node: pull work, evaluate on K threads, publish fitness.
 //! - [`coordinator`]: [`ZenohEvaluator`], the GA's `BatchEvaluator` over the bus.
+//! - [`migrants`]: [`MigrantBus`], migrants between coordinator processes that split a run's
+//!   islands (`--host-islands`), synchronous (reproducible) or asynchronous.
 //! - [`cli`]: the evaluator command's arguments and run loop (`bin/evaluator.rs` adds the problem).
 //!
 //! Pattern (see DESIGN.md, "Zenoh facts"): evaluators *pull* work by querying the coordinator's
@@ -19,10 +21,12 @@ pub mod coordinator;
 pub mod dispatcher;
 pub mod evaluator;
 pub mod keys;
+pub mod migrants;
 pub mod session;
 pub mod wire;
 
 pub use coordinator::{BusMonitor, CoordinatorOptions, ZenohEvaluator};
+pub use migrants::{MigrantBus, MigrationMode};
 pub use evaluator::{EvaluatorNode, EvaluatorOptions, ProblemBuilder};
 pub use session::SessionOptions;
 

@@ -161,6 +161,43 @@ impl SpecReply {
     }
 }
 
+/// One emigrant: its index in the source island, its chromosome and its fitness (immigrants are
+/// not evaluated again, so the fitness must travel with them).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Migrant {
+    pub index: u32,
+    pub genes: Vec<f64>,
+    /// The binary chromosome (empty for the real encoding).
+    pub bits: Vec<bool>,
+    pub fitness: f64,
+}
+
+/// The emigrants of one island at the migration at the end of `generation`, published by the
+/// coordinator process that hosts the island on `dlga/<run>/migrants/<generation>/<island>`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MigrantBatch {
+    pub header: Header,
+    /// The spec of the sender: processes of one run must optimise the same document.
+    pub spec_hash: u64,
+    pub generation: u64,
+    pub island: u32,
+    pub migrants: Vec<Migrant>,
+}
+
+impl MigrantBatch {
+    /// Refuses a batch of another run or another spec.
+    pub fn check(&self, run_id: &str, spec_hash: u64) -> Result<(), WireError> {
+        self.header.check_run(run_id)?;
+        if self.spec_hash != spec_hash {
+            return Err(WireError::WrongSpec {
+                found: self.spec_hash,
+                expected: spec_hash,
+            });
+        }
+        Ok(())
+    }
+}
+
 /// Encodes any message of this module.
 pub fn encode<T: Serialize>(message: &T) -> Result<Vec<u8>, WireError> {
     let bytes = bincode::serde::encode_to_vec(message, config())
@@ -238,6 +275,26 @@ mod tests {
         let mut longer = bytes.clone();
         longer.push(0);
         assert!(decode::<WorkBatch>(&longer).is_err());
+    }
+
+    #[test]
+    fn migrants_round_trip_with_their_fitness() {
+        let m = MigrantBatch {
+            header: Header::new("r"),
+            spec_hash: 7,
+            generation: 9,
+            island: 2,
+            migrants: vec![Migrant {
+                index: 3,
+                genes: vec![0.25, -1.0],
+                bits: vec![true, false],
+                fitness: f64::INFINITY,
+            }],
+        };
+        let back: MigrantBatch = decode(&encode(&m).unwrap()).unwrap();
+        assert_eq!(back, m);
+        assert!(back.check("r", 7).is_ok());
+        assert!(back.check("r", 8).is_err() && back.check("q", 7).is_err());
     }
 
     #[test]

@@ -1,6 +1,11 @@
 //! The `coordinator` command: runs the GA's islands in this process and has their individuals
 //! evaluated over Zenoh, by local evaluator threads and by any `evaluator` processes that join;
 //! shows a progress bar per island and writes result.json, history.csv, the config and figures.
+//!
+//! With `--host-islands A-B` the process runs only those islands of the archipelago; other
+//! coordinator processes with the same run id and config run the rest, and migrants cross between
+//! them over Zenoh ([`crate::bus::migrants`]): synchronously by default, so that every island's
+//! history is that of a one-process run, or with `--async-migration` without waiting.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -10,7 +15,11 @@ use anyhow::{bail, Context, Result};
 use clap::Parser;
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use crate::bus::{wire::spec_hash, CoordinatorOptions, SessionOptions, ZenohEvaluator};
+use crate::bus::migrants::check_peer_specs;
+use crate::bus::{
+    wire::spec_hash, CoordinatorOptions, MigrantBus, MigrationMode, SessionOptions, ZenohEvaluator,
+};
+use crate::ga::migration::{MigrantExchange, NoExchange};
 use crate::ga::{Archipelago, GaConfig, GenerationRecord, RunResult};
 use crate::plot::{self, Figure, Panel, Series};
 use crate::problem::Problem;
@@ -61,6 +70,16 @@ pub struct Args {
     /// seed and overrides are those the run started with).
     #[arg(long, value_name = "DIR", conflicts_with_all = ["islands", "seed", "generations", "overrides"])]
     pub resume: Option<PathBuf>,
+    /// Run only these islands of the archipelago: A-B or A, within 0..N-1 (default: all). Start
+    /// the other islands in other coordinator processes with the same --run-id, config and
+    /// overrides; migrants cross between them over Zenoh.
+    #[arg(long, value_name = "A-B")]
+    pub host_islands: Option<String>,
+    /// With --host-islands: take in whatever migrants have arrived instead of waiting for them.
+    /// Faster when the processes run at different speeds, but the result depends on timing and
+    /// is NOT reproducible.
+    #[arg(long, requires = "host_islands")]
+    pub async_migration: bool,
     /// Override a value: PATH=VALUE, e.g. ga.population=40 or clutch.damping=5 (repeatable).
     #[arg(long = "set", value_name = "PATH=VALUE")]
     pub overrides: Vec<String>,
@@ -77,6 +96,26 @@ fn set(doc: &mut toml::Table, table: &str, key: &str, value: Option<u64>) -> Res
     };
     t.insert(key.into(), toml::Value::Integer(value));
     Ok(())
+}
+
+/// The islands named by `--host-islands` (`A-B` or `A`) of a run of `n` islands.
+pub fn parse_host_islands(value: &str, n: usize) -> Result<Vec<u32>> {
+    let last = n.saturating_sub(1);
+    let bad = || {
+        anyhow::anyhow!(
+            "--host-islands {value:?}: expected A-B or A with 0 <= A <= B <= {last} (the run has {n} islands, 0..{last})"
+        )
+    };
+    let (a, b) = match value.split_once('-') {
+        Some((a, b)) => (a.trim(), b.trim()),
+        None => (value.trim(), value.trim()),
+    };
+    let a: u32 = a.parse().map_err(|_| bad())?;
+    let b: u32 = b.parse().map_err(|_| bad())?;
+    if a > b || b as usize > last || n == 0 {
+        return Err(bad());
+    }
+    Ok((a..=b).collect())
 }
 
 /// Runs the optimisation to the end.
@@ -112,8 +151,23 @@ pub async fn run(args: Args) -> Result<()> {
     let problem = crate::problem::build(&doc).context("cannot build the problem")?;
     let mut archipelago = Archipelago::from_document(&doc, problem.variables(), None)
         .context("invalid [ga] or [islands]")?;
-    if let Some(dir) = &args.resume {
-        let checkpoint = read_checkpoint(&dir.join(CHECKPOINT))?;
+    let checkpoint = match &args.resume {
+        Some(dir) => Some(read_checkpoint(&dir.join(CHECKPOINT))?),
+        None => None,
+    };
+    let n = archipelago.islands().len();
+    // A resumed process hosts what it hosted before unless told otherwise (and the checkpoint
+    // then refuses a different set).
+    let hosted = match (&args.host_islands, &checkpoint) {
+        (Some(value), _) => parse_host_islands(value, n)?,
+        (None, Some(c)) => c.hosted.clone(),
+        (None, None) => (0..n as u32).collect(),
+    };
+    archipelago
+        .host_only(&hosted)
+        .map_err(|e| anyhow::anyhow!("--host-islands: {e}"))?;
+    let split = hosted.len() < n;
+    if let (Some(dir), Some(checkpoint)) = (&args.resume, checkpoint) {
         archipelago = archipelago
             .resume(checkpoint)
             .map_err(|e| anyhow::anyhow!("cannot resume from {}: {e}", dir.display()))?;
@@ -137,6 +191,23 @@ pub async fn run(args: Args) -> Result<()> {
     .await?;
     let mut options = CoordinatorOptions::new(&args.run_id, &spec, problem.variables().len());
     options.local_evaluators = local;
+    let mut exchange: Box<dyn MigrantExchange + Send> = Box::new(NoExchange);
+    if split {
+        // Every process of a split run must optimise the same document: refuse to start next to
+        // one that serves another spec (a later mismatch is caught on the first migrants).
+        check_peer_specs(&session, &args.run_id, spec_hash(&spec)).await?;
+        options.hosted_islands = Some(hosted.clone());
+        // Evaluators ask every coordinator of the run at once and wait for all replies; one
+        // that has nothing to hand out (waiting for migrants) must not hold them up for long.
+        options.dispatcher.park_timeout = std::time::Duration::from_millis(100);
+        let mode = if args.async_migration {
+            MigrationMode::Asynchronous
+        } else {
+            MigrationMode::Synchronous
+        };
+        exchange =
+            Box::new(MigrantBus::start(session.clone(), &args.run_id, spec_hash(&spec), mode).await?);
+    }
     let local_problem: Arc<dyn Problem> = problem.clone();
     options.local_builder = Some(Arc::new(move |_: &str| Ok(local_problem.clone())));
     let mut evaluator = ZenohEvaluator::start(session.clone(), options).await?;
@@ -154,13 +225,13 @@ pub async fn run(args: Args) -> Result<()> {
     let generations = GaConfig::from_document(&doc, args.seed)
         .map(|c| c.termination.generations)
         .unwrap_or(0);
-    let progress = IslandProgress::new(archipelago.islands().len(), generations, args.quiet);
+    let progress = IslandProgress::new(&hosted, generations, args.quiet);
     let started = Instant::now();
     let (result, evaluator) =
         tokio::task::spawn_blocking(move || -> Result<(RunResult, ZenohEvaluator)> {
             while archipelago.stop_reason().is_none() {
                 let record = archipelago
-                    .step(&mut evaluator)
+                    .step_with(&mut evaluator, exchange.as_mut())
                     .map_err(|e| anyhow::anyhow!("generation failed: {e}"))?
                     .clone();
                 if let Some(dir) = &checkpoint_dir {
@@ -210,7 +281,7 @@ pub async fn run(args: Args) -> Result<()> {
         println!("  {name} = {value}");
     }
     if let Some(dir) = &out {
-        write_out(dir, &config_path, &text, &spec, &result, wall)?;
+        write_out(dir, &config_path, &text, &spec, &result, &hosted, wall)?;
         write_figures(dir, &doc, &result)?;
     }
     Ok(())
@@ -247,7 +318,7 @@ struct IslandProgress {
 }
 
 impl IslandProgress {
-    fn new(islands: usize, generations: u64, quiet: bool) -> Self {
+    fn new(islands: &[u32], generations: u64, quiet: bool) -> Self {
         let multi = MultiProgress::with_draw_target(if quiet {
             ProgressDrawTarget::hidden()
         } else {
@@ -256,7 +327,8 @@ impl IslandProgress {
         let style =
             ProgressStyle::with_template("island {prefix:>3} {bar:30} gen {pos}/{len} {msg}")
                 .unwrap_or_else(|_| ProgressStyle::default_bar());
-        let bars = (0..islands)
+        let bars = islands
+            .iter()
             .map(|i| {
                 let bar = multi.add(ProgressBar::new(generations));
                 bar.set_style(style.clone());
@@ -289,7 +361,7 @@ fn write_figures(dir: &Path, doc: &toml::Table, result: &RunResult) -> Result<()
     let islands = result.history.first().map_or(0, |g| g.islands.len());
     let series = (0..islands)
         .map(|i| Series {
-            label: format!("island {i}"),
+            label: format!("island {}", result.history[0].islands[i].island),
             x: result.history.iter().map(|g| g.generation as f64).collect(),
             y: result.history.iter().map(|g| g.islands[i].best).collect(),
         })
@@ -369,6 +441,7 @@ fn write_out(
     text: &str,
     spec: &str,
     result: &RunResult,
+    hosted: &[u32],
     wall: f64,
 ) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
@@ -392,6 +465,7 @@ fn write_out(
         "failures": result.failures,
         "generations": result.generations,
         "per_island_best": per_island,
+        "hosted_islands": hosted,
         "seed": result.seed,
         "config_hash": format!("{:016x}", spec_hash(spec)),
         "wall_time_s": wall,
