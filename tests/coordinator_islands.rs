@@ -85,7 +85,12 @@ fn checkpoint_generation(dir: &Path) -> Option<u64> {
 fn rows(dir: &Path) -> (Vec<String>, Vec<Vec<String>>) {
     let text = std::fs::read_to_string(dir.join("history.csv")).expect("history.csv");
     let mut lines = text.lines();
-    let header = lines.next().expect("a header").split(',').map(String::from).collect();
+    let header = lines
+        .next()
+        .expect("a header")
+        .split(',')
+        .map(String::from)
+        .collect();
     let rows = lines
         .map(|l| l.split(',').map(String::from).collect())
         .collect();
@@ -172,7 +177,10 @@ fn two_processes_give_the_one_process_history() {
     );
 
     let whole = result(&whole);
-    let (a, b) = (result(&root.path().join("a")), result(&root.path().join("b")));
+    let (a, b) = (
+        result(&root.path().join("a")),
+        result(&root.path().join("b")),
+    );
     assert_eq!(a["hosted_islands"], serde_json::json!([0, 1]));
     assert_eq!(b["hosted_islands"], serde_json::json!([2, 3]));
     let split_bests: Vec<u64> = bests(&a).into_iter().chain(bests(&b)).collect();
@@ -188,7 +196,12 @@ fn asynchronous_migration_completes_with_a_valid_result() {
     let root = tempfile::tempdir().unwrap();
     let config = root.path().join("project.toml");
     std::fs::write(&config, PROJECT).unwrap();
-    two_halves(&config, root.path(), "islands-async", &["--async-migration"]);
+    two_halves(
+        &config,
+        root.path(),
+        "islands-async",
+        &["--async-migration"],
+    );
     for (dir, hosted) in [("a", [0u32, 1]), ("b", [2, 3])] {
         let dir = root.path().join(dir);
         let r = result(&dir);

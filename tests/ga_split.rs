@@ -12,7 +12,9 @@ use std::sync::{Arc, Condvar, Mutex};
 
 /// Every emigrant message ever sent, keyed (generation, island), shared by the threads.
 #[derive(Clone, Default)]
-struct Board(Arc<(Mutex<HashMap<(u64, u32), Emigrants>>, Condvar)>);
+struct Board(Arc<(Mutex<Sent>, Condvar)>);
+
+type Sent = HashMap<(u64, u32), Emigrants>;
 
 impl MigrantExchange for Board {
     fn exchange(
@@ -141,6 +143,8 @@ fn bad_host_lists_and_split_termination_are_refused() {
     let text = doc("stagnation = 5");
     let mut ga = Archipelago::from_document(&text, p.variables(), None).unwrap();
     assert!(ga.host_only(&[0, 1]).unwrap_err().contains("stagnation"));
-    assert!(ga.host_only(&[0, 1, 2, 3]).is_ok(), "hosting all is a one-process run");
+    assert!(
+        ga.host_only(&[0, 1, 2, 3]).is_ok(),
+        "hosting all is a one-process run"
+    );
 }
-

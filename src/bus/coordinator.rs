@@ -234,20 +234,18 @@ impl ZenohEvaluator {
                     let bytes = sample.payload().to_bytes();
                     let bytes = match &hosted {
                         None => bytes.into_owned(),
-                        Some(hosted) => {
-                            match without_foreign(&bytes, &run_id, hash, hosted) {
-                                Filtered::Unchanged => bytes.into_owned(),
-                                Filtered::Foreign { kept, foreign } => {
-                                    shared
-                                        .foreign_results
-                                        .fetch_add(foreign, std::sync::atomic::Ordering::Relaxed);
-                                    match kept {
-                                        Some(kept) => kept,
-                                        None => continue,
-                                    }
+                        Some(hosted) => match without_foreign(&bytes, &run_id, hash, hosted) {
+                            Filtered::Unchanged => bytes.into_owned(),
+                            Filtered::Foreign { kept, foreign } => {
+                                shared
+                                    .foreign_results
+                                    .fetch_add(foreign, std::sync::atomic::Ordering::Relaxed);
+                                match kept {
+                                    Some(kept) => kept,
+                                    None => continue,
                                 }
                             }
-                        }
+                        },
                     };
                     let mut d = shared.lock();
                     d.on_results(&bytes, Instant::now());

@@ -266,7 +266,10 @@ fn receive(shared: &Shared, keys: &RunKeys, spec_hash: u64, key: &str, bytes: &[
     }
     if keys.migrants_of(key) != Some((batch.generation, batch.island)) {
         inbox.rejected += 1;
-        tracing::warn!(key, "migrants refused: the key does not name their island and generation");
+        tracing::warn!(
+            key,
+            "migrants refused: the key does not name their island and generation"
+        );
         return;
     }
     let emigrants = Emigrants {
@@ -314,15 +317,13 @@ impl MigrantExchange for MigrantBus {
                 let newest = inbox
                     .received
                     .range((0, source)..=(generation, source))
-                    .filter(|((_, s), _)| *s == source)
-                    .map(|(k, _)| *k)
-                    .last();
+                    .rev()
+                    .find(|((_, s), _)| *s == source)
+                    .map(|(k, _)| *k);
                 if let Some(k) = newest {
                     out.extend(inbox.received.get(&k).cloned());
                     // Used once: older or equal batches of this source are dropped.
-                    inbox
-                        .received
-                        .retain(|(g, s), _| *s != source || *g > k.0);
+                    inbox.received.retain(|(g, s), _| *s != source || *g > k.0);
                 }
             }
             return Ok(out);

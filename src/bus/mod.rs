@@ -26,8 +26,8 @@ pub mod session;
 pub mod wire;
 
 pub use coordinator::{BusMonitor, CoordinatorOptions, ZenohEvaluator};
-pub use migrants::{MigrantBus, MigrationMode};
 pub use evaluator::{EvaluatorNode, EvaluatorOptions, ProblemBuilder};
+pub use migrants::{MigrantBus, MigrationMode};
 pub use session::SessionOptions;
 
 /// What can go wrong on the bus, worded for the user who has to fix it.

@@ -205,8 +205,9 @@ pub async fn run(args: Args) -> Result<()> {
         } else {
             MigrationMode::Synchronous
         };
-        exchange =
-            Box::new(MigrantBus::start(session.clone(), &args.run_id, spec_hash(&spec), mode).await?);
+        exchange = Box::new(
+            MigrantBus::start(session.clone(), &args.run_id, spec_hash(&spec), mode).await?,
+        );
     }
     let local_problem: Arc<dyn Problem> = problem.clone();
     options.local_builder = Some(Arc::new(move |_: &str| Ok(local_problem.clone())));

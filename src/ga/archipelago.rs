@@ -210,9 +210,11 @@ impl Archipelago {
                 || t.stagnation.is_some()
                 || t.time_limit.is_some())
         {
-            return Err("a run split over processes stops by [ga] generations only: remove \
+            return Err(
+                "a run split over processes stops by [ga] generations only: remove \
                  max_evaluations, target_fitness, stagnation and time_limit from [ga]"
-                .into());
+                    .into(),
+            );
         }
         self.hosted = (0..n as u32).map(|i| islands.contains(&i)).collect();
         Ok(())
