@@ -239,3 +239,63 @@ fn bad_host_islands_are_refused_with_the_allowed_range() {
         );
     }
 }
+
+#[test]
+fn a_half_killed_while_waiting_for_migrants_resumes_to_the_same_history() {
+    let root = tempfile::tempdir().unwrap();
+    let config = root.path().join("project.toml");
+    std::fs::write(&config, PROJECT).unwrap();
+    let whole = root.path().join("whole");
+    finish(
+        coordinator(&config, &whole, "islands-resume-whole", &[]),
+        "the one-process run",
+    );
+    // Alone, the first half cannot get past the first migration (after generation 2): it waits
+    // there for islands 2 and 3, with its checkpoint at generation 2.
+    let endpoint = bus_common::free_endpoint();
+    let (a, b) = (root.path().join("a"), root.path().join("b"));
+    let run_id = "islands-resume";
+    let mut first = coordinator(
+        &config,
+        &a,
+        run_id,
+        &["--host-islands", "0-1", "--listen", &endpoint],
+    );
+    poll_until(
+        "the first half to wait at the first migration",
+        TIMEOUT,
+        || {
+            assert!(
+                first.try_wait().unwrap().is_none(),
+                "it cannot finish alone"
+            );
+            checkpoint_generation(&a) == Some(2)
+        },
+    );
+    first.kill().unwrap(); // SIGKILL
+    first.wait().unwrap();
+    let resumed = Command::new(COORDINATOR)
+        .args(["--resume", &a.display().to_string()])
+        .args(["--run-id", run_id, "--quiet", "--local-evaluators", "1"])
+        .args(["--listen", &endpoint])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let second = coordinator(
+        &config,
+        &b,
+        run_id,
+        &["--host-islands", "2-3", "--connect", &endpoint],
+    );
+    finish(resumed, "the resumed coordinator hosting islands 0-1");
+    finish(second, "the coordinator hosting islands 2-3");
+    let (a, b) = (result(&a), result(&b));
+    assert_eq!(
+        a["hosted_islands"],
+        serde_json::json!([0, 1]),
+        "kept from the checkpoint"
+    );
+    let split_bests: Vec<u64> = bests(&a).into_iter().chain(bests(&b)).collect();
+    assert_eq!(bests(&result(&whole)), split_bests);
+}
