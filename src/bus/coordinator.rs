@@ -527,3 +527,60 @@ async fn status_loop(session: Session, key: String, mut rx: mpsc::UnboundedRecei
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus::wire::{ItemKey, ResultBatch, ResultItem};
+
+    fn results(islands: &[u32], run: &str, hash: u64) -> Vec<u8> {
+        wire::encode(&ResultBatch {
+            header: Header::new(run),
+            spec_hash: hash,
+            evaluator: "e".into(),
+            results: islands
+                .iter()
+                .map(|&island| ResultItem {
+                    key: ItemKey {
+                        island,
+                        generation: 0,
+                        index: 0,
+                    },
+                    fitness: 1.0,
+                })
+                .collect(),
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn foreign_results_are_dropped_and_counted() {
+        let hosted = [0, 1];
+        assert!(matches!(
+            without_foreign(&results(&[0, 1], "r", 7), "r", 7, &hosted),
+            Filtered::Unchanged
+        ));
+        let Filtered::Foreign { kept, foreign } =
+            without_foreign(&results(&[0, 2, 3], "r", 7), "r", 7, &hosted)
+        else {
+            panic!("islands 2 and 3 are foreign")
+        };
+        assert_eq!(foreign, 2);
+        let kept: ResultBatch = wire::decode(&kept.unwrap()).unwrap();
+        assert_eq!(kept.results.len(), 1);
+        assert!(matches!(
+            without_foreign(&results(&[2], "r", 7), "r", 7, &hosted),
+            Filtered::Foreign {
+                kept: None,
+                foreign: 1
+            }
+        ));
+        // Another run or spec, or garbage: left for the dispatcher to refuse and count.
+        for bytes in [results(&[2], "q", 7), results(&[2], "r", 8), vec![1, 2, 3]] {
+            assert!(matches!(
+                without_foreign(&bytes, "r", 7, &hosted),
+                Filtered::Unchanged
+            ));
+        }
+    }
+}
