@@ -243,11 +243,6 @@ impl Archipelago {
             .collect()
     }
 
-    /// Does a migration follow the generation now being run (if the run goes on)?
-    pub fn migrates_after(&self, generation: u64) -> bool {
-        (generation + 1) % self.interval == 0 && self.migration.migrants > 0
-    }
-
     pub fn islands(&self) -> &[Island] {
         &self.islands
     }
@@ -708,7 +703,7 @@ impl Archipelago {
         }
         if checkpoint.hosted != self.hosted_islands() {
             return bad(format!(
-                "it runs islands {:?}, this process {:?}",
+                "it runs islands {:?}, this process {:?} (give --host-islands as the run was started, or leave it out)",
                 checkpoint.hosted,
                 self.hosted_islands()
             ));
