@@ -703,7 +703,7 @@ impl Archipelago {
         }
         if checkpoint.hosted != self.hosted_islands() {
             return bad(format!(
-                "it runs islands {:?}, this process {:?} (give --host-islands as the run was started, or leave it out)",
+                "it runs islands {:?}, this process {:?} (resume each process with the islands it ran)",
                 checkpoint.hosted,
                 self.hosted_islands()
             ));
