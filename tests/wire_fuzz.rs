@@ -1,4 +1,4 @@
-//! Every wire decoder against hostile bytes: random bytes, valid messages with bytes flipped,
+//! Every wire decoder (work requests and batches, results, the spec, migrants) against hostile bytes: random bytes, valid messages with bytes flipped,
 //! inserted, deleted or cut, and messages whose length prefixes claim huge vectors and strings.
 //! Decoding must return (an error or a message, never a panic), must refuse any message that
 //! is not exactly one whole message, and must not allocate much more than the bytes it was given:
@@ -10,8 +10,8 @@ use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use dlga::bus::wire::{
-    self, spec_hash, Header, ItemKey, ResultBatch, ResultItem, SpecReply, WireError, WorkBatch,
-    WorkItem, WorkRequest, MAX_MESSAGE_BYTES,
+    self, spec_hash, Header, ItemKey, Migrant, MigrantBatch, ResultBatch, ResultItem, SpecReply,
+    WireError, WorkBatch, WorkItem, WorkRequest, MAX_MESSAGE_BYTES,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -134,6 +134,24 @@ fn decoders() -> Vec<Decoder> {
         spec_hash: spec_hash("[problem]\nkind = \"sphere\"\n"),
         text: "[problem]\nkind = \"sphere\"\n".into(),
     };
+    let migrants = |n: u32, bits: bool| MigrantBatch {
+        header: header(),
+        spec_hash: 9,
+        generation: 4,
+        island: 2,
+        migrants: (0..n)
+            .map(|i| Migrant {
+                index: i,
+                genes: vec![f64::from(i), 0.5],
+                bits: if bits {
+                    vec![true, false, true]
+                } else {
+                    Vec::new()
+                },
+                fitness: -f64::from(i),
+            })
+            .collect(),
+    };
     let enc = |bytes: Result<Vec<u8>, WireError>| bytes.unwrap();
     vec![
         Decoder {
@@ -157,6 +175,14 @@ fn decoders() -> Vec<Decoder> {
                 enc(wire::encode(&results(7))),
             ],
             run: check::<ResultBatch>,
+        },
+        Decoder {
+            name: "MigrantBatch",
+            samples: vec![
+                enc(wire::encode(&migrants(1, false))),
+                enc(wire::encode(&migrants(3, true))),
+            ],
+            run: check::<MigrantBatch>,
         },
         Decoder {
             name: "SpecReply",
@@ -307,6 +333,7 @@ fn every_decoder_names_both_versions_for_another_protocol() {
             "WorkRequest" => wire::decode::<WorkRequest>(&bytes).map(drop),
             "WorkBatch" => wire::decode::<WorkBatch>(&bytes).map(drop),
             "ResultBatch" => wire::decode::<ResultBatch>(&bytes).map(drop),
+            "MigrantBatch" => wire::decode::<MigrantBatch>(&bytes).map(drop),
             _ => wire::decode::<SpecReply>(&bytes).map(drop),
         }
         .unwrap_err()

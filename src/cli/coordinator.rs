@@ -80,9 +80,22 @@ pub struct Args {
     /// is NOT reproducible.
     #[arg(long, requires = "host_islands")]
     pub async_migration: bool,
+    /// Seconds an evaluator may hold work without returning any result before its work goes
+    /// to others (a hung or very slow machine); keep it well above one evaluation's time.
+    #[arg(long, value_name = "SECONDS", default_value_t = 30.0, value_parser = parse_lease_timeout)]
+    pub lease_timeout: f64,
     /// Override a value: PATH=VALUE, e.g. ga.population=40 or clutch.damping=5 (repeatable).
     #[arg(long = "set", value_name = "PATH=VALUE")]
     pub overrides: Vec<String>,
+}
+
+fn parse_lease_timeout(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(s) if s.is_finite() && (0.1..=86_400.0).contains(&s) => Ok(s),
+        _ => Err(format!(
+            "{text:?} is not a number of seconds from 0.1 to 86400"
+        )),
+    }
 }
 
 fn set(doc: &mut toml::Table, table: &str, key: &str, value: Option<u64>) -> Result<()> {
@@ -191,6 +204,7 @@ pub async fn run(args: Args) -> Result<()> {
     .await?;
     let mut options = CoordinatorOptions::new(&args.run_id, &spec, problem.variables().len());
     options.local_evaluators = local;
+    options.dispatcher.lease_timeout = std::time::Duration::from_secs_f64(args.lease_timeout);
     let mut exchange: Box<dyn MigrantExchange + Send> = Box::new(NoExchange);
     if split {
         // Every process of a split run must optimise the same document: refuse to start next to
@@ -309,7 +323,12 @@ fn read_checkpoint(path: &Path) -> Result<crate::ga::Checkpoint> {
     let bytes = std::fs::read(path)
         .with_context(|| format!("cannot read the checkpoint {}", path.display()))?;
     let (checkpoint, _) = bincode::serde::decode_from_slice(&bytes, bincode::config::standard())
-        .with_context(|| format!("{} is not a checkpoint of this version", path.display()))?;
+        .with_context(|| {
+            format!(
+                "{} is damaged or was written by another dlga version; the run cannot continue from it (start it again without --resume)",
+                path.display()
+            )
+        })?;
     Ok(checkpoint)
 }
 
