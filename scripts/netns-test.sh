@@ -213,6 +213,11 @@ running "$evaluator_b" || fail "the reconnected evaluator exited"
 connects=$(grep -c 'Successfully connected to configured peer' "$work/evaluator-b.log" || true)
 ((connects >= 2)) || fail "evaluator B's log shows $connects connections to the coordinator, expected the first and a reconnection"
 
+# What the bus saw; every individual has exactly one result.
+counters=$(python3 -c 'import json, sys
+c = json.load(open(sys.argv[1]))["counters"]
+print("%d submitted, %d results, re-issued %d (evaluator gone) + %d (lease expired), %d late copies dropped"
+      % (c["submitted"], c["results"], c["reissued_lost"], c["reissued_expired"], c["duplicates"] + c["stale"]))' "$out/bus.json")
 ok=1
 cat <<EOF
 PASS: netns-test: identical result.json (but for the wall time) and history.csv
@@ -224,4 +229,5 @@ PASS: netns-test: identical result.json (but for the wall time) and history.csv
   outage (link down to up):                    $(secs "$t_down" "$t_up") s ($generations_in_outage generations ended in it)
   B rejoined after the link came back:         $(secs "$t_up" "$t_rejoined") s
   run completed after the link came back:      $(secs "$t_up" "$t_end") s
+  bus counters (bus.json):                     ${counters}
 EOF

@@ -285,6 +285,7 @@ pub async fn run(args: Args) -> Result<()> {
         .await
         .context("the optimisation thread panicked")??;
     let wall = started.elapsed().as_secs_f64();
+    let bus = evaluator.bus_status();
     evaluator.close().await;
     let _ = session.close().await;
 
@@ -297,6 +298,10 @@ pub async fn run(args: Args) -> Result<()> {
     }
     if let Some(dir) = &out {
         write_out(dir, &config_path, &text, &spec, &result, &hosted, wall)?;
+        // Apart from result.json, which must not depend on how the work was spread.
+        let path = dir.join("bus.json");
+        std::fs::write(&path, serde_json::to_string_pretty(&bus)? + "\n")
+            .with_context(|| format!("cannot write {}", path.display()))?;
         write_figures(dir, &doc, &result)?;
     }
     Ok(())
