@@ -85,16 +85,12 @@ async fn coordinator_with(
     ))
 }
 
-#[tokio::test(flavor = "multi_thread")]
-async fn killed_evaluator_process_loses_nothing() {
-    let endpoint = free_endpoint();
-    let ev = coordinator(&endpoint, "proc").await;
-    let monitor = ev.lock().unwrap().monitor();
-    let mut victim = Evaluator::spawn(&endpoint, "proc");
-    let survivor = Evaluator::spawn(&endpoint, "proc");
-    wait_until("two evaluator processes", T, || monitor.evaluators() == 2).await;
-
-    // Several large batches; the victim is killed while they run.
+/// Four batches of 20,000 on a blocking thread, with the results direct evaluation gives; returns
+/// once a quarter of the work is done, so that a fault injected next lands mid-run.
+async fn start_run(
+    ev: &Arc<Mutex<ZenohEvaluator>>,
+    monitor: &dlga::bus::BusMonitor,
+) -> (Vec<Vec<f64>>, tokio::task::JoinHandle<Vec<Vec<f64>>>) {
     let batches: Vec<Vec<EvalRequest>> = (0..4).map(|g| batch(g, 20_000)).collect();
     let expected: Vec<Vec<f64>> = batches.iter().map(|b| direct(b)).collect();
     let run = {
@@ -110,6 +106,20 @@ async fn killed_evaluator_process_loses_nothing() {
         monitor.counters().results >= 25_000
     })
     .await;
+    (expected, run)
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn killed_evaluator_process_loses_nothing() {
+    let endpoint = free_endpoint();
+    let ev = coordinator(&endpoint, "proc").await;
+    let monitor = ev.lock().unwrap().monitor();
+    let mut victim = Evaluator::spawn(&endpoint, "proc");
+    let survivor = Evaluator::spawn(&endpoint, "proc");
+    wait_until("two evaluator processes", T, || monitor.evaluators() == 2).await;
+
+    // Several large batches; the victim is killed while they run.
+    let (expected, run) = start_run(&ev, &monitor).await;
     victim.0.kill().unwrap(); // SIGKILL
     victim.0.wait().unwrap();
     wait_until("the victim's token to vanish", T, || {
@@ -149,21 +159,7 @@ async fn hung_evaluator_loses_its_leases_and_its_late_results_are_dropped() {
     let survivor = Evaluator::spawn(&endpoint, "hung");
     wait_until("two evaluator processes", T, || monitor.evaluators() == 2).await;
 
-    let batches: Vec<Vec<EvalRequest>> = (0..4).map(|g| batch(g, 20_000)).collect();
-    let expected: Vec<Vec<f64>> = batches.iter().map(|b| direct(b)).collect();
-    let run = {
-        let ev = ev.clone();
-        tokio::task::spawn_blocking(move || {
-            batches
-                .iter()
-                .map(|b| ev.lock().unwrap().evaluate_batch(b))
-                .collect::<Vec<_>>()
-        })
-    };
-    wait_until("the run to be under way", T, || {
-        monitor.counters().results >= 25_000
-    })
-    .await;
+    let (expected, run) = start_run(&ev, &monitor).await;
     signal(&hung.0, "STOP");
     // Its token stays (the process is alive, only silent): the lease deadline finds it.
     wait_until("the hung evaluator's leases to go elsewhere", T, || {
