@@ -143,14 +143,15 @@ lines += ["", f"Best fitness: FGA {fga['best_fitness']:.6g}, BGA {bga['best_fitn
           "## Sensitivity ranking (one at a time, +-10 %)", "", "| rank | parameter | elasticity |", "|---|---|---|"]
 for i, f in enumerate(sensitivity["factors"][:12]):
     lines.append(f"| {i + 1} | {f['path']} | {f['elasticity']:.4f} |")
+by_seed = {c: {r["seed"]: r for r in seeds[c]} for c in seeds}
 lines += ["", "## Float against binary coding over seeds", "",
-          f"Each coding run with seeds 1 to {n_seeds} (`seeds/`), one evaluator thread each. Best known fitness "
+          f"Each coding run with {n_seeds} seeds ({', '.join(str(k) for k in sorted(set(by_seed['fga']) & set(by_seed['bga'])))}; "
+          f"`seeds/`), one evaluator thread each. Best known fitness "
           f"{best_known:.6g}. \"To 0.1 %\": simulations made until the best individual of any island was within "
           "0.1 % of it (a run that never got there counts with all its simulations). Wall times were taken while "
           "other work shared the machine; CPU times (user + system) are the comparable figure.", "",
           "| seed | FGA to 0.1 % | FGA best | FGA simulations | FGA wall s | FGA CPU s | BGA to 0.1 % | BGA best | BGA simulations | BGA wall s | BGA CPU s |",
           "|---|---|---|---|---|---|---|---|---|---|---|"]
-by_seed = {c: {r["seed"]: r for r in seeds[c]} for c in seeds}
 for seed in sorted(set(by_seed["fga"]) & set(by_seed["bga"])):
     cells = []
     for c in ("fga", "bga"):
@@ -166,13 +167,16 @@ if n_seeds:
               f"CPU per run, FGA {med['fga'][1]:.0f} s and BGA {med['bga'][1]:.0f} s (ratio {med['bga'][1] / med['fga'][1]:.2f}); "
               f"simulations per run, FGA {med['fga'][2]:.0f} and BGA {med['bga'][2]:.0f}.", "",
               "The paper's claims: *about the same number of evaluations* "
-              + ("holds" if same_evals else "does not hold")
-              + f" here (BGA/FGA {med['bga'][0] / med['fga'][0]:.2f}); *binary coding about twice the time* "
+              + ("holds" if same_evals else "does not quite hold")
+              + f" here: the BGA needs {med['bga'][0] / med['fga'][0]:.2f} times the FGA's simulations to come within 0.1 %. "
+              "*Binary coding takes about twice the time* "
               + ("holds" if med["bga"][1] / med["fga"][1] > 1.5 else "does not hold")
-              + f" (BGA/FGA CPU {med['bga'][1] / med['fga'][1]:.2f}). The binary GA's coarse grid (precision 1e-4, 0.01, 1e-5) "
-              "makes it revisit genomes, which the fitness cache answers without a simulation, and decoding a chromosome "
-              "costs microseconds against a 50 ms simulation; the paper's 247 h against 143.5 h more likely came "
-              "from its Matlab toolbox's overhead or from more generations than from the coding itself."]
+              + f": a BGA run costs {med['bga'][1] / med['fga'][1]:.2f} times the CPU of an FGA run. Its coarse grid "
+              "(precision 1e-4, 0.01, 1e-5) makes it breed genomes it has already seen, which the fitness cache answers "
+              f"without a simulation (it made {med['bga'][2]:.0f} simulations per run against the FGA's {med['fga'][2]:.0f}), "
+              f"and decoding a chromosome costs microseconds against {1000 * seconds_per_simulation:.0f} ms per simulation. "
+              "The paper's 247 h against 143.5 h more likely came from its Matlab toolbox's overhead, or from a cache it "
+              "did not have, than from the coding itself."]
 lines += ["", "## Figures", "",
           "- before and after, speed and acceleration at gearbox and differential: `fga/before_after.png`",
           "- their spectra to 1.5 kHz: `fga/spectra_before_after.png`",
