@@ -315,3 +315,53 @@ fn second_submit_while_open_is_refused() {
     d.submit(&batch(1), t0).unwrap();
     assert!(d.submit(&batch(1), t0).is_err());
 }
+
+#[test]
+fn results_for_islands_another_process_hosts_are_dropped_and_counted() {
+    // This process hosts island 0; island 1 belongs to another coordinator of the run.
+    let t0 = Instant::now();
+    let mut d = dispatcher().hosting(Some(vec![0]));
+    let requests: Vec<EvalRequest> = batch(4).into_iter().filter(|r| r.island == 0).collect();
+    let _ = d.submit(&requests, t0).unwrap();
+    let result = |island: u32, index: u32| ResultItem {
+        key: ItemKey {
+            island,
+            generation: 3,
+            index,
+        },
+        fitness: 1.0,
+    };
+    let batch_of = |run: &str, hash: u64, results: Vec<ResultItem>| {
+        wire::encode(&ResultBatch {
+            header: Header::new(run),
+            spec_hash: hash,
+            evaluator: "e".into(),
+            results,
+        })
+        .unwrap()
+    };
+    let hash = spec_hash(SPEC);
+    // A mixed batch: the hosted item counts, the two foreign ones are dropped and counted.
+    d.on_results(
+        &batch_of(RUN, hash, vec![result(0, 0), result(1, 1), result(1, 3)]),
+        t0,
+    );
+    assert_eq!((d.counters().results, d.counters().foreign), (1, 2));
+    // A batch of foreign items only.
+    d.on_results(&batch_of(RUN, hash, vec![result(1, 5)]), t0);
+    assert_eq!((d.counters().results, d.counters().foreign), (1, 3));
+    // A hosted key not in the batch is still stale, not foreign.
+    d.on_results(&batch_of(RUN, hash, vec![result(0, 9)]), t0);
+    assert_eq!((d.counters().stale, d.counters().foreign), (1, 3));
+    // Another run or spec, or garbage: refused, whatever islands it names.
+    for bytes in [
+        batch_of("q", hash, vec![result(1, 1)]),
+        batch_of(RUN, hash + 1, vec![result(1, 1)]),
+        vec![1, 2, 3],
+    ] {
+        d.on_results(&bytes, t0);
+    }
+    assert_eq!((d.counters().rejected, d.counters().foreign), (3, 3));
+    d.on_results(&batch_of(RUN, hash, vec![result(0, 2)]), t0);
+    assert_eq!(d.take_results(), Some(vec![1.0, 1.0]));
+}

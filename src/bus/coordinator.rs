@@ -42,7 +42,7 @@ pub struct CoordinatorOptions {
     pub local_prefetch_per_thread: usize,
     /// The islands this process runs when a run is split over coordinator processes (`None`:
     /// all). Results for the other islands belong to another coordinator on the same results
-    /// key: they are counted as `foreign_results` and otherwise ignored.
+    /// key: they are counted as `foreign` and otherwise ignored.
     pub hosted_islands: Option<Vec<u32>>,
 }
 
@@ -66,8 +66,6 @@ struct Shared {
     done: Condvar,
     /// Rate of the last batch (evaluations per second) and the GA's part of the status.
     status: Mutex<(f64, serde_json::Value)>,
-    /// Results for islands another coordinator process hosts.
-    foreign_results: std::sync::atomic::AtomicU64,
 }
 
 impl Shared {
@@ -88,8 +86,6 @@ pub struct BusStatus {
     pub rate: f64,
     pub elapsed_s: f64,
     pub counters: Counters,
-    /// Results for islands hosted by another coordinator process of the run (ignored).
-    pub foreign_results: u64,
     pub local: Option<EvaluatorStats>,
 }
 
@@ -131,10 +127,6 @@ impl BusMonitor {
             rate,
             elapsed_s: self.started.elapsed().as_secs_f64(),
             counters: d.counters().clone(),
-            foreign_results: self
-                .shared
-                .foreign_results
-                .load(std::sync::atomic::Ordering::Relaxed),
             local: self.local.as_ref().map(StatsHandle::get),
         }
     }
@@ -178,15 +170,17 @@ impl ZenohEvaluator {
         let keys = RunKeys::new(&options.run_id)?;
         let hash = spec_hash(&options.spec_text);
         let shared = Arc::new(Shared {
-            dispatcher: Mutex::new(Dispatcher::new(
-                keys.run_id(),
-                hash,
-                options.dimension,
-                options.dispatcher.clone(),
-            )),
+            dispatcher: Mutex::new(
+                Dispatcher::new(
+                    keys.run_id(),
+                    hash,
+                    options.dimension,
+                    options.dispatcher.clone(),
+                )
+                .hosting(options.hosted_islands.clone()),
+            ),
             done: Condvar::new(),
             status: Mutex::new((0.0, serde_json::Value::Null)),
-            foreign_results: std::sync::atomic::AtomicU64::new(0),
         });
         let zerr = |what: &str, e: zenoh::Error| {
             BusError::Zenoh(format!("cannot declare the {what}: {e}"))
@@ -239,28 +233,10 @@ impl ZenohEvaluator {
             .map_err(|e| zerr("results subscriber", e))?;
         tasks.push(tokio::spawn({
             let shared = shared.clone();
-            let hosted = options.hosted_islands.clone();
-            let run_id = keys.run_id().to_string();
             async move {
                 while let Ok(sample) = results.recv_async().await {
-                    let bytes = sample.payload().to_bytes();
-                    let bytes = match &hosted {
-                        None => bytes.into_owned(),
-                        Some(hosted) => match without_foreign(&bytes, &run_id, hash, hosted) {
-                            Filtered::Unchanged => bytes.into_owned(),
-                            Filtered::Foreign { kept, foreign } => {
-                                shared
-                                    .foreign_results
-                                    .fetch_add(foreign, std::sync::atomic::Ordering::Relaxed);
-                                match kept {
-                                    Some(kept) => kept,
-                                    None => continue,
-                                }
-                            }
-                        },
-                    };
                     let mut d = shared.lock();
-                    d.on_results(&bytes, Instant::now());
+                    d.on_results(&sample.payload().to_bytes(), Instant::now());
                     if d.is_complete() {
                         shared.done.notify_all();
                     }
@@ -488,35 +464,6 @@ impl BatchEvaluator for ZenohEvaluator {
     }
 }
 
-enum Filtered {
-    /// Not a valid batch of this run and spec (the dispatcher refuses and counts it), or no
-    /// foreign item in it.
-    Unchanged,
-    /// `foreign` items dropped; the re-encoded rest, if any.
-    Foreign { kept: Option<Vec<u8>>, foreign: u64 },
-}
-
-/// Drops the results for islands this process does not host. An evaluator serves every
-/// coordinator process of the run and may return their items in one batch.
-fn without_foreign(bytes: &[u8], run_id: &str, hash: u64, hosted: &[u32]) -> Filtered {
-    let Ok(mut batch) = wire::decode::<wire::ResultBatch>(bytes) else {
-        return Filtered::Unchanged;
-    };
-    if batch.header.check_run(run_id).is_err() || batch.spec_hash != hash {
-        return Filtered::Unchanged;
-    }
-    let before = batch.results.len();
-    batch.results.retain(|r| hosted.contains(&r.key.island));
-    let foreign = (before - batch.results.len()) as u64;
-    if foreign == 0 {
-        return Filtered::Unchanged;
-    }
-    let kept = (!batch.results.is_empty())
-        .then(|| wire::encode(&batch).ok())
-        .flatten();
-    Filtered::Foreign { kept, foreign }
-}
-
 async fn reply_loop(key: String, mut rx: mpsc::UnboundedReceiver<Reply<Query>>) {
     while let Some((query, batch)) = rx.recv().await {
         match wire::encode(&batch) {
@@ -536,63 +483,6 @@ async fn status_loop(session: Session, key: String, mut rx: mpsc::UnboundedRecei
     while let Some(json) = rx.recv().await {
         if let Err(e) = session.put(key.as_str(), json).await {
             tracing::debug!(error = %e, "could not publish status");
-        }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::bus::wire::{ItemKey, ResultBatch, ResultItem};
-
-    fn results(islands: &[u32], run: &str, hash: u64) -> Vec<u8> {
-        wire::encode(&ResultBatch {
-            header: Header::new(run),
-            spec_hash: hash,
-            evaluator: "e".into(),
-            results: islands
-                .iter()
-                .map(|&island| ResultItem {
-                    key: ItemKey {
-                        island,
-                        generation: 0,
-                        index: 0,
-                    },
-                    fitness: 1.0,
-                })
-                .collect(),
-        })
-        .unwrap()
-    }
-
-    #[test]
-    fn foreign_results_are_dropped_and_counted() {
-        let hosted = [0, 1];
-        assert!(matches!(
-            without_foreign(&results(&[0, 1], "r", 7), "r", 7, &hosted),
-            Filtered::Unchanged
-        ));
-        let Filtered::Foreign { kept, foreign } =
-            without_foreign(&results(&[0, 2, 3], "r", 7), "r", 7, &hosted)
-        else {
-            panic!("islands 2 and 3 are foreign")
-        };
-        assert_eq!(foreign, 2);
-        let kept: ResultBatch = wire::decode(&kept.unwrap()).unwrap();
-        assert_eq!(kept.results.len(), 1);
-        assert!(matches!(
-            without_foreign(&results(&[2], "r", 7), "r", 7, &hosted),
-            Filtered::Foreign {
-                kept: None,
-                foreign: 1
-            }
-        ));
-        // Another run or spec, or garbage: left for the dispatcher to refuse and count.
-        for bytes in [results(&[2], "q", 7), results(&[2], "r", 8), vec![1, 2, 3]] {
-            assert!(matches!(
-                without_foreign(&bytes, "r", 7, &hosted),
-                Filtered::Unchanged
-            ));
         }
     }
 }

@@ -62,6 +62,8 @@ pub struct Counters {
     pub failed_fitness: u64,
     pub duplicates: u64,
     pub stale: u64,
+    /// Results for islands another coordinator process of a split run hosts (ignored).
+    pub foreign: u64,
     pub reissued_expired: u64,
     pub reissued_lost: u64,
     pub rejected: u64,
@@ -120,6 +122,8 @@ pub struct Dispatcher<T> {
     /// When each evaluator last returned a result: one entry per evaluator rather than a
     /// deadline per lease, so a result batch renews all of its holder's leases in O(1).
     progress: HashMap<Arc<str>, Instant>,
+    /// The islands whose results are this dispatcher's (`None`: all); see [`Self::hosting`].
+    hosted_islands: Option<Vec<u32>>,
     counters: Counters,
 }
 
@@ -140,8 +144,17 @@ impl<T> Dispatcher<T> {
             parked: VecDeque::new(),
             evaluators: HashMap::new(),
             progress: HashMap::new(),
+            hosted_islands: None,
             counters: Counters::default(),
         }
+    }
+
+    /// Only these islands' results are this dispatcher's: in a run split over coordinator
+    /// processes, an evaluator serves them all and one result batch may mix their items, so the
+    /// others' results are counted as `foreign` rather than `stale`.
+    pub fn hosting(mut self, islands: Option<Vec<u32>>) -> Self {
+        self.hosted_islands = islands;
+        self
     }
 
     pub fn counters(&self) -> &Counters {
@@ -309,7 +322,15 @@ impl<T> Dispatcher<T> {
         let mut progressed = false;
         for result in &batch.results {
             let Some(entry) = self.entries.get_mut(&result.key) else {
-                self.counters.stale += 1;
+                let hosted = self
+                    .hosted_islands
+                    .as_ref()
+                    .is_none_or(|h| h.contains(&result.key.island));
+                if hosted {
+                    self.counters.stale += 1;
+                } else {
+                    self.counters.foreign += 1;
+                }
                 continue;
             };
             if matches!(entry.state, State::Done(_)) {
