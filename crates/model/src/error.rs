@@ -29,6 +29,12 @@ pub enum ModelError {
     /// A request to a solver (frequency range, number of points, ...) is out of range.
     #[error("{0}")]
     Request(String),
+    /// An objective asked for by name is none of those the chain's trace has.
+    #[error("unknown objective '{name}'; available: {}", available.join(", "))]
+    UnknownObjective {
+        name: String,
+        available: Vec<String>,
+    },
 }
 
 impl ModelError {

@@ -16,6 +16,7 @@
 use std::collections::BTreeMap;
 
 use super::chain::{CouplingKind, Driveline};
+use super::error::ModelError;
 use super::simulate::Trace;
 
 /// Objective values by name.
@@ -186,7 +187,7 @@ pub fn plan(
     node_names: &[String],
     lash_names: &[String],
     weights: &[(String, f64)],
-) -> Result<Vec<Term>, String> {
+) -> Result<Vec<Term>, ModelError> {
     let catalogue = catalogue(node_names, lash_names);
     weights
         .iter()
@@ -199,12 +200,12 @@ pub fn plan(
                     weight: *weight,
                 }),
                 None => {
-                    let names: std::collections::BTreeSet<&str> =
-                        catalogue.iter().map(|(n, _, _)| n.as_str()).collect();
-                    Err(format!(
-                        "unknown objective '{name}'; available: {}",
-                        names.into_iter().collect::<Vec<_>>().join(", ")
-                    ))
+                    let names: std::collections::BTreeSet<&String> =
+                        catalogue.iter().map(|(n, _, _)| n).collect();
+                    Err(ModelError::UnknownObjective {
+                        name: name.clone(),
+                        available: names.into_iter().cloned().collect(),
+                    })
                 }
             }
         })
@@ -212,7 +213,7 @@ pub fn plan(
 }
 
 /// [`plan`] for the trace columns of a driveline.
-pub fn plan_for(driveline: &Driveline, weights: &[(String, f64)]) -> Result<Vec<Term>, String> {
+pub fn plan_for(driveline: &Driveline, weights: &[(String, f64)]) -> Result<Vec<Term>, ModelError> {
     let nodes: Vec<String> = driveline
         .output_nodes()
         .iter()
@@ -272,14 +273,14 @@ pub fn compute(trace: &Trace, first_peak_drop: f64) -> Objectives {
 }
 
 /// A weighted sum of named objectives; an unknown name is reported with the names available.
-pub fn weighted_sum(objectives: &Objectives, weights: &[(String, f64)]) -> Result<f64, String> {
+pub fn weighted_sum(objectives: &Objectives, weights: &[(String, f64)]) -> Result<f64, ModelError> {
     weights
         .iter()
         .try_fold(0.0, |sum, (name, weight)| match objectives.get(name) {
             Some(value) => Ok(sum + weight * value),
-            None => Err(format!(
-                "unknown objective '{name}'; available: {}",
-                objectives.keys().cloned().collect::<Vec<_>>().join(", ")
-            )),
+            None => Err(ModelError::UnknownObjective {
+                name: name.clone(),
+                available: objectives.keys().cloned().collect(),
+            }),
         })
 }

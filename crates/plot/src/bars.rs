@@ -5,7 +5,7 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
-use super::{font, PlotError};
+use super::{font, DrawError, FigureError, PlotError};
 
 /// One bar chart: labels and values (drawn top to bottom in the order given).
 pub struct BarChart {
@@ -18,18 +18,17 @@ pub struct BarChart {
 
 /// Draws the chart to `path` (a `.png`); non-finite values are drawn as zero-length bars.
 pub fn write_bar_chart(chart: &BarChart, path: &Path) -> Result<(), PlotError> {
-    let render = |reason: String| PlotError::Render {
+    let render = |reason: DrawError| PlotError::Render {
         path: path.to_path_buf(),
         reason,
     };
     if chart.labels.len() != chart.values.len() || chart.labels.is_empty() {
         return Err(PlotError::InvalidFigure {
             path: path.to_path_buf(),
-            reason: format!(
-                "a bar chart needs one value per label and at least one bar ({} labels, {} values)",
-                chart.labels.len(),
-                chart.values.len()
-            ),
+            reason: FigureError::BarCounts {
+                labels: chart.labels.len(),
+                values: chart.values.len(),
+            },
         });
     }
     font::ensure_registered().map_err(render)?;
@@ -43,14 +42,14 @@ pub fn write_bar_chart(chart: &BarChart, path: &Path) -> Result<(), PlotError> {
     let top = if largest > 0.0 { largest * 1.05 } else { 1.0 };
     let label_width = chart.labels.iter().map(|l| l.len()).max().unwrap_or(8) as u32 * 8 + 20;
     let root = BitMapBackend::new(path, (chart.width, height)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| render(e.to_string()))?;
+    root.fill(&WHITE).map_err(|e| render(e.into()))?;
     let mut plot = ChartBuilder::on(&root)
         .caption(&chart.title, (font::FAMILY, 22))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(label_width)
         .build_cartesian_2d(0.0..top, (0..n).into_segmented())
-        .map_err(|e| render(e.to_string()))?;
+        .map_err(|e| render(e.into()))?;
     let labels = &chart.labels;
     plot.configure_mesh()
         .disable_y_mesh()
@@ -63,7 +62,7 @@ pub fn write_bar_chart(chart: &BarChart, path: &Path) -> Result<(), PlotError> {
         .label_style((font::FAMILY, 14))
         .axis_desc_style((font::FAMILY, 16))
         .draw()
-        .map_err(|e| render(e.to_string()))?;
+        .map_err(|e| render(e.into()))?;
     let colour = RGBColor(31, 119, 180);
     plot.draw_series(chart.values.iter().enumerate().map(|(i, v)| {
         let row = n - 1 - i;
@@ -76,6 +75,6 @@ pub fn write_bar_chart(chart: &BarChart, path: &Path) -> Result<(), PlotError> {
             colour.filled(),
         )
     }))
-    .map_err(|e| render(e.to_string()))?;
-    root.present().map_err(|e| render(e.to_string()))
+    .map_err(|e| render(e.into()))?;
+    root.present().map_err(|e| render(e.into()))
 }

@@ -9,6 +9,8 @@ use std::sync::OnceLock;
 
 use plotters::style::{register_font, FontStyle};
 
+use super::DrawError;
+
 /// The font family name the plot module draws all text with. It is plotters' default family, so
 /// text drawn with a default style (e.g. legend entries) also finds the embedded font.
 pub(crate) const FAMILY: &str = "sans-serif";
@@ -22,12 +24,11 @@ static DEJAVU_SANS: &[u8] = include_bytes!(concat!(
 /// Registers the embedded font with plotters (once per process; later calls return the first
 /// outcome). Registered only for [`FontStyle::Normal`]: plotters falls back to it for the other
 /// styles.
-pub(crate) fn ensure_registered() -> Result<(), String> {
-    static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
+pub(crate) fn ensure_registered() -> Result<(), DrawError> {
+    static REGISTERED: OnceLock<Result<(), DrawError>> = OnceLock::new();
     REGISTERED
         .get_or_init(|| {
-            register_font(FAMILY, FontStyle::Normal, DEJAVU_SANS)
-                .map_err(|_| "the embedded DejaVu Sans font could not be parsed".to_string())
+            register_font(FAMILY, FontStyle::Normal, DEJAVU_SANS).map_err(|_| DrawError::Font)
         })
         .clone()
 }

@@ -85,10 +85,67 @@ impl Default for Figure {
 pub enum PlotError {
     /// The figure description cannot be drawn (nothing was written).
     #[error("cannot plot {}: {reason}", path.display())]
-    InvalidFigure { path: PathBuf, reason: String },
+    InvalidFigure { path: PathBuf, reason: FigureError },
     /// Drawing or writing the file failed.
     #[error("cannot write plot {}: {reason}", path.display())]
-    Render { path: PathBuf, reason: String },
+    Render { path: PathBuf, reason: DrawError },
+}
+
+/// What is wrong with a figure or chart description, found before anything is drawn.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FigureError {
+    #[error("the file name must end in .png")]
+    NotPng,
+    #[error("the figure has no panels")]
+    NoPanels,
+    #[error(
+        "the figure is {width} px wide with {height_per_panel} px per panel; at least \
+         {min_width} px and {min_height} px are needed",
+        min_width = MIN_WIDTH,
+        min_height = MIN_PANEL_HEIGHT
+    )]
+    TooSmall { width: u32, height_per_panel: u32 },
+    #[error(
+        "{panels} panels of {width} x {height_per_panel} px exceed the limit of {max} pixels",
+        max = MAX_PIXELS
+    )]
+    TooLarge {
+        panels: usize,
+        width: u32,
+        height_per_panel: u32,
+    },
+    /// Series and panels are numbered from 1, as the user counts them.
+    #[error(
+        "series {series} ({label:?}) of panel {panel} ({title:?}) has {x} x values but {y} y values"
+    )]
+    SeriesLengths {
+        series: usize,
+        label: String,
+        panel: usize,
+        title: String,
+        x: usize,
+        y: usize,
+    },
+    #[error(
+        "a bar chart needs one value per label and at least one bar ({labels} labels, {values} values)"
+    )]
+    BarCounts { labels: usize, values: usize },
+}
+
+/// Why drawing failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DrawError {
+    #[error("the embedded DejaVu Sans font could not be parsed")]
+    Font,
+    /// Kept as its message: the backend's error type differs from backend to backend.
+    #[error("{0}")]
+    Backend(String),
+}
+
+impl<E: std::error::Error + Send + Sync> From<DrawingAreaErrorKind<E>> for DrawError {
+    fn from(e: DrawingAreaErrorKind<E>) -> Self {
+        DrawError::Backend(e.to_string())
+    }
 }
 
 /// Smallest accepted figure width and panel height, in pixels (room for axes and labels).
@@ -118,11 +175,11 @@ const DECIMATE_ABOVE_POINTS_PER_COLUMN: usize = 4;
 /// Draws `figure` and writes it to `path` as a PNG (`path` must end in `.png`). Nothing is written
 /// when the figure is invalid or drawing fails.
 pub fn write_png(figure: &Figure, path: &Path) -> Result<(), PlotError> {
-    let invalid = |reason: String| PlotError::InvalidFigure {
+    let invalid = |reason: FigureError| PlotError::InvalidFigure {
         path: path.to_path_buf(),
         reason,
     };
-    let render = |reason: String| PlotError::Render {
+    let render = |reason: DrawError| PlotError::Render {
         path: path.to_path_buf(),
         reason,
     };
@@ -133,56 +190,51 @@ pub fn write_png(figure: &Figure, path: &Path) -> Result<(), PlotError> {
     {
         let root = BitMapBackend::with_buffer(&mut pixels, (width, height)).into_drawing_area();
         draw_figure(&root, figure).map_err(render)?;
-        root.present().map_err(|e| render(e.to_string()))?;
+        root.present().map_err(|e| render(e.into()))?;
     }
     let mut file = BitMapBackend::new(path, (width, height));
     file.blit_bitmap((0, 0), (width, height), &pixels)
         .and_then(|()| file.present())
-        .map_err(|e| render(e.to_string()))
+        .map_err(|e| render(DrawError::Backend(e.to_string())))
 }
 
 /// Checks what can be checked before drawing; returns the image size.
-fn validate(figure: &Figure, path: &Path) -> Result<(u32, u32), String> {
+fn validate(figure: &Figure, path: &Path) -> Result<(u32, u32), FigureError> {
     let is_png = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("png"));
     if !is_png {
-        return Err("the file name must end in .png".into());
+        return Err(FigureError::NotPng);
     }
     if figure.panels.is_empty() {
-        return Err("the figure has no panels".into());
+        return Err(FigureError::NoPanels);
     }
     if figure.width < MIN_WIDTH || figure.height_per_panel < MIN_PANEL_HEIGHT {
-        return Err(format!(
-            "the figure is {} px wide with {} px per panel; at least {MIN_WIDTH} px and \
-             {MIN_PANEL_HEIGHT} px are needed",
-            figure.width, figure.height_per_panel
-        ));
+        return Err(FigureError::TooSmall {
+            width: figure.width,
+            height_per_panel: figure.height_per_panel,
+        });
     }
     let height = u32::try_from(figure.panels.len())
         .ok()
         .and_then(|n| n.checked_mul(figure.height_per_panel))
         .filter(|&h| u64::from(h) * u64::from(figure.width) <= MAX_PIXELS)
-        .ok_or_else(|| {
-            format!(
-                "{} panels of {} x {} px exceed the limit of {MAX_PIXELS} pixels",
-                figure.panels.len(),
-                figure.width,
-                figure.height_per_panel
-            )
+        .ok_or(FigureError::TooLarge {
+            panels: figure.panels.len(),
+            width: figure.width,
+            height_per_panel: figure.height_per_panel,
         })?;
     for (p, panel) in figure.panels.iter().enumerate() {
         for (s, series) in panel.series.iter().enumerate() {
             if series.x.len() != series.y.len() {
-                return Err(format!(
-                    "series {} ({:?}) of panel {} ({:?}) has {} x values but {} y values",
-                    s + 1,
-                    series.label,
-                    p + 1,
-                    panel.title,
-                    series.x.len(),
-                    series.y.len()
-                ));
+                return Err(FigureError::SeriesLengths {
+                    series: s + 1,
+                    label: series.label.clone(),
+                    panel: p + 1,
+                    title: panel.title.clone(),
+                    x: series.x.len(),
+                    y: series.y.len(),
+                });
             }
         }
     }
@@ -196,13 +248,12 @@ fn text(size: f64) -> TextStyle<'static> {
 fn draw_figure<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     figure: &Figure,
-) -> Result<(), String> {
-    root.fill(&WHITE).map_err(|e| e.to_string())?;
+) -> Result<(), DrawError> {
+    root.fill(&WHITE)?;
     let body = if figure.title.is_empty() {
         root.clone()
     } else {
-        root.titled(&figure.title, text(FIGURE_TITLE_SIZE))
-            .map_err(|e| e.to_string())?
+        root.titled(&figure.title, text(FIGURE_TITLE_SIZE))?
     };
     let areas = body.split_evenly((figure.panels.len(), 1));
     for (area, panel) in areas.iter().zip(&figure.panels) {
@@ -220,7 +271,7 @@ struct Prepared<'a> {
 fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     panel: &Panel,
-) -> Result<(), String> {
+) -> Result<(), DrawError> {
     let xs = Scale::from_log(panel.log_x);
     let ys = Scale::from_log(panel.log_y);
     let prepared: Vec<Prepared> = panel
@@ -294,7 +345,7 @@ impl Axes<'_> {
         (w, h)
     }
 
-    fn draw<DB, X, Y>(&self, area: &DrawingArea<DB, Shift>, x: X, y: Y) -> Result<(), String>
+    fn draw<DB, X, Y>(&self, area: &DrawingArea<DB, Shift>, x: X, y: Y) -> Result<(), DrawError>
     where
         DB: DrawingBackend,
         X: AsRangedCoord<Value = f64>,
@@ -302,7 +353,6 @@ impl Axes<'_> {
         X::CoordDescType: ValueFormatter<f64>,
         Y::CoordDescType: ValueFormatter<f64>,
     {
-        let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
         let panel = self.panel;
         let mut builder = ChartBuilder::on(area);
         builder
@@ -312,7 +362,7 @@ impl Axes<'_> {
         if !panel.title.is_empty() {
             builder.caption(&panel.title, text(PANEL_TITLE_SIZE));
         }
-        let mut chart = builder.build_cartesian_2d(x, y).map_err(err)?;
+        let mut chart = builder.build_cartesian_2d(x, y)?;
         let (plot_w, plot_h) = chart.plotting_area().dim_in_pixel();
         chart
             .configure_mesh()
@@ -326,8 +376,7 @@ impl Axes<'_> {
             .axis_desc_style(text(AXIS_LABEL_SIZE))
             .bold_line_style(BLACK.mix(0.15))
             .light_line_style(BLACK.mix(0.05))
-            .draw()
-            .map_err(err)?;
+            .draw()?;
 
         let (columns, rows) = chart.plotting_area().get_pixel_range();
         let width = usize::try_from(columns.end - columns.start)
@@ -378,16 +427,13 @@ impl Axes<'_> {
                 .draw_series(paths.iter().flat_map(|p| {
                     p.windows(2)
                         .map(move |w| PathElement::new(vec![w[0], w[1]], style))
-                }))
-                .map_err(err)?;
+                }))?;
             if with_legend {
                 anno.label(self.legend_label(i)).legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(2))
                 });
             }
-            chart
-                .draw_series(dots.into_iter().map(|p| Circle::new(p, 2, colour.filled())))
-                .map_err(err)?;
+            chart.draw_series(dots.into_iter().map(|p| Circle::new(p, 2, colour.filled())))?;
         }
         if with_legend {
             chart
@@ -396,8 +442,7 @@ impl Axes<'_> {
                 .label_font(text(LEGEND_SIZE))
                 .background_style(WHITE.mix(0.85))
                 .border_style(BLACK.mix(0.4))
-                .draw()
-                .map_err(err)?;
+                .draw()?;
         }
         Ok(())
     }

@@ -16,18 +16,18 @@ use super::config::{DrivelineProblemSpec, Objective};
 use super::{Problem, ProblemError, Variable};
 use dlga_model::objectives::{self, Term};
 use dlga_model::spec::{ComponentKind, DrivelineSpec as ModelSpec, Solver, MODEL_TABLES};
-use dlga_model::{document, fast, simulate, Driveline, SimOptions};
+use dlga_model::{document, fast, simulate, Driveline, ModelError, SimOptions};
 
 /// Minimises an objective of the driveline simulation over model parameters.
 pub struct DrivelineProblem {
     model: toml::Table,
     variables: Vec<Variable>,
     /// The model tables read once (or why they cannot be), where the genes are set.
-    spec: Result<ModelSpec, String>,
+    spec: Result<ModelSpec, ModelError>,
     /// Where each gene goes in `spec`; None: only through the document.
     fields: Vec<Option<Field>>,
     /// The objective resolved against the chain's outputs (or why it cannot be).
-    terms: Result<Vec<Term>, String>,
+    terms: Result<Vec<Term>, ModelError>,
 }
 
 /// A plain number of the parsed specification.
@@ -174,7 +174,7 @@ impl DrivelineProblem {
             .filter(|(key, _)| MODEL_TABLES.contains(&key.as_str()))
             .map(|(k, v)| (k.clone(), v.clone()))
             .collect();
-        let spec = ModelSpec::from_table(&model).map_err(|e| e.to_string());
+        let spec = ModelSpec::from_table(&model);
         let fields = variables
             .iter()
             .map(|v| {
@@ -189,7 +189,7 @@ impl DrivelineProblem {
         };
         let terms = spec
             .clone()
-            .and_then(|s| Driveline::from_spec(s).map_err(|e| e.to_string()))
+            .and_then(Driveline::from_spec)
             .and_then(|driveline| objectives::plan_for(&driveline, &weights));
         DrivelineProblem {
             model,
@@ -201,14 +201,13 @@ impl DrivelineProblem {
     }
 
     /// The objective value of the model with the genes set, or an error saying why not.
-    pub fn objective_of(&self, genes: &[f64]) -> Result<f64, String> {
+    pub fn objective_of(&self, genes: &[f64]) -> Result<f64, ModelError> {
         let driveline = self.driveline_with(genes)?;
         let terms = self.terms.as_ref().map_err(Clone::clone)?;
         match driveline.spec.simulation.solver {
-            Solver::Fast => fast::evaluate(&driveline, terms).map_err(|e| e.to_string()),
+            Solver::Fast => fast::evaluate(&driveline, terms),
             Solver::Reference => {
-                let trace =
-                    simulate(&driveline, &SimOptions::default()).map_err(|e| e.to_string())?;
+                let trace = simulate(&driveline, &SimOptions::default())?;
                 let drop = driveline.spec.objectives.first_peak_drop;
                 Ok(objectives::of_trace(&trace, terms, drop))
             }
@@ -216,23 +215,22 @@ impl DrivelineProblem {
     }
 
     /// The validated driveline with the genes set.
-    pub fn driveline_with(&self, genes: &[f64]) -> Result<Driveline, String> {
+    pub fn driveline_with(&self, genes: &[f64]) -> Result<Driveline, ModelError> {
         match &self.spec {
             Ok(base) if self.fields.iter().all(Option::is_some) => {
                 let mut spec = base.clone();
                 for (field, &gene) in self.fields.iter().flatten().zip(genes) {
                     field.set(&mut spec, gene);
                 }
-                spec.check_ranges().map_err(|e| e.to_string())?;
-                Driveline::from_spec(spec).map_err(|e| e.to_string())
+                spec.check_ranges()?;
+                Driveline::from_spec(spec)
             }
             _ => {
                 let mut doc = self.model.clone();
                 for (variable, &gene) in self.variables.iter().zip(genes) {
-                    document::set(&mut doc, &variable.name, toml::Value::Float(gene))
-                        .map_err(|e| e.to_string())?;
+                    document::set(&mut doc, &variable.name, toml::Value::Float(gene))?;
                 }
-                Driveline::from_table(&doc).map_err(|e| e.to_string())
+                Driveline::from_table(&doc)
             }
         }
     }
