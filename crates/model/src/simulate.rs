@@ -337,6 +337,18 @@ enum CouplingRun {
     Shaft(usize),
 }
 
+/// What the rate of a twist state is made of: the speeds of its coupling's two end nodes, each
+/// its group's speed times the node's gear ratio.
+#[derive(Clone, Copy)]
+struct TwistRate {
+    /// Index of the twist in the state vector.
+    state: usize,
+    left_group: usize,
+    left_ratio: f64,
+    right_group: usize,
+    right_ratio: f64,
+}
+
 /// Lashes attached to one group (a node has at most one coupling on each side).
 const MAX_LASHES_PER_GROUP: usize = 2;
 
@@ -406,11 +418,11 @@ pub struct Simulator<'a> {
     steps: usize,
     attachments: Vec<Vec<Attachment>>,
     group_state: Vec<Option<usize>>,
-    /// (group, state index) of the inertial groups; the massless and held groups; and per twist
-    /// state (index, left node's group and ratio, right node's group and ratio).
+    /// (group, state index) of the inertial groups; the massless and held groups; and what the
+    /// rate of each twist state is made of.
     inertial: Vec<(usize, usize)>,
     solved: Vec<usize>,
-    twists: Vec<(usize, usize, f64, usize, f64)>,
+    twists: Vec<TwistRate>,
     runs: Vec<CouplingRun>,
     shafts: Vec<ShaftRun>,
     state_len: usize,
@@ -525,7 +537,13 @@ impl<'a> Simulator<'a> {
             .filter_map(|(c, run)| match run {
                 CouplingRun::Twist(i) => {
                     let (l, r) = (&driveline.nodes[c.left], &driveline.nodes[c.right]);
-                    Some((*i, l.group, l.ratio, r.group, r.ratio))
+                    Some(TwistRate {
+                        state: *i,
+                        left_group: l.group,
+                        left_ratio: l.ratio,
+                        right_group: r.group,
+                        right_ratio: r.ratio,
+                    })
                 }
                 CouplingRun::Shaft(_) => None,
             })
@@ -725,8 +743,9 @@ impl<'a> Simulator<'a> {
             dy[i] = self.net_torque(g, scratch.group_speed[g], t, y, scratch)
                 / self.driveline.groups[g].inertia;
         }
-        for &(i, lg, lr, rg, rr) in &self.twists {
-            dy[i] = lr * scratch.group_speed[lg] - rr * scratch.group_speed[rg];
+        for twist in &self.twists {
+            dy[twist.state] = twist.left_ratio * scratch.group_speed[twist.left_group]
+                - twist.right_ratio * scratch.group_speed[twist.right_group];
         }
     }
 
