@@ -13,6 +13,7 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 use tokio::sync::mpsc;
+use tokio::task::JoinHandle;
 use zenoh::query::Query;
 use zenoh::sample::SampleKind;
 use zenoh::Session;
@@ -69,6 +70,22 @@ struct Shared {
 }
 
 impl Shared {
+    fn new(keys: &RunKeys, spec_hash: u64, options: &CoordinatorOptions) -> Self {
+        Shared {
+            dispatcher: Mutex::new(
+                Dispatcher::new(
+                    keys.run_id(),
+                    spec_hash,
+                    options.dimension,
+                    options.dispatcher.clone(),
+                )
+                .hosting(options.hosted_islands.clone()),
+            ),
+            done: Condvar::new(),
+            status: Mutex::new((0.0, serde_json::Value::Null)),
+        }
+    }
+
     fn lock(&self) -> std::sync::MutexGuard<'_, Dispatcher<Query>> {
         // Dispatcher methods do not panic on any input, so a poisoned lock means a bug elsewhere
         // in a thread that held it; its state is still consistent enough to go on.
@@ -173,7 +190,7 @@ pub struct ZenohEvaluator {
     shared: Arc<Shared>,
     monitor: BusMonitor,
     replies: mpsc::UnboundedSender<Reply<Query>>,
-    tasks: Vec<tokio::task::JoinHandle<()>>,
+    tasks: Vec<JoinHandle<()>>,
     local: Option<LocalEvaluators>,
     /// Declared while this process serves the run (undeclared when it is dropped).
     _token: zenoh::liveliness::LivelinessToken,
@@ -184,135 +201,29 @@ impl ZenohEvaluator {
     pub async fn start(session: Session, options: CoordinatorOptions) -> Result<Self, BusError> {
         let keys = RunKeys::new(&options.run_id)?;
         let hash = spec_hash(&options.spec_text);
-        let shared = Arc::new(Shared {
-            dispatcher: Mutex::new(
-                Dispatcher::new(
-                    keys.run_id(),
-                    hash,
-                    options.dimension,
-                    options.dispatcher.clone(),
-                )
-                .hosting(options.hosted_islands.clone()),
-            ),
-            done: Condvar::new(),
-            status: Mutex::new((0.0, serde_json::Value::Null)),
-        });
-        let zerr = |what: &str, e: zenoh::Error| {
-            BusError::Zenoh(format!("cannot declare the {what}: {e}"))
-        };
-
+        let shared = Arc::new(Shared::new(&keys, hash, &options));
         let (reply_tx, reply_rx) = mpsc::unbounded_channel::<Reply<Query>>();
         let (status_tx, status_rx) = mpsc::unbounded_channel::<String>();
-        let mut tasks = Vec::new();
-
-        // Work requests: decoded and answered (or parked) by the dispatcher.
-        let work = session
-            .declare_queryable(keys.work())
-            .await
-            .map_err(|e| zerr("work queryable", e))?;
-        tasks.push(tokio::spawn(serve_work(
-            work,
-            shared.clone(),
-            reply_tx.clone(),
-            keys.run_id().to_string(),
-        )));
-
-        // Results.
-        let results = session
-            .declare_subscriber(keys.results())
-            .await
-            .map_err(|e| zerr("results subscriber", e))?;
-        tasks.push(tokio::spawn(take_results(results, shared.clone())));
-
-        // This process serves the run: evaluators looking for runs find it by this token.
-        let token = session
-            .liveliness()
-            .declare_token(keys.coordinator(&session.zid().to_string())?)
-            .await
-            .map_err(|e| zerr("coordinator's liveliness token", e))?;
-
-        // Evaluators coming and going; those of other runs are only noted (once per run).
-        let liveliness = session
-            .liveliness()
-            .declare_subscriber(super::keys::ALL_EVALUATORS)
-            .history(true)
-            .await
-            .map_err(|e| zerr("liveliness subscriber", e))?;
-        tasks.push(tokio::spawn(follow_evaluators(
-            liveliness,
-            shared.clone(),
-            reply_tx.clone(),
-            keys.clone(),
-        )));
-
-        // Time: lease expiry and parked requests.
-        tasks.push(tokio::spawn({
-            let shared = shared.clone();
-            let reply_tx = reply_tx.clone();
-            let period = (options.dispatcher.park_timeout / 4)
-                .clamp(Duration::from_millis(10), Duration::from_millis(250));
-            async move {
-                let mut ticker = tokio::time::interval(period);
-                loop {
-                    ticker.tick().await;
-                    let replies = shared.lock().on_tick(Instant::now());
-                    for r in replies {
-                        if reply_tx.send(r).is_err() {
-                            return;
-                        }
-                    }
-                }
-            }
-        }));
-
-        // The spec, for evaluators that see its hash for the first time.
-        let spec_bytes = wire::encode(&SpecReply {
-            header: Header::new(keys.run_id()),
-            spec_hash: hash,
-            text: options.spec_text.clone(),
-        })?;
-        let spec = session
-            .declare_queryable(keys.spec())
-            .await
-            .map_err(|e| zerr("spec queryable", e))?;
-        tasks.push(tokio::spawn({
-            let key = keys.spec();
-            async move {
-                while let Ok(query) = spec.recv_async().await {
-                    if let Err(e) = query.reply(key.as_str(), spec_bytes.clone()).await {
-                        tracing::warn!(error = %e, "could not send the spec");
-                    }
-                }
-            }
-        }));
-
-        // Replies, from every source above.
-        tasks.push(tokio::spawn({
-            let key = keys.work();
-            reply_loop(key, reply_rx)
-        }));
-
-        // Status.
-        tasks.push(tokio::spawn({
-            let session = session.clone();
-            let key = keys.status();
-            status_loop(session, key, status_rx)
-        }));
-
-        let local = if options.local_evaluators > 0 {
-            let builder = options.local_builder.clone().ok_or_else(|| {
-                BusError::Config(
-                    "local evaluators need a problem builder (CoordinatorOptions::local_builder)"
-                        .into(),
-                )
-            })?;
-            let mut local_options = EvaluatorOptions::new(keys.run_id(), options.local_evaluators);
-            local_options.prefetch_per_thread = options.local_prefetch_per_thread;
-            Some(LocalEvaluators::start(session.clone(), local_options, builder).await?)
-        } else {
-            None
+        let wiring = Wiring {
+            session: &session,
+            keys: &keys,
+            shared: &shared,
+            reply_tx: &reply_tx,
         };
-
+        let mut tasks = vec![wiring.work_queryable().await?];
+        tasks.push(wiring.results_subscriber().await?);
+        let token = wiring.coordinator_token().await?;
+        tasks.push(wiring.liveliness_subscriber().await?);
+        tasks.push(wiring.ticker(options.dispatcher.park_timeout));
+        tasks.push(wiring.spec_queryable(hash, &options.spec_text).await?);
+        // Replies, from every source above.
+        tasks.push(tokio::spawn(reply_loop(keys.work(), reply_rx)));
+        tasks.push(tokio::spawn(status_loop(
+            session.clone(),
+            keys.status(),
+            status_rx,
+        )));
+        let local = start_local_evaluators(&session, &keys, &options).await?;
         let monitor = BusMonitor {
             shared: shared.clone(),
             status_tx,
@@ -440,6 +351,118 @@ impl BatchEvaluator for ZenohEvaluator {
     }
 }
 
+/// Awaits a declaration on the session; its failure names what could not be declared.
+async fn declare<T>(
+    what: &str,
+    declaration: impl std::future::IntoFuture<Output = zenoh::Result<T>>,
+) -> Result<T, BusError> {
+    declaration
+        .await
+        .map_err(|e| BusError::Zenoh(format!("cannot declare the {what}: {e}")))
+}
+
+/// What the coordinator's tasks are wired to: the session they declare on, the run's keys, the
+/// dispatcher and the channel to the reply task.
+struct Wiring<'a> {
+    session: &'a Session,
+    keys: &'a RunKeys,
+    shared: &'a Arc<Shared>,
+    reply_tx: &'a mpsc::UnboundedSender<Reply<Query>>,
+}
+
+impl Wiring<'_> {
+    /// Declares the work queryable and spawns [`serve_work`] on it.
+    async fn work_queryable(&self) -> Result<JoinHandle<()>, BusError> {
+        let queryable = self.session.declare_queryable(self.keys.work());
+        let work = declare("work queryable", queryable).await?;
+        Ok(tokio::spawn(serve_work(
+            work,
+            self.shared.clone(),
+            self.reply_tx.clone(),
+            self.keys.run_id().to_string(),
+        )))
+    }
+
+    /// Declares the results subscriber and spawns [`take_results`] on it.
+    async fn results_subscriber(&self) -> Result<JoinHandle<()>, BusError> {
+        let subscriber = self.session.declare_subscriber(self.keys.results());
+        let results = declare("results subscriber", subscriber).await?;
+        Ok(tokio::spawn(take_results(results, self.shared.clone())))
+    }
+
+    /// This process serves the run: evaluators looking for runs find it by this token.
+    async fn coordinator_token(&self) -> Result<zenoh::liveliness::LivelinessToken, BusError> {
+        let id = self.keys.coordinator(&self.session.zid().to_string())?;
+        let token = self.session.liveliness().declare_token(id);
+        declare("coordinator's liveliness token", token).await
+    }
+
+    /// Declares the subscriber to every evaluator's liveliness token (those already declared
+    /// included) and spawns [`follow_evaluators`] on it.
+    async fn liveliness_subscriber(&self) -> Result<JoinHandle<()>, BusError> {
+        let subscriber = self
+            .session
+            .liveliness()
+            .declare_subscriber(super::keys::ALL_EVALUATORS)
+            .history(true);
+        let liveliness = declare("liveliness subscriber", subscriber).await?;
+        Ok(tokio::spawn(follow_evaluators(
+            liveliness,
+            self.shared.clone(),
+            self.reply_tx.clone(),
+            self.keys.clone(),
+        )))
+    }
+
+    /// Spawns [`tick_loop`], often enough for the dispatcher's park timeout.
+    fn ticker(&self, park_timeout: Duration) -> JoinHandle<()> {
+        let period =
+            (park_timeout / 4).clamp(Duration::from_millis(10), Duration::from_millis(250));
+        tokio::spawn(tick_loop(
+            self.shared.clone(),
+            self.reply_tx.clone(),
+            period,
+        ))
+    }
+
+    /// Declares the spec queryable and spawns [`serve_spec`] on it.
+    async fn spec_queryable(
+        &self,
+        spec_hash: u64,
+        spec_text: &str,
+    ) -> Result<JoinHandle<()>, BusError> {
+        let spec_bytes = wire::encode(&SpecReply {
+            header: Header::new(self.keys.run_id()),
+            spec_hash,
+            text: spec_text.to_string(),
+        })?;
+        let queryable = self.session.declare_queryable(self.keys.spec());
+        let spec = declare("spec queryable", queryable).await?;
+        Ok(tokio::spawn(serve_spec(spec, self.keys.spec(), spec_bytes)))
+    }
+}
+
+/// The local evaluator threads, when the options ask for any.
+async fn start_local_evaluators(
+    session: &Session,
+    keys: &RunKeys,
+    options: &CoordinatorOptions,
+) -> Result<Option<LocalEvaluators>, BusError> {
+    if options.local_evaluators == 0 {
+        return Ok(None);
+    }
+    let builder = options.local_builder.clone().ok_or_else(|| {
+        BusError::Config(
+            "local evaluators need a problem builder (CoordinatorOptions::local_builder)".into(),
+        )
+    })?;
+    let mut local_options = EvaluatorOptions::new(keys.run_id(), options.local_evaluators);
+    local_options.prefetch_per_thread = options.local_prefetch_per_thread;
+    Ok(Some(
+        LocalEvaluators::start(session.clone(), local_options, builder).await?,
+    ))
+}
+
 /// Answers work queries: decoded and answered (or parked) by the dispatcher; a request of another
 /// protocol version gets a [`wire::Refusal`].
 async fn serve_work(
@@ -527,6 +550,37 @@ async fn follow_evaluators(
             for r in d.on_evaluator_lost(id, now) {
                 let _ = reply_tx.send(r);
             }
+        }
+    }
+}
+
+/// Ticks the dispatcher's clock: lease expiry and parked requests.
+async fn tick_loop(
+    shared: Arc<Shared>,
+    reply_tx: mpsc::UnboundedSender<Reply<Query>>,
+    period: Duration,
+) {
+    let mut ticker = tokio::time::interval(period);
+    loop {
+        ticker.tick().await;
+        let replies = shared.lock().on_tick(Instant::now());
+        for r in replies {
+            if reply_tx.send(r).is_err() {
+                return;
+            }
+        }
+    }
+}
+
+/// Answers spec queries, for evaluators that see its hash for the first time.
+async fn serve_spec(
+    spec: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>,
+    key: String,
+    spec_bytes: Vec<u8>,
+) {
+    while let Ok(query) = spec.recv_async().await {
+        if let Err(e) = query.reply(key.as_str(), spec_bytes.clone()).await {
+            tracing::warn!(error = %e, "could not send the spec");
         }
     }
 }
