@@ -462,7 +462,7 @@ impl Archipelago {
         self.stop = self.termination.check(&progress);
 
         self.last_moves.clear();
-        if self.stop.is_none() && done % self.interval == 0 {
+        if self.stop.is_none() && done.is_multiple_of(self.interval) {
             self.last_moves = self.migrate(exchange)?;
             for m in self.last_moves.iter().filter(|m| m.replaced.is_some()) {
                 if let Some(r) = records.iter_mut().find(|r| r.island == m.to) {

@@ -74,7 +74,7 @@ pub fn run(
     if !(settings.change > 0.0 && settings.change < 1.0) {
         return Err(StudyError::Change(settings.change));
     }
-    if settings.levels < 2 || settings.levels % 2 != 0 {
+    if settings.levels < 2 || !settings.levels.is_multiple_of(2) {
         return Err(StudyError::Levels(settings.levels));
     }
     if factors.is_empty() {

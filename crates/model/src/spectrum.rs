@@ -63,7 +63,7 @@ pub fn amplitude_spectrum(signal: &[f64], step: f64, window: Window) -> Spectrum
         .iter()
         .enumerate()
         .map(|(k, x)| {
-            let one_sided = if k == 0 || (n % 2 == 0 && k == n / 2) {
+            let one_sided = if k == 0 || (n.is_multiple_of(2) && k == n / 2) {
                 1.0
             } else {
                 2.0

@@ -32,19 +32,49 @@ pub(super) struct Layout {
     /// Each input's place among all blocks' inputs at one instant: 0 the constant, 1 the input
     /// torque, 2 + 2 s and 3 + 2 s the waves arriving at the right and left ends of line s.
     pub columns: Vec<usize>,
+    /// Where the block's states and its algebraic speeds start in the step's vector z (see
+    /// [`Discrete`]).
+    pub offset: usize,
+    pub algebraic_offset: usize,
+    /// The states of all blocks (where the inputs start in z), and the inputs at one instant.
+    pub all_states: usize,
+    pub width: usize,
 }
 
-/// The step of a block in one lash mode.
+/// The step of a block in one lash mode, as maps within the step's vector
+/// z = [states of all blocks | inputs at the step's start | middle | end | algebraic speeds of
+/// all blocks] (each instant's inputs laid out as [`Layout::columns`] numbers them).
+#[derive(Default)]
 pub(super) struct Discrete {
-    /// x(h) = step x [x(0); u(0); u(h/2); u(h)], column-major (a column per entry of the
-    /// vector, so that the product runs down contiguous columns), states x (states + 3 inputs).
-    pub step: Vec<f64>,
-    /// Algebraic speeds = output [x; u], row-major, algebraic x (states + inputs).
-    pub output: Vec<f64>,
+    /// The block's states at the step's end from its states and inputs at the start, middle and
+    /// end: x(h) = Phi x(0) + G0 u(0) + Gm u(h/2) + G1 u(h).
+    pub step: Sparse,
+    /// The block's algebraic speeds from its new states (written over the old ones in z) and
+    /// its inputs at the end.
+    pub output: Sparse,
 }
 
 impl Layout {
-    pub fn of_block(net: &Network, block: usize) -> Self {
+    /// The layouts of every block of the network, their states placed one after another.
+    pub fn of_network(net: &Network) -> Vec<Layout> {
+        let mut layouts: Vec<Layout> = (0..net.blocks.len())
+            .map(|b| Layout::of_block(net, b))
+            .collect();
+        let mut offset = 0;
+        for layout in &mut layouts {
+            layout.offset = offset;
+            offset += layout.states();
+        }
+        let mut algebraic_offset = offset + 3 * (2 + 2 * net.lines.len());
+        for layout in &mut layouts {
+            layout.all_states = offset;
+            layout.algebraic_offset = algebraic_offset;
+            algebraic_offset += layout.algebraic.len();
+        }
+        layouts
+    }
+
+    fn of_block(net: &Network, block: usize) -> Self {
         let b = &net.blocks[block];
         let inside = |slot: usize| slot >= b.start && slot < b.start + b.len;
         let (inertial, algebraic) = (b.start..b.start + b.len).partition(|&i| net.inertia[i] > 0.0);
@@ -77,6 +107,21 @@ impl Layout {
             twists,
             inputs,
             columns,
+            offset: 0,
+            algebraic_offset: 0,
+            all_states: 0,
+            width: 2 + 2 * net.lines.len(),
+        }
+    }
+
+    /// The place in z of entry `c` of the block's [states; inputs at `instant`; ...].
+    fn place(&self, c: usize, instant: usize) -> usize {
+        let (nx, nu) = (self.states(), self.inputs.len());
+        if c < nx {
+            self.offset + c
+        } else {
+            let (later, j) = ((c - nx) / nu, (c - nx) % nu);
+            self.all_states + (instant + later) * self.width + self.columns[j]
         }
     }
 
@@ -270,118 +315,133 @@ impl Layout {
                 step[r * width + nx + 2 * nu + c] = -g1 + 2.0 * g2;
             }
         }
-        // Column-major for the product.
-        let step = (0..width)
-            .flat_map(|c| (0..nx).map(move |r| (r, c)))
-            .map(|(r, c)| step[r * width + c])
-            .collect();
-        Ok(Discrete { step, output })
+        let na = self.algebraic.len();
+        Ok(Discrete {
+            step: Sparse::new(nx, width, |r, c| step[r * width + c], |c| self.place(c, 0)),
+            output: Sparse::new(
+                na,
+                nx + nu,
+                |r, c| output[r * (nx + nu) + c],
+                |c| self.place(c, 2),
+            ),
+        })
     }
 }
 
-/// The exact steps of all blocks in their current lash modes as one product: the new states
-/// from z = [states | inputs at the step's start | middle | end] (each instant's inputs laid out
-/// as [`Layout::columns`] numbers them), then the algebraic speeds from [new states | inputs at
-/// the end]. Only the columns with a coefficient are kept, so that a step is two short loops
-/// over contiguous columns.
-/// Rows of a [`Program`] column handled together.
-pub(super) const LANES: usize = 4;
-
-/// `n` rounded up to whole [`LANES`].
-pub(super) fn padded(n: usize) -> usize {
-    n.div_ceil(LANES) * LANES
-}
-
-/// acc += column x v over whole chunks of [`LANES`] rows (`acc` as long as `column`).
-#[inline]
-pub(super) fn accumulate(acc: &mut [f64], column: &[f64], v: f64) {
-    for (a, m) in acc.chunks_exact_mut(LANES).zip(column.chunks_exact(LANES)) {
-        for lane in 0..LANES {
-            a[lane] += m[lane] * v;
-        }
-    }
-}
-
+/// A linear map y = M z[places] kept as its non-zero columns, column-major, for a product that
+/// runs down contiguous columns with its sums in registers.
 #[derive(Default)]
-pub(super) struct Program {
-    /// (place in the state vector, unknown) of every inertial speed, and (place, twist).
-    pub speed_states: Vec<(usize, usize)>,
-    pub twist_states: Vec<(usize, usize)>,
-    /// Columns of the state update (their place in z), each `states` coefficients long padded
-    /// with zeros to a multiple of [`LANES`] (so that the product runs in whole chunks).
-    pub step_columns: Vec<usize>,
-    pub step: Vec<f64>,
-    /// The algebraic unknowns, and the columns that give them, padded likewise.
-    pub algebraic: Vec<usize>,
-    pub output_columns: Vec<usize>,
-    pub output: Vec<f64>,
+pub(super) struct Sparse {
+    rows: usize,
+    places: Vec<usize>,
+    columns: Vec<f64>,
 }
 
-impl Program {
-    /// Gathers the blocks' steps; `width` is the number of inputs at one instant.
-    pub fn new(layouts: &[Layout], steps: &[&Discrete], width: usize) -> Self {
-        let mut program = Program::default();
-        let mut offsets = Vec::new();
-        let mut states = 0;
-        for layout in layouts {
-            offsets.push(states);
-            for (k, &i) in layout.inertial.iter().enumerate() {
-                program.speed_states.push((states + k, i));
+impl Sparse {
+    /// The columns `c < cols` of the dense `rows` x `cols` matrix `at(r, c)` that are not zero,
+    /// each to multiply z[place(c)].
+    fn new(
+        rows: usize,
+        cols: usize,
+        at: impl Fn(usize, usize) -> f64,
+        place: impl Fn(usize) -> usize,
+    ) -> Self {
+        let mut sparse = Sparse {
+            rows,
+            places: Vec::new(),
+            columns: Vec::new(),
+        };
+        for c in 0..cols {
+            if (0..rows).any(|r| at(r, c) != 0.0) {
+                sparse.places.push(place(c));
+                sparse.columns.extend((0..rows).map(|r| at(r, c)));
             }
-            for (k, &t) in layout.twists.iter().enumerate() {
-                program
-                    .twist_states
-                    .push((states + layout.inertial.len() + k, t));
-            }
-            states += layout.states();
-            program.algebraic.extend(&layout.algebraic);
         }
-        let algebraic = program.algebraic.len();
-        let mut step = vec![0.0; (states + 3 * width) * states];
-        let mut output = vec![0.0; (states + width) * algebraic];
-        let mut first_algebraic = 0;
-        for ((layout, discrete), &offset) in layouts.iter().zip(steps).zip(&offsets) {
-            let (nx, nu) = (layout.states(), layout.columns.len());
-            let place = |c: usize, instants: usize| {
-                if c < nx {
-                    offset + c
-                } else {
-                    let (instant, j) = ((c - nx) / nu, (c - nx) % nu);
-                    debug_assert!(instant < instants);
-                    states + instant * width + layout.columns[j]
+        sparse
+    }
+
+    /// The maps `parts` stacked, each with its rows starting at the given row: one map that
+    /// serves several blocks at once (their places are merged into shared columns).
+    pub fn stack(parts: &[(&Sparse, usize)], rows: usize) -> Sparse {
+        let mut places: Vec<usize> = parts
+            .iter()
+            .flat_map(|(part, _)| part.places.iter().copied())
+            .collect();
+        places.sort_unstable();
+        places.dedup();
+        let mut columns = vec![0.0; places.len() * rows];
+        for (part, first_row) in parts {
+            for (column, place) in part
+                .columns
+                .chunks_exact(part.rows.max(1))
+                .zip(&part.places)
+            {
+                let c = places.binary_search(place).expect("merged above");
+                columns[c * rows + first_row..][..part.rows].copy_from_slice(column);
+            }
+        }
+        Sparse {
+            rows,
+            places,
+            columns,
+        }
+    }
+
+    /// z[out ..][..rows] = M z[places] (the places read before anything is written).
+    #[inline]
+    pub fn apply(&self, z: &mut [f64], out: usize) {
+        // A fixed row count lets the compiler keep the sums in registers; paper-like drivelines
+        // compile to a handful of states.
+        match self.rows {
+            0 => {}
+            1 => self.apply_fixed::<1>(z, out),
+            2 => self.apply_fixed::<2>(z, out),
+            3 => self.apply_fixed::<3>(z, out),
+            4 => self.apply_fixed::<4>(z, out),
+            5 => self.apply_fixed::<5>(z, out),
+            6 => self.apply_fixed::<6>(z, out),
+            7 => self.apply_fixed::<7>(z, out),
+            8 => self.apply_fixed::<8>(z, out),
+            9 => self.apply_fixed::<9>(z, out),
+            10 => self.apply_fixed::<10>(z, out),
+            11 => self.apply_fixed::<11>(z, out),
+            12 => self.apply_fixed::<12>(z, out),
+            rows => {
+                let mut y = vec![0.0; rows];
+                for (column, &p) in self.columns.chunks_exact(rows).zip(&self.places) {
+                    let v = z[p];
+                    y.iter_mut().zip(column).for_each(|(y, m)| *y += m * v);
                 }
-            };
-            // Block step: column-major, nx rows.
-            for c in 0..nx + 3 * nu {
-                for r in 0..nx {
-                    step[place(c, 3) * states + offset + r] += discrete.step[c * nx + r];
+                z[out..out + rows].copy_from_slice(&y);
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn apply_fixed<const R: usize>(&self, z: &mut [f64], out: usize) {
+        let (columns, _) = self.columns.as_chunks::<R>();
+        // Two partial sums: each column's additions wait only on the column before the last.
+        let (mut even, mut odd) = ([0.0; R], [0.0; R]);
+        let mut pairs = columns.chunks_exact(2).zip(self.places.chunks_exact(2));
+        for (pair, places) in &mut pairs {
+            let (a, b) = (z[places[0]], z[places[1]]);
+            for r in 0..R {
+                even[r] += pair[0][r] * a;
+                odd[r] += pair[1][r] * b;
+            }
+        }
+        if let (Some(last), Some(&p)) = (columns.last(), self.places.last()) {
+            if columns.len() % 2 == 1 {
+                let v = z[p];
+                for r in 0..R {
+                    even[r] += last[r] * v;
                 }
             }
-            // Block output: row-major, one row per algebraic unknown.
-            for p in 0..layout.algebraic.len() {
-                for c in 0..nx + nu {
-                    output[place(c, 1) * algebraic + first_algebraic + p] +=
-                        discrete.output[p * (nx + nu) + c];
-                }
-            }
-            first_algebraic += layout.algebraic.len();
         }
-        let padding = |n: usize| vec![0.0; padded(n) - n];
-        for (c, column) in step.chunks_exact(states.max(1)).enumerate() {
-            if states > 0 && column.iter().any(|&m| m != 0.0) {
-                program.step_columns.push(c);
-                program.step.extend_from_slice(column);
-                program.step.extend(padding(states));
-            }
+        let y: &mut [f64; R] = (&mut z[out..out + R]).try_into().expect("R rows");
+        for r in 0..R {
+            y[r] = even[r] + odd[r];
         }
-        for (c, column) in output.chunks_exact(algebraic.max(1)).enumerate() {
-            if algebraic > 0 && column.iter().any(|&m| m != 0.0) {
-                program.output_columns.push(c);
-                program.output.extend_from_slice(column);
-                program.output.extend(padding(algebraic));
-            }
-        }
-        program
     }
 }
 
@@ -417,8 +477,8 @@ fn expm(mut m: Vec<f64>, n: usize) -> Vec<f64> {
         result[i * n + i] = 1.0;
         term[i * n + i] = 1.0;
     }
-    // ||M|| <= 1/4: 18 terms leave a remainder far below rounding.
-    for k in 1..=18 {
+    // ||M|| <= 1/4: after 13 terms the remainder is below 0.25^14 / 14! = 4e-18.
+    for k in 1..=13 {
         term = multiply(&term, &m);
         let f = 1.0 / k as f64;
         term.iter_mut().for_each(|x| *x *= f);

@@ -118,7 +118,7 @@ pub fn evaluate(driveline: &Driveline, terms: &[Term]) -> Result<f64, ModelError
 
 /// Runs the window, handing every whole step to `sink`.
 fn run(stepper: &mut Stepper<'_>, steps: usize, sink: &mut impl Sink) -> Result<(), Fault> {
-    let mut state = stepper.initial();
+    let mut state = Box::new(stepper.initial());
     let mut work = [state.clone(), state.clone(), state.clone()];
     let loads = sink.needs_loads();
     stepper.emit(0, &state);

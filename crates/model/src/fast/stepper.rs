@@ -12,7 +12,7 @@
 use super::super::chain::Driveline;
 use super::super::lash;
 use super::super::simulate::lagrange6;
-use super::exponential::{accumulate, padded, Discrete, Layout, Program};
+use super::exponential::{Discrete, Layout, Sparse};
 use super::network::{Mode, Network, Singular};
 
 /// Trapezoidal sub-steps that replace a step in which a lash changes mode.
@@ -43,10 +43,12 @@ impl From<Singular> for Fault {
     }
 }
 
-/// Samples of one wave leaving a shaft end, at whole steps, kept for one delay and a stencil.
+/// Samples of the two waves leaving a shaft's ends (left, right), at whole steps, kept for one
+/// delay and a stencil. The two are read with the same stencil, so they are stored side by side
+/// and read together.
 struct Ring {
     /// Each sample written twice (at i and i + capacity) so that a stencil reads a plain slice.
-    buffer: Vec<f64>,
+    buffer: Vec<[f64; 2]>,
     mask: usize,
 }
 
@@ -54,33 +56,37 @@ impl Ring {
     fn new(samples: usize) -> Self {
         let capacity = samples.next_power_of_two();
         Ring {
-            buffer: vec![0.0; 2 * capacity],
+            buffer: vec![[0.0; 2]; 2 * capacity],
             mask: capacity - 1,
         }
     }
 
     #[inline]
-    fn push(&mut self, index: usize, value: f64) {
+    fn push(&mut self, index: usize, value: [f64; 2]) {
         let i = index & self.mask;
         self.buffer[i] = value;
         self.buffer[i + self.mask + 1] = value;
     }
 
-    /// Weighted sum of samples `first .. first + 6`; samples before t = 0 are zero (the ring
+    /// Weighted sums of samples `first .. first + 6`; samples before t = 0 are zero (the ring
     /// starts zeroed and is not overwritten there before the stencil has left them).
     #[inline]
-    fn read(&self, first: isize, weights: &[f64; 6]) -> f64 {
+    fn read(&self, first: isize, weights: &[f64; 6]) -> [f64; 2] {
         let i = (first as usize) & self.mask;
-        let h: &[f64; 6] = self.buffer[i..i + 6]
+        let h: &[[f64; 2]; 6] = self.buffer[i..i + 6]
             .try_into()
             .expect("a slice of six is six");
-        (h[0] * weights[0] + h[1] * weights[1])
-            + (h[2] * weights[2] + h[3] * weights[3])
-            + (h[4] * weights[4] + h[5] * weights[5])
+        // Both waves in one pass: each product and sum works on a pair (two lanes of SSE2).
+        let term = |k: usize| [h[k][0] * weights[k], h[k][1] * weights[k]];
+        let add = |a: [f64; 2], b: [f64; 2]| [a[0] + b[0], a[1] + b[1]];
+        add(
+            add(add(term(0), term(1)), add(term(2), term(3))),
+            add(term(4), term(5)),
+        )
     }
 
     #[inline]
-    fn sample(&self, index: usize) -> f64 {
+    fn sample(&self, index: usize) -> [f64; 2] {
         self.buffer[index & self.mask]
     }
 }
@@ -110,26 +116,32 @@ pub(super) struct Stepper<'d> {
     pub net: Network,
     pub step: f64,
     /// Outgoing waves per line: (leaving the left end, leaving the right end).
-    rings: Vec<(Ring, Ring)>,
+    rings: Vec<Ring>,
     /// Stencils of the reads one delay before a whole step and before the middle of a step:
     /// first sample offset and weights.
     stencils: Vec<[(isize, [f64; 6]); 2]>,
     layouts: Vec<Layout>,
     /// Exact steps per block, by lash-mode key.
     exact: Vec<Vec<(usize, Discrete)>>,
+    /// Whether `program` holds the exact steps of the lash modes of the exact steps (not so
+    /// before the first exact step and after a step in sub-steps, which may change the modes).
+    program_ready: bool,
+    /// The exact steps of all blocks in those modes stacked into one map of z.
+    program: Discrete,
+    algebraic_start: usize,
     rhs: Vec<f64>,
-    gather: Vec<f64>,
-    /// The inputs of every block at a step's start, middle and end (see [`Layout::columns`]).
-    samples: Vec<f64>,
+    /// The exact steps' vector z (see [`Discrete`]), where the inputs start in it, and whether
+    /// its states are those of the last whole step (not so after a step in sub-steps).
+    z: Vec<f64>,
+    inputs: usize,
+    z_holds_state: bool,
+    /// (place in z, unknown) of every inertial speed and every algebraic speed, and
+    /// (place in z, twist) of every twist.
+    speed_states: Vec<(usize, usize)>,
+    algebraic: Vec<(usize, usize)>,
+    twist_states: Vec<(usize, usize)>,
     /// The corners of the input torque's trapezoid, in steps.
     corners: [f64; 4],
-    /// The lash modes of the exact steps in use (their index in `exact` per block), and a row
-    /// of accumulators for their product.
-    current_modes: Vec<Mode>,
-    current: Vec<usize>,
-    /// Those blocks' exact steps gathered into one product over the whole network.
-    program: Program,
-    accumulators: Vec<f64>,
 }
 
 impl<'d> Stepper<'d> {
@@ -138,10 +150,7 @@ impl<'d> Stepper<'d> {
         let rings = net
             .lines
             .iter()
-            .map(|line| {
-                let samples = line.delay_steps.ceil() as usize + 8;
-                (Ring::new(samples), Ring::new(samples))
-            })
+            .map(|line| Ring::new(line.delay_steps.ceil() as usize + 8))
             .collect();
         let stencil = |offset: f64, delay: f64| {
             let back = offset - delay;
@@ -158,23 +167,41 @@ impl<'d> Stepper<'d> {
                 ]
             })
             .collect();
-        let layouts: Vec<Layout> = (0..net.blocks.len())
-            .map(|b| Layout::of_block(&net, b))
-            .collect();
-        // All states and the inputs at three instants (see `Program`).
-        let widest = net.unknowns + net.twists.len() + 3 * (2 + 2 * net.lines.len());
+        let layouts = Layout::of_network(&net);
+        let states = layouts.iter().map(Layout::states).sum::<usize>();
+        let width = 2 + 2 * net.lines.len();
+        let algebraic = layouts.iter().map(|l| l.algebraic.len()).sum::<usize>();
+        let mut z = vec![0.0; states + 3 * width + algebraic];
+        // The constant input of every instant.
+        for instant in 0..3 {
+            z[states + instant * width] = 1.0;
+        }
+        let mut places = (Vec::new(), Vec::new(), Vec::new());
+        for layout in &layouts {
+            let ni = layout.inertial.len();
+            for (k, &i) in layout.inertial.iter().enumerate() {
+                places.0.push((layout.offset + k, i));
+            }
+            for (k, &i) in layout.algebraic.iter().enumerate() {
+                places.1.push((layout.algebraic_offset + k, i));
+            }
+            for (k, &t) in layout.twists.iter().enumerate() {
+                places.2.push((layout.offset + ni + k, t));
+            }
+        }
         Stepper {
             driveline,
             rhs: vec![0.0; net.unknowns + 1],
             exact: layouts.iter().map(|_| Vec::new()).collect(),
-            gather: vec![0.0; widest],
-            samples: {
-                let mut samples = vec![0.0; 3 * (2 + 2 * net.lines.len())];
-                samples
-                    .chunks_exact_mut(2 + 2 * net.lines.len())
-                    .for_each(|s| s[0] = 1.0);
-                samples
-            },
+            program_ready: false,
+            program: Discrete::default(),
+            algebraic_start: states + 3 * width,
+            z,
+            inputs: states,
+            z_holds_state: false,
+            speed_states: places.0,
+            algebraic: places.1,
+            twist_states: places.2,
             corners: {
                 let i = &driveline.spec.input;
                 [
@@ -185,11 +212,6 @@ impl<'d> Stepper<'d> {
                 ]
                 .map(|t| t / step)
             },
-            // None yet: the first exact step picks its matrices.
-            current_modes: net.twists.iter().map(|_| Mode::Open).collect(),
-            current: vec![usize::MAX; layouts.len()],
-            accumulators: vec![0.0; padded(net.unknowns + net.twists.len()) + padded(net.unknowns)],
-            program: Program::default(),
             layouts,
             net,
             step,
@@ -221,18 +243,28 @@ impl<'d> Stepper<'d> {
 
     /// Writes the waves leaving every shaft end at whole step `n` (state `at`).
     pub fn emit(&mut self, n: usize, at: &State) {
-        for ((line, (left, right)), &(at_right, at_left)) in
+        for ((line, ring), &(at_right, at_left)) in
             self.net.lines.iter().zip(&mut self.rings).zip(&at.arriving)
         {
             let w_left = line.left_ratio * at.speed[line.left];
             let w_right = line.right_ratio * at.speed[line.right];
-            left.push(n, at_left + 2.0 * line.impedance * w_left);
-            right.push(n, at_right - 2.0 * line.impedance * w_right);
+            ring.push(
+                n,
+                [
+                    at_left + 2.0 * line.impedance * w_left,
+                    at_right - 2.0 * line.impedance * w_right,
+                ],
+            );
         }
     }
 
     /// Advances `state` from whole step n to n + 1.
-    pub fn advance(&mut self, state: &mut State, work: &mut [State; 3]) -> Result<(), Fault> {
+    /// The states are boxed so that accepting a trial is a swap of two pointers.
+    pub fn advance(
+        &mut self,
+        state: &mut Box<State>,
+        work: &mut [Box<State>; 3],
+    ) -> Result<(), Fault> {
         let [trial, a, b] = work;
         let whole = state.position;
         // A corner of the input torque inside the step: the quadratic hold cannot follow it, so
@@ -249,6 +281,9 @@ impl<'d> Stepper<'d> {
                 return Ok(());
             }
         }
+        // The sub-steps may change the lash modes and leave the exact steps' states behind.
+        self.program_ready = false;
+        self.z_holds_state = false;
         self.loads(state);
         for j in 1..=SUBSTEPS {
             let end = whole + j as f64 / SUBSTEPS as f64;
@@ -280,94 +315,50 @@ impl<'d> Stepper<'d> {
         let t0 = from.position * h;
         let inside = 1e-9 * h;
         let end = from.position + 1.0;
+        if !self.program_ready {
+            self.select_exact(&from.mode)?;
+            to.mode.copy_from_slice(&from.mode);
+        }
+        let width = 2 + 2 * self.net.lines.len();
+        let z = &mut self.z;
+        if !self.z_holds_state {
+            for &(k, i) in &self.speed_states {
+                z[k] = from.speed[i];
+            }
+            for &(k, t) in &self.twist_states {
+                z[k] = from.twist[t];
+            }
+            self.z_holds_state = true;
+        }
         // The inputs at the step's start, middle and end, laid out as `Layout::columns` numbers them.
-        let width = self.samples.len() / 3;
-        let (start, rest) = self.samples.split_at_mut(width);
+        let inputs = &mut z[self.inputs..self.inputs + 3 * width];
+        let (start, rest) = inputs.split_at_mut(width);
         let (middle, last) = rest.split_at_mut(width);
         start[1] = input.torque_at(t0 + inside);
         middle[1] = input.torque_at(t0 + 0.5 * h);
         last[1] = input.torque_at(t0 + h - inside);
         for (s, [whole, half]) in self.stencils.iter().enumerate() {
-            let (left, right) = &self.rings[s];
-            let first = end as isize + whole.0;
-            let arriving = (left.read(first, &whole.1), right.read(first, &whole.1));
-            to.arriving[s] = arriving;
-            last[2 + 2 * s] = arriving.0;
-            last[3 + 2 * s] = arriving.1;
-            let first = from.position as isize + half.0;
-            middle[2 + 2 * s] = left.read(first, &half.1);
-            middle[3 + 2 * s] = right.read(first, &half.1);
-            start[2 + 2 * s] = from.arriving[s].0;
-            start[3 + 2 * s] = from.arriving[s].1;
+            let ring = &self.rings[s];
+            let [at_right, at_left] = ring.read(end as isize + whole.0, &whole.1);
+            to.arriving[s] = (at_right, at_left);
+            let [half_right, half_left] = ring.read(from.position as isize + half.0, &half.1);
+            let (first_right, first_left) = from.arriving[s];
+            (start[2 + 2 * s], start[3 + 2 * s]) = (first_right, first_left);
+            (middle[2 + 2 * s], middle[3 + 2 * s]) = (half_right, half_left);
+            (last[2 + 2 * s], last[3 + 2 * s]) = (at_right, at_left);
         }
         to.position = end;
-        to.mode.copy_from_slice(&from.mode);
-        if self.current.contains(&usize::MAX) || self.current_modes != from.mode {
-            for b in 0..self.layouts.len() {
-                let key = self.net.exact_key(b, &from.mode);
-                self.current[b] = match self.exact[b].iter().position(|(k, _)| *k == key) {
-                    Some(i) => i,
-                    None => {
-                        let block = &self.net.blocks[b];
-                        let discrete = self.layouts[b].discretise(
-                            &self.net,
-                            block.start,
-                            block.len,
-                            &from.mode,
-                            h,
-                        )?;
-                        self.exact[b].push((key, discrete));
-                        self.exact[b].len() - 1
-                    }
-                };
-            }
-            self.current_modes.copy_from_slice(&from.mode);
-            let discretes: Vec<&Discrete> = (0..self.layouts.len())
-                .map(|b| &self.exact[b][self.current[b]].1)
-                .collect();
-            self.program = Program::new(&self.layouts, &discretes, width);
+        // All states are read before any is overwritten in place.
+        self.program.step.apply(z, 0);
+        self.program.output.apply(z, self.algebraic_start);
+        for &(k, i) in &self.speed_states {
+            to.speed[i] = z[k];
         }
-        let program = &self.program;
-        let states = program.speed_states.len() + program.twist_states.len();
-        // z = [states at the start | inputs at the start | middle | end].
-        let z = &mut self.gather;
-        for &(k, slot) in &program.speed_states {
-            z[k] = from.speed[slot];
+        for &(k, t) in &self.twist_states {
+            to.twist[t] = z[k];
         }
-        for &(k, t) in &program.twist_states {
-            z[k] = from.twist[t];
-        }
-        z[states..states + 3 * width].copy_from_slice(&self.samples);
-        let (rows, outputs) = (padded(states), padded(program.algebraic.len()));
-        let (acc, out) = self.accumulators.split_at_mut(rows);
-        acc.fill(0.0);
-        for (column, &zi) in program
-            .step
-            .chunks_exact(rows.max(1))
-            .zip(&program.step_columns)
-        {
-            accumulate(acc, column, z[zi]);
-        }
-        for &(k, slot) in &program.speed_states {
-            to.speed[slot] = acc[k];
-        }
-        for &(k, t) in &program.twist_states {
-            to.twist[t] = acc[k];
-        }
-        // The algebraic speeds from [new states | inputs at the end].
-        z[..states].copy_from_slice(&acc[..states]);
-        z.copy_within(states + 2 * width..states + 3 * width, states);
-        let out = &mut out[..outputs];
-        out.fill(0.0);
-        for (column, &zi) in program
-            .output
-            .chunks_exact(outputs.max(1))
-            .zip(&program.output_columns)
-        {
-            accumulate(out, column, z[zi]);
-        }
-        for (&x, &slot) in out.iter().zip(&program.algebraic) {
-            to.speed[slot] = x;
+        for &(k, i) in &self.algebraic {
+            to.speed[i] = z[k];
         }
         let n = self.net.unknowns;
         to.speed[n] = 0.0;
@@ -380,14 +371,50 @@ impl<'d> Stepper<'d> {
         Ok(())
     }
 
+    /// Picks every block's exact step for the lash modes `modes`, computing those not met yet.
+    fn select_exact(&mut self, modes: &[Mode]) -> Result<(), Fault> {
+        let mut current = Vec::with_capacity(self.layouts.len());
+        for (b, layout) in self.layouts.iter().enumerate() {
+            let key = self.net.exact_key(b, modes);
+            let known = self.exact[b].iter().position(|(k, _)| *k == key);
+            current.push(match known {
+                Some(i) => i,
+                None => {
+                    let block = &self.net.blocks[b];
+                    let discrete =
+                        layout.discretise(&self.net, block.start, block.len, modes, self.step)?;
+                    self.exact[b].push((key, discrete));
+                    self.exact[b].len() - 1
+                }
+            });
+        }
+        let parts = |map: fn(&Discrete) -> &Sparse, row: &dyn Fn(&Layout) -> usize| {
+            self.layouts
+                .iter()
+                .zip(&self.exact)
+                .zip(&current)
+                .map(|((layout, exact), &index)| (map(&exact[index].1), row(layout)))
+                .collect::<Vec<_>>()
+        };
+        let algebraic_start = self.algebraic_start;
+        let step = Sparse::stack(&parts(|d| &d.step, &|l| l.offset), self.inputs);
+        let output = Sparse::stack(
+            &parts(|d| &d.output, &|l| l.algebraic_offset - algebraic_start),
+            self.algebraic.len(),
+        );
+        self.program = Discrete { step, output };
+        self.program_ready = true;
+        Ok(())
+    }
+
     /// Advances `state` to fractional step index `end` by one trapezoidal sub-step (`whole`: a
     /// full sub-step, with the pre-inverted matrices), stepping to every lash contact change.
     fn substep(
         &mut self,
-        state: &mut State,
+        state: &mut Box<State>,
         end: f64,
         whole: bool,
-        work: [&mut State; 2],
+        work: [&mut Box<State>; 2],
     ) -> Result<(), Fault> {
         let [trial, middle] = work;
         for event in 0..=EVENTS_PER_STEP {
@@ -463,8 +490,8 @@ impl<'d> Stepper<'d> {
             let back = end - line.delay_steps;
             let k = back.floor();
             let (first, weights) = (k as isize - 2, lagrange6(back - k));
-            let (left, right) = &self.rings[s];
-            to.arriving[s] = (left.read(first, &weights), right.read(first, &weights));
+            let [at_right, at_left] = self.rings[s].read(first, &weights);
+            to.arriving[s] = (at_right, at_left);
         }
         to.position = end;
         to.mode.copy_from_slice(&from.mode);
@@ -593,9 +620,12 @@ impl<'d> Stepper<'d> {
             };
         }
         for (s, line) in net.lines.iter().enumerate() {
-            let (left, right) = &self.rings[s];
+            let ring = &self.rings[s];
             let flux = |a: f64, b: f64| (a * a + b * b) / (4.0 * line.impedance);
-            let at_sample = |i: usize| flux(left.sample(i), right.sample(i));
+            let at_sample = |i: usize| {
+                let [left, right] = ring.sample(i);
+                flux(left, right)
+            };
             let start = n as f64 - line.delay_steps;
             let first_whole = start.ceil().max(0.0) as usize;
             let mut sum = 0.0;
