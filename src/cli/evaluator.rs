@@ -76,12 +76,7 @@ impl EvaluatorArgs {
 
 /// Builds the coordinator's spec with the one project loader, as the coordinator built it.
 pub fn project_builder() -> ProblemBuilder {
-    Arc::new(|text: &str| {
-        Project::from_text("the coordinator's spec", text, &[])
-            .map_err(|e| e.to_string())?
-            .problem()
-            .map_err(|e| e.to_string())
-    })
+    Arc::new(|text: &str| Ok(Project::from_text("the coordinator's spec", text, &[])?.problem()?))
 }
 
 /// Runs an evaluator until Ctrl-C (or SIGTERM), or until it cannot serve the run (refused by

@@ -45,7 +45,10 @@ use dlga_ga::problem::Problem;
 /// Builds the problem from the spec text served by the coordinator (the project TOML). The
 /// evaluator command passes the project loader's (`dlga::cli::evaluator::project_builder`); tests
 /// pass their own.
-pub type ProblemBuilder = Arc<dyn Fn(&str) -> Result<Arc<dyn Problem>, String> + Send + Sync>;
+pub type ProblemBuilder = Arc<dyn Fn(&str) -> Result<Arc<dyn Problem>, BuildError> + Send + Sync>;
+
+/// Why a [`ProblemBuilder`] could not build the problem: the caller's own error, whatever its type.
+pub type BuildError = Box<dyn std::error::Error + Send + Sync>;
 
 /// How an evaluator node runs.
 #[derive(Debug, Clone)]
@@ -408,7 +411,7 @@ struct Fetcher {
     options: EvaluatorOptions,
     builder: ProblemBuilder,
     /// Built problems by spec hash; a spec that failed to build is remembered as its error.
-    problems: HashMap<u64, Result<Arc<dyn Problem>, String>>,
+    problems: HashMap<u64, Result<Arc<dyn Problem>, BuildError>>,
     local: Arc<Local>,
     stats: Arc<Stats>,
     /// Set once this node cannot serve the run; the fetch loop then ends.

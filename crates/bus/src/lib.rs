@@ -28,7 +28,7 @@ pub mod session;
 pub mod wire;
 
 pub use coordinator::{BusMonitor, CoordinatorOptions, ZenohEvaluator};
-pub use evaluator::{EvaluatorNode, EvaluatorOptions, ProblemBuilder};
+pub use evaluator::{BuildError, EvaluatorNode, EvaluatorOptions, ProblemBuilder};
 pub use migrants::{MigrantBus, MigrationMode};
 pub use session::SessionOptions;
 

@@ -552,7 +552,7 @@ async fn local_evaluators_that_stop_are_restarted() {
         let good = builder(0);
         Arc::new(move |text: &str| {
             if builds.fetch_add(1, Ordering::SeqCst) == 0 {
-                Err("the first build fails".to_string())
+                Err("the first build fails".into())
             } else {
                 good(text)
             }
@@ -593,7 +593,7 @@ async fn evaluator_whose_spec_does_not_build_gives_its_work_back_at_once() {
     ));
     let m = ev.lock().unwrap().monitor();
     let failing: dlga_bus::ProblemBuilder =
-        Arc::new(|_: &str| Err("unknown problem kind \"sphere-test\"".to_string()));
+        Arc::new(|_: &str| Err("unknown problem kind \"sphere-test\"".into()));
     let broken = EvaluatorNode::start(
         client_session(&endpoint).await,
         EvaluatorOptions::new("nobuild", 2),

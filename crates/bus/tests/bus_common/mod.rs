@@ -55,7 +55,7 @@ pub fn builder(spin: u32) -> ProblemBuilder {
         if text.contains("sphere-test") {
             Ok(Arc::new(TestProblem::new(spin)) as Arc<dyn Problem>)
         } else {
-            Err("not the test spec".to_string())
+            Err("not the test spec".into())
         }
     })
 }
