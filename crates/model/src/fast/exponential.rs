@@ -32,26 +32,69 @@ pub(super) struct Layout {
     /// Each input's place among all blocks' inputs at one instant: 0 the constant, 1 the input
     /// torque, 2 + 2 s and 3 + 2 s the waves arriving at the right and left ends of line s.
     pub columns: Vec<usize>,
-    /// Where the block's states and its algebraic speeds start in the step's vector z (see
-    /// [`Discrete`]).
+    /// Where the block's states and its algebraic speeds start among all blocks'.
     pub offset: usize,
     pub algebraic_offset: usize,
-    /// The states of all blocks (where the inputs start in z), and the inputs at one instant.
-    pub all_states: usize,
+    pub frame: Frame,
+}
+
+/// The layout of the exact steps' vector z: two frames of a whole step, each
+/// [states of all blocks | algebraic speeds of all blocks | inputs], then the inputs at the middle
+/// of a step and a zero (the ground's speed). Each instant's inputs are laid out as
+/// [`Layout::columns`] numbers them. A step reads the frame of its start and writes the other,
+/// which then holds its end: the start is kept until the step is accepted, and the inputs at the
+/// end of one step are those at the start of the next without a copy.
+#[derive(Clone, Copy, Debug, Default)]
+pub(super) struct Frame {
+    pub states: usize,
+    pub algebraic: usize,
+    /// Inputs at one instant.
     pub width: usize,
 }
 
-/// The step of a block in one lash mode, as maps within the step's vector
-/// z = [states of all blocks | inputs at the step's start | middle | end | algebraic speeds of
-/// all blocks] (each instant's inputs laid out as [`Layout::columns`] numbers them).
+impl Frame {
+    fn len(&self) -> usize {
+        self.states + self.algebraic + self.width
+    }
+
+    /// Place of state `k` in frame `f` (0 or 1).
+    pub fn state(&self, f: usize, k: usize) -> usize {
+        f * self.len() + k
+    }
+
+    pub fn algebraic(&self, f: usize, k: usize) -> usize {
+        f * self.len() + self.states + k
+    }
+
+    /// Place of input `j` of frame `f`'s instant.
+    pub fn input(&self, f: usize, j: usize) -> usize {
+        f * self.len() + self.states + self.algebraic + j
+    }
+
+    /// Place of input `j` at the middle of the step.
+    pub fn middle(&self, j: usize) -> usize {
+        2 * self.len() + j
+    }
+
+    pub fn zero(&self) -> usize {
+        2 * self.len() + self.width
+    }
+
+    /// The length of z.
+    pub fn size(&self) -> usize {
+        self.zero() + 1
+    }
+}
+
+/// The step of a block in one lash mode, as maps within z (see [`Frame`]), one per frame that
+/// the step starts from.
 #[derive(Default)]
 pub(super) struct Discrete {
     /// The block's states at the step's end from its states and inputs at the start, middle and
     /// end: x(h) = Phi x(0) + G0 u(0) + Gm u(h/2) + G1 u(h).
-    pub step: Sparse,
-    /// The block's algebraic speeds from its new states (written over the old ones in z) and
-    /// its inputs at the end.
-    pub output: Sparse,
+    pub step: [Sparse; 2],
+    /// The block's algebraic speeds from its new states and its inputs at the end.
+    pub output: [Sparse; 2],
 }
 
 impl Layout {
@@ -60,16 +103,20 @@ impl Layout {
         let mut layouts: Vec<Layout> = (0..net.blocks.len())
             .map(|b| Layout::of_block(net, b))
             .collect();
-        let mut offset = 0;
+        let (mut offset, mut algebraic_offset) = (0, 0);
         for layout in &mut layouts {
             layout.offset = offset;
-            offset += layout.states();
-        }
-        let mut algebraic_offset = offset + 3 * (2 + 2 * net.lines.len());
-        for layout in &mut layouts {
-            layout.all_states = offset;
             layout.algebraic_offset = algebraic_offset;
+            offset += layout.states();
             algebraic_offset += layout.algebraic.len();
+        }
+        let frame = Frame {
+            states: offset,
+            algebraic: algebraic_offset,
+            width: 2 + 2 * net.lines.len(),
+        };
+        for layout in &mut layouts {
+            layout.frame = frame;
         }
         layouts
     }
@@ -109,19 +156,33 @@ impl Layout {
             columns,
             offset: 0,
             algebraic_offset: 0,
-            all_states: 0,
-            width: 2 + 2 * net.lines.len(),
+            frame: Frame::default(),
         }
     }
 
-    /// The place in z of entry `c` of the block's [states; inputs at `instant`; ...].
-    fn place(&self, c: usize, instant: usize) -> usize {
+    /// The place in z of entry `c` of the block's [states; inputs at the start; middle; end]
+    /// for a step from frame `f`.
+    fn step_place(&self, c: usize, f: usize) -> usize {
         let (nx, nu) = (self.states(), self.inputs.len());
         if c < nx {
-            self.offset + c
+            return self.frame.state(f, self.offset + c);
+        }
+        let (instant, j) = ((c - nx) / nu, self.columns[(c - nx) % nu]);
+        match instant {
+            0 => self.frame.input(f, j),
+            1 => self.frame.middle(j),
+            _ => self.frame.input(1 - f, j),
+        }
+    }
+
+    /// The place in z of entry `c` of the block's [states; inputs] at the end of a step from
+    /// frame `f`.
+    fn output_place(&self, c: usize, f: usize) -> usize {
+        let nx = self.states();
+        if c < nx {
+            self.frame.state(1 - f, self.offset + c)
         } else {
-            let (later, j) = ((c - nx) / nu, (c - nx) % nu);
-            self.all_states + (instant + later) * self.width + self.columns[j]
+            self.frame.input(1 - f, self.columns[c - nx])
         }
     }
 
@@ -316,14 +377,25 @@ impl Layout {
             }
         }
         let na = self.algebraic.len();
-        Ok(Discrete {
-            step: Sparse::new(nx, width, |r, c| step[r * width + c], |c| self.place(c, 0)),
-            output: Sparse::new(
+        let step_from = |f: usize| {
+            Sparse::new(
+                nx,
+                width,
+                |r, c| step[r * width + c],
+                |c| self.step_place(c, f),
+            )
+        };
+        let output_from = |f: usize| {
+            Sparse::new(
                 na,
                 nx + nu,
                 |r, c| output[r * (nx + nu) + c],
-                |c| self.place(c, 2),
-            ),
+                |c| self.output_place(c, f),
+            )
+        };
+        Ok(Discrete {
+            step: [step_from(0), step_from(1)],
+            output: [output_from(0), output_from(1)],
         })
     }
 }

@@ -119,17 +119,26 @@ pub fn evaluate(driveline: &Driveline, terms: &[Term]) -> Result<f64, ModelError
 /// Runs the window, handing every whole step to `sink`.
 fn run(stepper: &mut Stepper<'_>, steps: usize, sink: &mut impl Sink) -> Result<(), Fault> {
     let mut state = Box::new(stepper.initial());
-    let mut work = [state.clone(), state.clone(), state.clone()];
-    let loads = sink.needs_loads();
-    stepper.emit(0, &state);
-    sink.record(0, stepper, &state);
+    let mut work = [state.clone(), state.clone()];
+    stepper.load(&state);
+    stepper.emit(0);
+    sink.record(0, stepper, &mut state, true);
+    // Whether `state` holds the current whole step (else only the stepper does).
+    let mut state_is_current = true;
     for n in 1..=steps {
-        stepper.advance(&mut state, &mut work)?;
-        stepper.emit(n, &state);
-        if loads {
+        if stepper.exact_step()? {
+            state_is_current = false;
+        } else {
+            if !state_is_current {
+                stepper.store(&mut state);
+            }
             stepper.loads(&mut state);
+            stepper.substeps(&mut state, &mut work)?;
+            stepper.load(&state);
+            state_is_current = true;
         }
-        sink.record(n, stepper, &state);
+        stepper.emit(n);
+        sink.record(n, stepper, &mut state, state_is_current);
     }
     Ok(())
 }

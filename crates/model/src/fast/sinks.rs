@@ -6,12 +6,20 @@ use super::super::chain::{CouplingKind, Driveline};
 use super::super::lash;
 use super::super::objectives::{sum_terms, Running, Signal, Term};
 use super::super::simulate::{fill_massless_accelerations, Trace};
-use super::stepper::{State, Stepper};
+use super::stepper::{State, StateView, Stepper, View};
 
 pub(super) trait Sink {
-    /// Whether `record` reads the net torques (`State::load`), which cost a pass per step.
-    fn needs_loads(&self) -> bool;
-    fn record(&mut self, n: usize, stepper: &Stepper<'_>, state: &State);
+    /// Records whole step `n`, the stepper's current one. `state` holds that step when
+    /// `state_is_current` (it was taken in sub-steps, whose torques are the companion models');
+    /// otherwise it is scratch space to write the step into when the sink needs a whole
+    /// [`State`].
+    fn record(
+        &mut self,
+        n: usize,
+        stepper: &Stepper<'_>,
+        state: &mut State,
+        state_is_current: bool,
+    );
 }
 
 /// An output node: its unknown, speed ratio, and its group's inertia (0: no acceleration state,
@@ -39,11 +47,12 @@ fn columns(driveline: &Driveline, stepper_slots: &[usize], inertia: &[f64]) -> V
         .collect()
 }
 
-/// Acceleration of an inertial output node at whole step `n`, with the input taken just after
-/// the instant (as the reference's first Runge-Kutta stage).
+/// Acceleration of an inertial output node at whole step `n` from the net torques `load` of
+/// [`Stepper::loads`], with the input taken just after the instant (as the reference's first
+/// Runge-Kutta stage).
 #[inline]
-fn accel(column: Column, n: usize, stepper: &Stepper<'_>, state: &State) -> f64 {
-    let mut torque = state.load[column.slot];
+fn accel(column: Column, n: usize, stepper: &Stepper<'_>, load: &[f64]) -> f64 {
+    let mut torque = load[column.slot];
     let (slot, ratio) = stepper.net.input;
     if slot == column.slot {
         let t = n as f64 * stepper.step;
@@ -94,11 +103,18 @@ impl TraceSink {
 }
 
 impl Sink for TraceSink {
-    fn needs_loads(&self) -> bool {
-        true
-    }
-
-    fn record(&mut self, n: usize, stepper: &Stepper<'_>, state: &State) {
+    fn record(
+        &mut self,
+        n: usize,
+        stepper: &Stepper<'_>,
+        state: &mut State,
+        state_is_current: bool,
+    ) {
+        if !state_is_current {
+            stepper.store(state);
+        }
+        stepper.loads(state);
+        let state = &*state;
         let dl = stepper.driveline;
         let net = &stepper.net;
         let columns = self
@@ -118,7 +134,7 @@ impl Sink for TraceSink {
         for (i, &column) in columns.iter().enumerate() {
             trace.speed[i].push(column.ratio * state.speed[column.slot]);
             trace.accel[i].push(if column.inertia > 0.0 {
-                accel(column, n, stepper, state)
+                accel(column, n, stepper, &state.load)
             } else {
                 f64::NAN // filled by finite differences after the run
             });
@@ -176,6 +192,8 @@ enum Tracker {
 pub(super) struct ObjectiveSink {
     trackers: Vec<Tracker>,
     step: f64,
+    /// Whether a term needs the net torques, which only a whole [`State`] carries.
+    loads: bool,
 }
 
 impl ObjectiveSink {
@@ -183,7 +201,7 @@ impl ObjectiveSink {
         let net = &stepper.net;
         let columns = columns(stepper.driveline, &net.slot_of_group, &net.inertia);
         let lashes = lash_twists(stepper.driveline, stepper);
-        let trackers = terms
+        let trackers: Vec<Tracker> = terms
             .iter()
             .map(|term| match term.signal {
                 Signal::Speed(i) => Tracker::Speed(columns[i], Running::new(drop)),
@@ -208,6 +226,7 @@ impl ObjectiveSink {
             })
             .collect();
         ObjectiveSink {
+            loads: trackers.iter().any(|t| matches!(t, Tracker::Accel(..))),
             trackers,
             step: stepper.step,
         }
@@ -252,29 +271,47 @@ impl ObjectiveSink {
 }
 
 impl Sink for ObjectiveSink {
-    fn needs_loads(&self) -> bool {
-        self.trackers
-            .iter()
-            .any(|t| matches!(t, Tracker::Accel(..)))
-    }
-
     #[inline]
-    fn record(&mut self, n: usize, stepper: &Stepper<'_>, state: &State) {
+    fn record(
+        &mut self,
+        n: usize,
+        stepper: &Stepper<'_>,
+        state: &mut State,
+        state_is_current: bool,
+    ) {
+        if self.loads {
+            if !state_is_current {
+                stepper.store(state);
+            }
+            stepper.loads(state);
+            self.track(n, stepper, &StateView(state), &state.load);
+        } else if state_is_current {
+            self.track(n, stepper, &StateView(state), &[]);
+        } else {
+            self.track(n, stepper, &stepper.view(), &[]);
+        }
+    }
+}
+
+impl ObjectiveSink {
+    /// Feeds the trackers from `view`; `load` holds the net torques when a term needs them.
+    #[inline]
+    fn track(&mut self, n: usize, stepper: &Stepper<'_>, view: &impl View, load: &[f64]) {
         let h = self.step;
         let net = &stepper.net;
         for tracker in &mut self.trackers {
             match tracker {
                 Tracker::Speed(column, running) => {
-                    running.push(column.ratio * state.speed[column.slot])
+                    running.push(column.ratio * view.speed(column.slot))
                 }
-                Tracker::Accel(column, running) => running.push(accel(*column, n, stepper, state)),
+                Tracker::Accel(column, running) => running.push(accel(*column, n, stepper, load)),
                 Tracker::Differenced {
                     column,
                     running,
                     last,
                     seen,
                 } => {
-                    let speed = column.ratio * state.speed[column.slot];
+                    let speed = column.ratio * view.speed(column.slot);
                     // The value at the previous step, now that its successor is known.
                     match *seen {
                         0 => {}
@@ -284,13 +321,13 @@ impl Sink for ObjectiveSink {
                     *last = [last[1], speed];
                     *seen += 1;
                 }
-                Tracker::Torque(twist, running) => running.push(state.torque[*twist]),
+                Tracker::Torque(twist, running) => running.push(view.torque(*twist)),
                 Tracker::Impacts {
                     twist,
                     contact,
                     count,
                 } => {
-                    let now = lash::in_contact(net.twists[*twist].gap, state.twist[*twist]);
+                    let now = lash::in_contact(net.twists[*twist].gap, view.twist(*twist));
                     if now && !*contact {
                         *count += 1;
                     }

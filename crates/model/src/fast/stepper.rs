@@ -12,8 +12,8 @@
 use super::super::chain::Driveline;
 use super::super::lash;
 use super::super::simulate::lagrange6;
-use super::exponential::{Discrete, Layout, Sparse};
-use super::network::{Mode, Network, Singular};
+use super::exponential::{Discrete, Frame, Layout, Sparse};
+use super::network::{Mode, Network, Singular, Twist};
 
 /// Trapezoidal sub-steps that replace a step in which a lash changes mode.
 pub(super) const SUBSTEPS: usize = 8;
@@ -109,7 +109,67 @@ pub(super) struct State {
     pub arriving: Vec<(f64, f64)>,
 }
 
+/// What a sink reads of a whole step: from the exact steps' vector ([`Stepper::view`]) or from a
+/// [`State`] ([`StateView`]), which give the same values.
+pub(super) trait View {
+    /// Speed of unknown `slot` (the ground's slot: zero).
+    fn speed(&self, slot: usize) -> f64;
+    fn twist(&self, t: usize) -> f64;
+    /// Torque of twist `t` in its current mode.
+    fn torque(&self, t: usize) -> f64;
+}
+
+/// A [`State`] as a [`View`].
+pub(super) struct StateView<'a>(pub &'a State);
+
+impl View for StateView<'_> {
+    fn speed(&self, slot: usize) -> f64 {
+        self.0.speed[slot]
+    }
+    fn twist(&self, t: usize) -> f64 {
+        self.0.twist[t]
+    }
+    fn torque(&self, t: usize) -> f64 {
+        self.0.torque[t]
+    }
+}
+
+/// The whole step held in the exact steps' vector, as a [`View`].
+pub(super) struct FrameView<'a> {
+    z: &'a [f64],
+    speed_at: &'a [usize],
+    twist_at: &'a [usize],
+    twists: &'a [Twist],
+    modes: &'a [Mode],
+}
+
+impl FrameView<'_> {
+    fn relative(&self, t: usize) -> f64 {
+        let twist = &self.twists[t];
+        twist.left_ratio * self.speed(twist.left) - twist.right_ratio * self.speed(twist.right)
+    }
+}
+
+impl View for FrameView<'_> {
+    #[inline]
+    fn speed(&self, slot: usize) -> f64 {
+        self.z[self.speed_at[slot]]
+    }
+    #[inline]
+    fn twist(&self, t: usize) -> f64 {
+        self.z[self.twist_at[t]]
+    }
+    #[inline]
+    fn torque(&self, t: usize) -> f64 {
+        self.twists[t].torque(self.modes[t], self.twist(t), self.relative(t))
+    }
+}
+
 /// The compiled network with its wave histories and work space.
+///
+/// Between lash events the solver runs on the exact steps' vector z alone (see [`Frame`]): a
+/// whole step lives there (its frame, its position and lash modes), and a [`State`] is written
+/// from it only for what needs one (a step in sub-steps, the whole trace).
 pub(super) struct Stepper<'d> {
     pub driveline: &'d Driveline,
     /// The network, its trapezoidal matrices for sub-steps of `step / SUBSTEPS`.
@@ -123,23 +183,30 @@ pub(super) struct Stepper<'d> {
     layouts: Vec<Layout>,
     /// Exact steps per block, by lash-mode key.
     exact: Vec<Vec<(usize, Discrete)>>,
-    /// Whether `program` holds the exact steps of the lash modes of the exact steps (not so
-    /// before the first exact step and after a step in sub-steps, which may change the modes).
+    /// Whether `program` holds the exact steps in `modes` (not so before the first exact step
+    /// and after a step in sub-steps, which may change the modes).
     program_ready: bool,
-    /// The exact steps of all blocks in those modes stacked into one map of z.
+    /// The exact steps of all blocks in those modes stacked into one map of z per frame.
     program: Discrete,
-    algebraic_start: usize,
     rhs: Vec<f64>,
-    /// The exact steps' vector z (see [`Discrete`]), where the inputs start in it, and whether
-    /// its states are those of the last whole step (not so after a step in sub-steps).
+    /// The exact steps' vector, its layout, and the frame that holds the current whole step.
     z: Vec<f64>,
-    inputs: usize,
-    z_holds_state: bool,
-    /// (place in z, unknown) of every inertial speed and every algebraic speed, and
-    /// (place in z, twist) of every twist.
+    frame: Frame,
+    current: usize,
+    /// The current whole step's position (in steps) and lash modes.
+    position: f64,
+    modes: Vec<Mode>,
+    /// Per frame: the place in z of every unknown's speed (the ground's: the zero) and of every
+    /// twist.
+    speed_at: [Vec<usize>; 2],
+    twist_at: [Vec<usize>; 2],
+    /// (state index, unknown) of every inertial speed, (algebraic index, unknown) of every
+    /// algebraic speed, and (state index, twist) of every twist.
     speed_states: Vec<(usize, usize)>,
     algebraic: Vec<(usize, usize)>,
     twist_states: Vec<(usize, usize)>,
+    /// The twists with a gap (whose mode may change).
+    lashes: Vec<usize>,
     /// The corners of the input torque's trapezoid, in steps.
     corners: [f64; 4],
 }
@@ -168,14 +235,15 @@ impl<'d> Stepper<'d> {
             })
             .collect();
         let layouts = Layout::of_network(&net);
-        let states = layouts.iter().map(Layout::states).sum::<usize>();
-        let width = 2 + 2 * net.lines.len();
-        let algebraic = layouts.iter().map(|l| l.algebraic.len()).sum::<usize>();
-        let mut z = vec![0.0; states + 3 * width + algebraic];
+        let frame = layouts.first().map(|l| l.frame).unwrap_or(Frame {
+            width: 2 + 2 * net.lines.len(),
+            ..Frame::default()
+        });
+        let mut z = vec![0.0; frame.size()];
         // The constant input of every instant.
-        for instant in 0..3 {
-            z[states + instant * width] = 1.0;
-        }
+        z[frame.input(0, 0)] = 1.0;
+        z[frame.input(1, 0)] = 1.0;
+        z[frame.middle(0)] = 1.0;
         let mut places = (Vec::new(), Vec::new(), Vec::new());
         for layout in &layouts {
             let ni = layout.inertial.len();
@@ -189,19 +257,42 @@ impl<'d> Stepper<'d> {
                 places.2.push((layout.offset + ni + k, t));
             }
         }
+        let speed_at = [0, 1].map(|f| {
+            let mut at = vec![frame.zero(); net.unknowns + 1];
+            for &(k, i) in &places.0 {
+                at[i] = frame.state(f, k);
+            }
+            for &(k, i) in &places.1 {
+                at[i] = frame.algebraic(f, k);
+            }
+            at
+        });
+        let twist_at = [0, 1].map(|f| {
+            let mut at = vec![0; net.twists.len()];
+            for &(k, t) in &places.2 {
+                at[t] = frame.state(f, k);
+            }
+            at
+        });
         Stepper {
             driveline,
             rhs: vec![0.0; net.unknowns + 1],
             exact: layouts.iter().map(|_| Vec::new()).collect(),
             program_ready: false,
             program: Discrete::default(),
-            algebraic_start: states + 3 * width,
             z,
-            inputs: states,
-            z_holds_state: false,
+            frame,
+            current: 0,
+            position: 0.0,
+            modes: net.twists.iter().map(|_| Mode::Open).collect(),
+            speed_at,
+            twist_at,
             speed_states: places.0,
             algebraic: places.1,
             twist_states: places.2,
+            lashes: (0..net.twists.len())
+                .filter(|&t| net.twists[t].gap > 0.0)
+                .collect(),
             corners: {
                 let i = &driveline.spec.input;
                 [
@@ -241,13 +332,70 @@ impl<'d> Stepper<'d> {
         }
     }
 
-    /// Writes the waves leaving every shaft end at whole step `n` (state `at`).
-    pub fn emit(&mut self, n: usize, at: &State) {
-        for ((line, ring), &(at_right, at_left)) in
-            self.net.lines.iter().zip(&mut self.rings).zip(&at.arriving)
-        {
-            let w_left = line.left_ratio * at.speed[line.left];
-            let w_right = line.right_ratio * at.speed[line.right];
+    /// The current whole step as a [`View`].
+    pub fn view(&self) -> FrameView<'_> {
+        FrameView {
+            z: &self.z,
+            speed_at: &self.speed_at[self.current],
+            twist_at: &self.twist_at[self.current],
+            twists: &self.net.twists,
+            modes: &self.modes,
+        }
+    }
+
+    /// Makes `state` the current whole step (at the start, and after a step in sub-steps).
+    pub fn load(&mut self, state: &State) {
+        let (f, frame) = (self.current, self.frame);
+        for &(k, i) in &self.speed_states {
+            self.z[frame.state(f, k)] = state.speed[i];
+        }
+        for &(k, i) in &self.algebraic {
+            self.z[frame.algebraic(f, k)] = state.speed[i];
+        }
+        for &(k, t) in &self.twist_states {
+            self.z[frame.state(f, k)] = state.twist[t];
+        }
+        for (s, &(at_right, at_left)) in state.arriving.iter().enumerate() {
+            self.z[frame.input(f, 2 + 2 * s)] = at_right;
+            self.z[frame.input(f, 3 + 2 * s)] = at_left;
+        }
+        self.position = state.position;
+        self.modes.copy_from_slice(&state.mode);
+        self.program_ready = false;
+    }
+
+    /// Writes the current whole step into `state` (its net torques `load` left stale: see
+    /// [`Stepper::loads`]).
+    pub fn store(&self, state: &mut State) {
+        let view = self.view();
+        for (slot, speed) in state.speed.iter_mut().enumerate() {
+            *speed = view.speed(slot);
+        }
+        for t in 0..self.net.twists.len() {
+            state.twist[t] = view.twist(t);
+            state.relative[t] = view.relative(t);
+            state.torque[t] = view.torque(t);
+        }
+        let f = self.current;
+        for (s, arriving) in state.arriving.iter_mut().enumerate() {
+            *arriving = (
+                self.z[self.frame.input(f, 2 + 2 * s)],
+                self.z[self.frame.input(f, 3 + 2 * s)],
+            );
+        }
+        state.position = self.position;
+        state.mode.copy_from_slice(&self.modes);
+    }
+
+    /// Writes the waves leaving every shaft end at whole step `n` (the current one).
+    pub fn emit(&mut self, n: usize) {
+        let (f, frame) = (self.current, self.frame);
+        let speed_at = &self.speed_at[f];
+        for (s, (line, ring)) in self.net.lines.iter().zip(&mut self.rings).enumerate() {
+            let at_right = self.z[frame.input(f, 2 + 2 * s)];
+            let at_left = self.z[frame.input(f, 3 + 2 * s)];
+            let w_left = line.left_ratio * self.z[speed_at[line.left]];
+            let w_right = line.right_ratio * self.z[speed_at[line.right]];
             ring.push(
                 n,
                 [
@@ -258,33 +406,121 @@ impl<'d> Stepper<'d> {
         }
     }
 
-    /// Advances `state` from whole step n to n + 1.
-    /// The states are boxed so that accepting a trial is a swap of two pointers.
-    pub fn advance(
-        &mut self,
-        state: &mut Box<State>,
-        work: &mut [Box<State>; 3],
-    ) -> Result<(), Fault> {
-        let [trial, a, b] = work;
-        let whole = state.position;
-        // A corner of the input torque inside the step: the quadratic hold cannot follow it, so
-        // the step is taken in sub-steps with one ending on the corner.
-        let corner = self
-            .corners
+    /// Advances the current whole step by one exact step and returns true, unless a corner of
+    /// the input torque lies inside the step or a lash leaves its mode during it: then returns
+    /// false with the current step untouched, to be taken in sub-steps ([`Stepper::substeps`]).
+    pub fn exact_step(&mut self) -> Result<bool, Fault> {
+        let whole = self.position;
+        // The quadratic hold cannot follow a corner of the input torque.
+        if self.corner_inside(whole).is_some() {
+            return Ok(false);
+        }
+        if !self.program_ready {
+            self.select_exact()?;
+        }
+        let (h, frame, from) = (self.step, self.frame, self.current);
+        let to = 1 - from;
+        let input = &self.driveline.spec.input;
+        let t0 = whole * h;
+        let inside = 1e-9 * h;
+        let z = &mut self.z;
+        // The input is sampled just inside the step at both ends (as in the reference), so that a
+        // pulse edge on a step boundary is integrated exactly.
+        z[frame.input(from, 1)] = input.torque_at(t0 + inside);
+        z[frame.middle(1)] = input.torque_at(t0 + 0.5 * h);
+        z[frame.input(to, 1)] = input.torque_at(t0 + h - inside);
+        let end = whole + 1.0;
+        for (s, ([whole_read, half_read], ring)) in
+            self.stencils.iter().zip(&self.rings).enumerate()
+        {
+            let [at_right, at_left] = ring.read(end as isize + whole_read.0, &whole_read.1);
+            (z[frame.input(to, 2 + 2 * s)], z[frame.input(to, 3 + 2 * s)]) = (at_right, at_left);
+            let [half_right, half_left] = ring.read(whole as isize + half_read.0, &half_read.1);
+            (z[frame.middle(2 + 2 * s)], z[frame.middle(3 + 2 * s)]) = (half_right, half_left);
+        }
+        self.program.step[from].apply(z, frame.state(to, 0));
+        self.program.output[from].apply(z, frame.algebraic(to, 0));
+        let kept = self.lashes.iter().all(|&t| {
+            let twist = &self.net.twists[t];
+            let half = 0.5 * twist.gap;
+            let side = |phi: f64| (phi > half) as i8 - (phi < -half) as i8;
+            let phi = z[self.twist_at[to][t]];
+            let speed = |slot: usize| z[self.speed_at[to][slot]];
+            let rel = twist.left_ratio * speed(twist.left) - twist.right_ratio * speed(twist.right);
+            side(z[self.twist_at[from][t]]) == side(phi) && twist.mode_at(phi, rel) == self.modes[t]
+        });
+        if kept {
+            self.current = to;
+            self.position = end;
+        }
+        Ok(kept)
+    }
+
+    /// A corner of the input torque inside the step from whole step `whole`.
+    fn corner_inside(&self, whole: f64) -> Option<f64> {
+        self.corners
             .iter()
             .copied()
-            .find(|&p| p > whole + 1e-9 && p < whole + 1.0 - 1e-9);
-        if corner.is_none() {
-            self.exact_step(state, trial)?;
-            if self.keeps_modes(state, trial) {
-                std::mem::swap(state, trial);
-                return Ok(());
-            }
+            .find(|&p| p > whole + 1e-9 && p < whole + 1.0 - 1e-9)
+    }
+
+    /// Picks every block's exact step for the lash modes `modes`, computing those not met yet,
+    /// and stacks them.
+    fn select_exact(&mut self) -> Result<(), Fault> {
+        let mut current = Vec::with_capacity(self.layouts.len());
+        for (b, layout) in self.layouts.iter().enumerate() {
+            let key = self.net.exact_key(b, &self.modes);
+            let known = self.exact[b].iter().position(|(k, _)| *k == key);
+            current.push(match known {
+                Some(i) => i,
+                None => {
+                    let block = &self.net.blocks[b];
+                    let discrete = layout.discretise(
+                        &self.net,
+                        block.start,
+                        block.len,
+                        &self.modes,
+                        self.step,
+                    )?;
+                    self.exact[b].push((key, discrete));
+                    self.exact[b].len() - 1
+                }
+            });
         }
-        // The sub-steps may change the lash modes and leave the exact steps' states behind.
-        self.program_ready = false;
-        self.z_holds_state = false;
-        self.loads(state);
+        let stacked = |map: &dyn Fn(&Discrete) -> &Sparse, row: &dyn Fn(&Layout) -> usize| {
+            let parts: Vec<_> = self
+                .layouts
+                .iter()
+                .zip(&self.exact)
+                .zip(&current)
+                .map(|((layout, exact), &index)| (map(&exact[index].1), row(layout)))
+                .collect();
+            parts
+        };
+        let (states, algebraic) = (self.frame.states, self.frame.algebraic);
+        let step = [0, 1].map(|f| Sparse::stack(&stacked(&|d| &d.step[f], &|l| l.offset), states));
+        let output = [0, 1].map(|f| {
+            Sparse::stack(
+                &stacked(&|d| &d.output[f], &|l| l.algebraic_offset),
+                algebraic,
+            )
+        });
+        self.program = Discrete { step, output };
+        self.program_ready = true;
+        Ok(())
+    }
+
+    /// Advances `state` (the current whole step, with its net torques) by one step in
+    /// trapezoidal sub-steps, one ending on a corner of the input torque inside the step.
+    /// The states are boxed so that accepting a trial is a swap of two pointers.
+    pub fn substeps(
+        &mut self,
+        state: &mut Box<State>,
+        work: &mut [Box<State>; 2],
+    ) -> Result<(), Fault> {
+        let [a, b] = work;
+        let whole = state.position;
+        let corner = self.corner_inside(whole);
         for j in 1..=SUBSTEPS {
             let end = whole + j as f64 / SUBSTEPS as f64;
             if let Some(p) = corner.filter(|&p| p > state.position && p < end) {
@@ -293,117 +529,6 @@ impl<'d> Stepper<'d> {
             let cached = (end - state.position) * SUBSTEPS as f64 > 1.0 - 1e-9;
             self.substep(state, end, cached, [a, b])?;
         }
-        Ok(())
-    }
-
-    /// Whether every lash stayed in its mode over the step from `a` to `b`.
-    fn keeps_modes(&self, a: &State, b: &State) -> bool {
-        self.net.twists.iter().enumerate().all(|(t, twist)| {
-            let half = 0.5 * twist.gap;
-            let side = |phi: f64| (phi > half) as i8 - (phi < -half) as i8;
-            twist.gap == 0.0
-                || (side(a.twist[t]) == side(b.twist[t])
-                    && twist.mode_at(b.twist[t], b.relative[t]) == a.mode[t])
-        })
-    }
-
-    /// The exact step of every block from whole step `from` to the next, in `from`'s modes
-    /// (net torques `load` left stale: see [`Stepper::loads`]).
-    fn exact_step(&mut self, from: &State, to: &mut State) -> Result<(), Fault> {
-        let h = self.step;
-        let input = &self.driveline.spec.input;
-        let t0 = from.position * h;
-        let inside = 1e-9 * h;
-        let end = from.position + 1.0;
-        if !self.program_ready {
-            self.select_exact(&from.mode)?;
-            to.mode.copy_from_slice(&from.mode);
-        }
-        let width = 2 + 2 * self.net.lines.len();
-        let z = &mut self.z;
-        if !self.z_holds_state {
-            for &(k, i) in &self.speed_states {
-                z[k] = from.speed[i];
-            }
-            for &(k, t) in &self.twist_states {
-                z[k] = from.twist[t];
-            }
-            self.z_holds_state = true;
-        }
-        // The inputs at the step's start, middle and end, laid out as `Layout::columns` numbers them.
-        let inputs = &mut z[self.inputs..self.inputs + 3 * width];
-        let (start, rest) = inputs.split_at_mut(width);
-        let (middle, last) = rest.split_at_mut(width);
-        start[1] = input.torque_at(t0 + inside);
-        middle[1] = input.torque_at(t0 + 0.5 * h);
-        last[1] = input.torque_at(t0 + h - inside);
-        for (s, [whole, half]) in self.stencils.iter().enumerate() {
-            let ring = &self.rings[s];
-            let [at_right, at_left] = ring.read(end as isize + whole.0, &whole.1);
-            to.arriving[s] = (at_right, at_left);
-            let [half_right, half_left] = ring.read(from.position as isize + half.0, &half.1);
-            let (first_right, first_left) = from.arriving[s];
-            (start[2 + 2 * s], start[3 + 2 * s]) = (first_right, first_left);
-            (middle[2 + 2 * s], middle[3 + 2 * s]) = (half_right, half_left);
-            (last[2 + 2 * s], last[3 + 2 * s]) = (at_right, at_left);
-        }
-        to.position = end;
-        // All states are read before any is overwritten in place.
-        self.program.step.apply(z, 0);
-        self.program.output.apply(z, self.algebraic_start);
-        for &(k, i) in &self.speed_states {
-            to.speed[i] = z[k];
-        }
-        for &(k, t) in &self.twist_states {
-            to.twist[t] = z[k];
-        }
-        for &(k, i) in &self.algebraic {
-            to.speed[i] = z[k];
-        }
-        let n = self.net.unknowns;
-        to.speed[n] = 0.0;
-        for (t, twist) in self.net.twists.iter().enumerate() {
-            let rel =
-                twist.left_ratio * to.speed[twist.left] - twist.right_ratio * to.speed[twist.right];
-            to.relative[t] = rel;
-            to.torque[t] = twist.torque(to.mode[t], to.twist[t], rel);
-        }
-        Ok(())
-    }
-
-    /// Picks every block's exact step for the lash modes `modes`, computing those not met yet.
-    fn select_exact(&mut self, modes: &[Mode]) -> Result<(), Fault> {
-        let mut current = Vec::with_capacity(self.layouts.len());
-        for (b, layout) in self.layouts.iter().enumerate() {
-            let key = self.net.exact_key(b, modes);
-            let known = self.exact[b].iter().position(|(k, _)| *k == key);
-            current.push(match known {
-                Some(i) => i,
-                None => {
-                    let block = &self.net.blocks[b];
-                    let discrete =
-                        layout.discretise(&self.net, block.start, block.len, modes, self.step)?;
-                    self.exact[b].push((key, discrete));
-                    self.exact[b].len() - 1
-                }
-            });
-        }
-        let parts = |map: fn(&Discrete) -> &Sparse, row: &dyn Fn(&Layout) -> usize| {
-            self.layouts
-                .iter()
-                .zip(&self.exact)
-                .zip(&current)
-                .map(|((layout, exact), &index)| (map(&exact[index].1), row(layout)))
-                .collect::<Vec<_>>()
-        };
-        let algebraic_start = self.algebraic_start;
-        let step = Sparse::stack(&parts(|d| &d.step, &|l| l.offset), self.inputs);
-        let output = Sparse::stack(
-            &parts(|d| &d.output, &|l| l.algebraic_offset - algebraic_start),
-            self.algebraic.len(),
-        );
-        self.program = Discrete { step, output };
-        self.program_ready = true;
         Ok(())
     }
 
