@@ -191,7 +191,7 @@ async fn say_why_no_work(session: zenoh::Session, run_id: String, stats: StatsHa
     }
 }
 
-async fn shutdown_signal() {
+pub(crate) async fn shutdown_signal() {
     #[cfg(unix)]
     {
         use tokio::signal::unix::{signal, SignalKind};

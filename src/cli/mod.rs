@@ -8,3 +8,4 @@ pub mod figures;
 pub mod logging;
 pub mod output;
 pub mod report;
+pub mod router;

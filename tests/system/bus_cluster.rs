@@ -1,6 +1,7 @@
 //! Coordinator and evaluator processes on loopback: the result of a small optimisation is the
-//! same, bit for bit, in-process, with one remote evaluator and with two, and when the
-//! coordinator is frozen (SIGSTOP) for longer than the evaluator's query timeout. (SIGKILL of an
+//! same, bit for bit, in-process, with one remote evaluator and with two, when the coordinator is
+//! frozen (SIGSTOP) for longer than the evaluator's query timeout, and when every process is a
+//! client of a router that is killed and started again mid-run. (SIGKILL of an
 //! evaluator mid-run is in `bus_process.rs`, where the kill can be timed against the counters.)
 
 use std::io::{BufRead, BufReader};
@@ -39,27 +40,19 @@ fn evaluator_with(endpoint: &str, run_id: &str, extra: &[&str], stderr: Stdio) -
 }
 
 fn coordinator(out: &Path, endpoint: &str, run_id: &str, local: usize) -> Proc {
-    coordinator_for(out, endpoint, run_id, local, 30)
+    coordinator_for(out, &["--listen", endpoint], run_id, local, 30)
 }
 
-fn coordinator_for(
-    out: &Path,
-    endpoint: &str,
-    run_id: &str,
-    local: usize,
-    generations: u64,
-) -> Proc {
+/// A coordinator of `generations` of the Rastrigin project, on the bus that `bus` (command-line
+/// arguments) gives it.
+fn coordinator_for(out: &Path, bus: &[&str], run_id: &str, local: usize, generations: u64) -> Proc {
     let config = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/rastrigin.toml");
     Proc(
         Command::new(env!("CARGO_BIN_EXE_coordinator"))
             .args(["--config", config, "--quiet", "--run-id", run_id])
             .args(["--generations", &generations.to_string()])
-            .args([
-                "--listen",
-                endpoint,
-                "--local-evaluators",
-                &local.to_string(),
-            ])
+            .args(bus)
+            .args(["--local-evaluators", &local.to_string()])
             .arg("--out")
             .arg(out)
             .stdout(Stdio::null())
@@ -79,8 +72,14 @@ fn outcome(dir: &Path) -> (serde_json::Value, String) {
     )
 }
 
+/// Waits for a coordinator to end (a hung run fails the test instead of hanging it).
 fn finish(mut p: Proc) {
-    let status = p.0.wait().unwrap();
+    let mut status = None;
+    poll_until("the coordinator to end", Duration::from_secs(300), || {
+        status = p.0.try_wait().unwrap();
+        status.is_some()
+    });
+    let status = status.expect("polled until it ended");
     assert!(status.success(), "coordinator exit status {status:?}");
 }
 
@@ -115,12 +114,18 @@ fn result_is_the_same_in_process_and_with_one_or_two_evaluators() {
 fn frozen_coordinator_is_waited_for_and_finishes_with_the_in_process_result() {
     let tmp = tempfile::tempdir().unwrap();
     let local = tmp.path().join("local");
-    finish(coordinator_for(&local, &free_endpoint(), "f0", 2, 200));
+    finish(coordinator_for(
+        &local,
+        &["--listen", &free_endpoint()],
+        "f0",
+        2,
+        200,
+    ));
 
     // Only the evaluator process computes, and its work queries time out after 1 s.
     let frozen = tmp.path().join("frozen");
     let endpoint = free_endpoint();
-    let c = coordinator_for(&frozen, &endpoint, "f1", 0, 200);
+    let c = coordinator_for(&frozen, &["--listen", &endpoint], "f1", 0, 200);
     let mut e = evaluator_with(&endpoint, "f1", &["--query-timeout", "1"], Stdio::piped());
     poll_until("the run to be under way", Duration::from_secs(120), || {
         checkpoint_generation(&frozen).is_some_and(|g| g >= 3)
@@ -238,5 +243,87 @@ fn a_mistyped_run_id_is_told_which_runs_there_are_and_the_coordinator_says_so_to
     expect_line(
         &coordinator_log,
         &["evaluators of run \"wrong\"", "--run-id right"],
+    );
+}
+
+/// The client config of README's routed deployment.
+const ROUTER_CLIENT: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/configs/zenoh-router-client.json5"
+);
+
+/// A `router` process listening on `endpoint`, once it accepts connections.
+fn router(endpoint: &str) -> Proc {
+    let router = Proc(
+        Command::new(env!("CARGO_BIN_EXE_router"))
+            .args(["--listen", endpoint])
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .spawn()
+            .expect("start the router binary"),
+    );
+    let address = endpoint.trim_start_matches("tcp/");
+    poll_until("the router to listen", Duration::from_secs(60), || {
+        std::net::TcpStream::connect(address).is_ok()
+    });
+    router
+}
+
+#[test]
+#[ignore = "system test (processes): .ci/run runs it with --ignored"]
+fn routed_run_survives_a_router_restart_with_the_in_process_result() {
+    let tmp = tempfile::tempdir().unwrap();
+    let local = tmp.path().join("local");
+    finish(coordinator_for(
+        &local,
+        &["--listen", &free_endpoint()],
+        "r0",
+        2,
+        200,
+    ));
+
+    // The coordinator and two evaluators are clients of one router (README's routed deployment).
+    let endpoint = free_endpoint();
+    let first = router(&endpoint);
+    let routed = tmp.path().join("routed");
+    let client = ["--zenoh-config", ROUTER_CLIENT, "--connect", &endpoint];
+    let mut c = coordinator_for(&routed, &client, "r1", 0, 200);
+    let _a = evaluator_with(&endpoint, "r1", &client[..2], Stdio::inherit());
+    let _b = evaluator_with(&endpoint, "r1", &client[..2], Stdio::inherit());
+    poll_until("the run to be under way", Duration::from_secs(120), || {
+        checkpoint_generation(&routed).is_some_and(|g| g >= 20)
+    });
+    // Killed without a goodbye, then started again on the same port: every client reconnects.
+    drop(first);
+    assert!(
+        c.0.try_wait().unwrap().is_none(),
+        "the run ended before the router was killed"
+    );
+    let _second = router(&endpoint);
+    finish(c);
+    assert_eq!(outcome(&routed), outcome(&local));
+}
+
+#[test]
+fn a_router_without_an_endpoint_says_what_to_give() {
+    let out = Command::new(env!("CARGO_BIN_EXE_router")).output().unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("--listen tcp/0.0.0.0:7447"), "{stderr}");
+}
+
+#[test]
+fn a_client_of_an_unreachable_router_is_told_the_endpoint_and_the_mode() {
+    let endpoint = free_endpoint();
+    let out = Command::new(env!("CARGO_BIN_EXE_evaluator"))
+        .args(["--zenoh-config", ROUTER_CLIENT, "--connect", &endpoint])
+        .args(["--run-id", "nobody"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("as a client of a router") && stderr.contains(&endpoint),
+        "{stderr}"
     );
 }

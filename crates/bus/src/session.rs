@@ -68,11 +68,22 @@ impl SessionOptions {
     /// Opens the session.
     pub async fn open(&self) -> Result<zenoh::Session, BusError> {
         let config = self.to_config()?;
+        let mode = config
+            .get_json("mode")
+            .map(|m| m.trim_matches('"').to_string())
+            .unwrap_or_else(|_| "peer".into());
         zenoh::open(config).await.map_err(|e| {
-            BusError::Zenoh(format!(
-                "cannot open the Zenoh session (listen {:?}, connect {:?}): {e}; check that the endpoints are valid (tcp/HOST:PORT) and a listen port is free",
-                self.listen, self.connect
-            ))
+            BusError::Zenoh(if mode == "client" {
+                format!(
+                    "cannot open the Zenoh session as a client of a router (connect {:?}): {e}; check that a router listens there (router --listen tcp/0.0.0.0:7447 on that host) and that every process of the run uses the same mode",
+                    self.connect
+                )
+            } else {
+                format!(
+                    "cannot open the Zenoh session as a {mode} (listen {:?}, connect {:?}): {e}; check that the endpoints are valid (tcp/HOST:PORT) and a listen port is free",
+                    self.listen, self.connect
+                )
+            })
         })
     }
 }
