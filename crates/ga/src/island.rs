@@ -100,6 +100,79 @@ impl Breeding {
             self.failure_penalty
         }
     }
+
+    /// A member drawn uniformly from the search box (or a random chromosome), not yet evaluated.
+    pub fn random_member<R: Rng + ?Sized>(&self, rng: &mut R) -> Member {
+        let mut m = Member {
+            genes: Vec::with_capacity(self.variables.len()),
+            bits: Vec::new(),
+            fitness: f64::NAN,
+        };
+        match &self.encoding {
+            Encoding::Real => {
+                for v in self.variables.iter() {
+                    m.genes
+                        .push(v.lower + rng.random::<f64>() * (v.upper - v.lower));
+                }
+            }
+            Encoding::Binary(code) => {
+                m.bits = (0..code.total_bits())
+                    .map(|_| rng.random::<bool>())
+                    .collect();
+            }
+        }
+        finish_child(&mut m, self);
+        m
+    }
+
+    /// Appends `count` children of `generation` to `out`, two from each consecutive pair of
+    /// `parents` (`count` rounded up to even of them): crossover with probability Pc, mutation,
+    /// decoding and bounds repair; when `count` is odd the last pair's second child is dropped
+    /// (after its mutation, so that the draws do not depend on it). How the parents were chosen
+    /// is the caller's: the single-objective island selects on fitness, NSGA-II on rank and
+    /// crowding.
+    pub fn children<R: Rng + ?Sized>(
+        &self,
+        parents: &[&Member],
+        count: usize,
+        generation: u64,
+        rng: &mut R,
+        out: &mut Vec<Member>,
+    ) {
+        let start = out.len();
+        let progress = generation as f64 / self.last_generation.max(1) as f64;
+        for pair in parents.chunks_exact(2).take(count.div_ceil(2)) {
+            let mut c1 = pair[0].clone();
+            let mut c2 = pair[1].clone();
+            if rng.random::<f64>() < self.crossover_rate {
+                match self.crossover {
+                    CrossoverConfig::Real(x) => x.cross(&mut c1.genes, &mut c2.genes, rng),
+                    CrossoverConfig::Binary(x) => x.cross(&mut c1.bits, &mut c2.bits, rng),
+                }
+            }
+            for c in [&mut c1, &mut c2] {
+                match self.mutation {
+                    MutationConfig::Real(m) => {
+                        m.mutate(
+                            &mut c.genes,
+                            &self.variables,
+                            self.mutation_rate,
+                            progress,
+                            rng,
+                        );
+                    }
+                    MutationConfig::BitFlip => {
+                        super::mutation::bit_flip(&mut c.bits, self.mutation_rate, rng);
+                    }
+                }
+                finish_child(c, self);
+            }
+            out.push(c1);
+            if out.len() - start < count {
+                out.push(c2);
+            }
+        }
+    }
 }
 
 /// One island of the archipelago.
@@ -173,79 +246,27 @@ impl Island {
         self.offspring.clear();
         if generation == 0 || self.members.is_empty() {
             for _ in 0..b.population {
-                let m = self.random_member(b);
-                self.offspring.push(m);
+                self.offspring.push(b.random_member(&mut self.rng));
             }
             return;
         }
         let children = b.population - b.elitism.min(b.population);
         let fitness: Vec<f64> = self.members.iter().map(|m| m.fitness).collect();
-        let mut parents = Vec::with_capacity(children + 1);
+        let mut chosen = Vec::with_capacity(children + 1);
         b.selection.select(
             &fitness,
             children.div_ceil(2) * 2,
             &mut self.rng,
-            &mut parents,
+            &mut chosen,
         );
-        let progress = generation as f64 / b.last_generation.max(1) as f64;
-        for pair in parents.chunks_exact(2) {
-            let mut c1 = self.members[pair[0]].clone();
-            let mut c2 = self.members[pair[1]].clone();
-            if self.rng.random::<f64>() < b.crossover_rate {
-                match b.crossover {
-                    CrossoverConfig::Real(x) => {
-                        x.cross(&mut c1.genes, &mut c2.genes, &mut self.rng)
-                    }
-                    CrossoverConfig::Binary(x) => {
-                        x.cross(&mut c1.bits, &mut c2.bits, &mut self.rng)
-                    }
-                }
-            }
-            for c in [&mut c1, &mut c2] {
-                match b.mutation {
-                    MutationConfig::Real(m) => {
-                        m.mutate(
-                            &mut c.genes,
-                            &b.variables,
-                            b.mutation_rate,
-                            progress,
-                            &mut self.rng,
-                        );
-                    }
-                    MutationConfig::BitFlip => {
-                        super::mutation::bit_flip(&mut c.bits, b.mutation_rate, &mut self.rng);
-                    }
-                }
-                finish_child(c, b);
-            }
-            self.offspring.push(c1);
-            if self.offspring.len() < children {
-                self.offspring.push(c2);
-            }
-        }
-    }
-
-    fn random_member(&mut self, b: &Breeding) -> Member {
-        let mut m = Member {
-            genes: Vec::with_capacity(b.variables.len()),
-            bits: Vec::new(),
-            fitness: f64::NAN,
-        };
-        match &b.encoding {
-            Encoding::Real => {
-                for v in b.variables.iter() {
-                    m.genes
-                        .push(v.lower + self.rng.random::<f64>() * (v.upper - v.lower));
-                }
-            }
-            Encoding::Binary(code) => {
-                m.bits = (0..code.total_bits())
-                    .map(|_| self.rng.random::<bool>())
-                    .collect();
-            }
-        }
-        finish_child(&mut m, b);
-        m
+        let parents: Vec<&Member> = chosen.iter().map(|&i| &self.members[i]).collect();
+        b.children(
+            &parents,
+            children,
+            generation,
+            &mut self.rng,
+            &mut self.offspring,
+        );
     }
 
     /// The next population: the `elitism` best current members, then the (evaluated) offspring.
