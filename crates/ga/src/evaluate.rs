@@ -1,5 +1,6 @@
 //! The seam between the GA and whoever computes fitness (worker threads here, evaluators on the
-//! Zenoh bus elsewhere): a batch of keyed genomes in, one fitness per genome out, in order.
+//! Zenoh bus elsewhere): a batch of keyed genomes in, one fitness (or one evaluation of several
+//! objectives) per genome out, in order.
 
 use serde::{Deserialize, Serialize};
 
@@ -16,6 +17,10 @@ pub struct EvalRequest {
 
 /// Computes the fitness of every request of a batch. A failed evaluation is returned as NaN (or
 /// an infinity) and the GA gives it its documented penalty; it is never an error of the batch.
-pub trait BatchEvaluator {
-    fn evaluate_batch(&mut self, requests: &[EvalRequest]) -> Vec<f64>;
+///
+/// `F` is what one evaluation gives: a fitness for the single-objective GA (the default), an
+/// [`Evaluation`](crate::problem::Evaluation) of every objective and the constraint violation
+/// for NSGA-II ([`crate::nsga2`]), with the same requests and the same rules.
+pub trait BatchEvaluator<F = f64> {
+    fn evaluate_batch(&mut self, requests: &[EvalRequest]) -> Vec<F>;
 }

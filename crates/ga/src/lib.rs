@@ -5,7 +5,8 @@
 //! seed it is deterministic.
 //!
 //! - [`problem`]: what the GA minimises ([`problem::Problem`]): the standard test functions and
-//!   the driveline problem over the model of `dlga-model`.
+//!   the driveline problem over the model of `dlga-model`; several objectives at once
+//!   ([`problem::MultiProblem`]) and the multi-objective test problems ZDT1-3 and DTLZ2.
 //! - [`project`]: the one loader of project files (model tables and `[problem]`, `[ga]`,
 //!   `[islands]`), used by every command.
 //! - [`sensitivity`]: one-at-a-time and Morris screening of model parameters, on the same batch
@@ -19,6 +20,10 @@
 //! - [`termination`]: when a run stops.
 //! - [`cache`]: the run's fitness cache.
 //! - [`archipelago`]: N islands and the generation loop around one [`evaluate::BatchEvaluator`].
+//! - [`pareto`]: Pareto dominance (constrained), non-dominated sorting, crowding distance, the
+//!   archive of the non-dominated set and the hypervolume.
+//! - [`nsga2`]: NSGA-II on one population with the operators above, and a driver of N
+//!   generations through a [`evaluate::BatchEvaluator`].
 //! - [`records`]: per island and generation statistics, and the result (serde, no file I/O).
 //! - [`pool`]: a thread-pool [`evaluate::BatchEvaluator`] for local runs.
 
@@ -32,6 +37,8 @@ pub mod evaluate;
 pub mod island;
 pub mod migration;
 pub mod mutation;
+pub mod nsga2;
+pub mod pareto;
 pub mod policies;
 pub mod pool;
 pub mod problem;

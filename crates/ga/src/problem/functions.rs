@@ -114,17 +114,9 @@ pub struct StandardFunction {
 impl StandardFunction {
     pub fn new(function: Function, dimension: usize) -> Self {
         let (lower, upper) = function.bounds();
-        let variables = (0..dimension)
-            .map(|i| Variable {
-                name: format!("x{i}"),
-                lower,
-                upper,
-                integer: false,
-            })
-            .collect();
         StandardFunction {
             function,
-            variables,
+            variables: Variable::numbered(dimension, lower, upper),
         }
     }
 

@@ -1,6 +1,8 @@
-//! What the GA minimises: named, bounded variables and a fitness function.
+//! What the GA minimises: named, bounded variables and a fitness function, or several objectives.
 //!
 //! - [`functions`]: the standard test functions in any dimension.
+//! - [`multi`]: several objectives at once ([`MultiProblem`]), optionally under constraints.
+//! - [`multi_functions`]: ZDT1, ZDT2, ZDT3 and DTLZ2 with their known Pareto fronts.
 //! - [`config`]: the `[problem]` table.
 //! - [`fields`]: typed reading of TOML tables with messages naming table, field and value.
 //! - [`build`]: a problem from the document.
@@ -13,6 +15,8 @@ pub mod config;
 pub mod driveline;
 pub mod fields;
 pub mod functions;
+pub mod multi;
+pub mod multi_functions;
 
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -20,6 +24,8 @@ use std::sync::Arc;
 pub use config::{DrivelineProblemSpec, Objective, ProblemSpec};
 pub use fields::FieldError;
 pub use functions::{Function, StandardFunction};
+pub use multi::{Evaluation, MultiProblem};
+pub use multi_functions::{MultiFunction, MultiFunctionProblem};
 
 /// One design variable.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -29,6 +35,20 @@ pub struct Variable {
     pub upper: f64,
     /// Only whole values are meaningful.
     pub integer: bool,
+}
+
+impl Variable {
+    /// `dimension` real variables `x0`, `x1`, ... all in `[lower, upper]`: a test function's.
+    pub fn numbered(dimension: usize, lower: f64, upper: f64) -> Vec<Variable> {
+        (0..dimension)
+            .map(|i| Variable {
+                name: format!("x{i}"),
+                lower,
+                upper,
+                integer: false,
+            })
+            .collect()
+    }
 }
 
 /// A minimisation problem. `evaluate` is a pure function of the genes (so that a run's result
