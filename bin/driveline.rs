@@ -3,12 +3,5 @@
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
-    let cli = dlga::cli::driveline::Cli::parse();
-    match dlga::cli::driveline::run(cli) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(error) => {
-            eprintln!("error: {error:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    dlga::cli::exit_code(dlga::cli::driveline::run(dlga::cli::driveline::Cli::parse()))
 }
