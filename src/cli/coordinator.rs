@@ -86,6 +86,15 @@ pub struct Args {
     /// to others (a hung or very slow machine); keep it well above one evaluation's time.
     #[arg(long, value_name = "SECONDS", default_value_t = 30.0, value_parser = parse_lease_timeout)]
     pub lease_timeout: f64,
+    /// Re-evaluate this fraction of every evaluator's results here (e.g. 0.05) and compare the
+    /// bits: an evaluator whose fitness differs gets no more work, and the run is replayed
+    /// without its results, so that it ends as if it had never taken part.
+    #[arg(long, value_name = "FRACTION", default_value_t = 0.0, value_parser = parse_fraction)]
+    pub verify: f64,
+    /// Seed of the choice of the results to verify (default: a random one, so that no evaluator
+    /// can tell which of its results will be checked).
+    #[arg(long, value_name = "S", requires = "verify")]
+    pub verify_seed: Option<u64>,
     /// Override a value: PATH=VALUE, e.g. ga.population=40 or clutch.damping=5 (repeatable).
     #[arg(long = "set", value_name = "PATH=VALUE")]
     pub overrides: Vec<String>,
@@ -93,6 +102,13 @@ pub struct Args {
 
 fn parse_lease_timeout(text: &str) -> Result<f64, String> {
     super::evaluator::parse_seconds(text, 86_400.0)
+}
+
+fn parse_fraction(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(f) if (0.0..=1.0).contains(&f) => Ok(f),
+        _ => Err(format!("{text:?} is not a fraction from 0 to 1")),
+    }
 }
 
 fn set(doc: &mut toml::Table, table: &str, key: &str, value: Option<u64>) -> Result<()> {
@@ -283,8 +299,15 @@ async fn start_bus(
     let mut options = CoordinatorOptions::new(&args.run_id, &plan.spec, variables);
     options.local_evaluators = local;
     options.dispatcher.lease_timeout = std::time::Duration::from_secs_f64(args.lease_timeout);
+    options.dispatcher.verify_fraction = args.verify;
+    options.dispatcher.verify_seed = args.verify_seed;
     let mut exchange: Box<dyn MigrantExchange + Send> = Box::new(NoExchange);
     if plan.hosted.len() < plan.archipelago.islands().len() {
+        if args.verify > 0.0 {
+            // A caught evaluator's earlier results are undone by replaying the run, which every
+            // process of a split run would have to do together.
+            bail!("--verify cannot be combined with --host-islands");
+        }
         let hash = spec_hash(&plan.spec);
         // Every process of a split run must optimise the same document: refuse to start next to
         // one that serves another spec (a later mismatch is caught on the first migrants).
@@ -324,18 +347,36 @@ fn run_generations(
     progress: IslandProgress,
 ) -> Result<(RunResult, ZenohEvaluator)> {
     let monitor = evaluator.monitor();
+    // Where a replay starts (`--verify`): the run as it began in this process.
+    let start = archipelago.clone();
     while archipelago.stop_reason().is_none() {
         let record = archipelago
             .step_with(&mut evaluator, exchange.as_mut())
             .map_err(|e| anyhow::anyhow!("generation failed: {e}"))?
             .clone();
+        let caught = evaluator.take_caught();
+        if caught.used > 0 {
+            // Generations already closed used fitness values of an evaluator caught lying: run
+            // them again; every other value is remembered, so only theirs are computed again.
+            let names: Vec<String> = caught
+                .caught
+                .iter()
+                .map(|c| format!("{} on {}", c.evaluator, c.host))
+                .collect();
+            tracing::warn!(
+                evaluators = names.join(", "),
+                results = caught.used,
+                generation = record.generation,
+                "replaying the run from its start without the results of the evaluators caught"
+            );
+            archipelago = start.clone();
+            if let Some(dir) = &checkpoint_dir {
+                write_checkpoint(dir, &archipelago)?;
+            }
+            continue;
+        }
         if let Some(dir) = &checkpoint_dir {
-            let checkpoint = archipelago
-                .checkpoint()
-                .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
-            let bytes = bincode::serde::encode_to_vec(&checkpoint, bincode::config::standard())
-                .context("cannot encode the checkpoint")?;
-            write_atomically(&dir.join(CHECKPOINT), &bytes)?;
+            write_checkpoint(dir, &archipelago)?;
         }
         let bus = monitor.bus_status();
         let islands: Vec<_> = record
@@ -357,6 +398,16 @@ fn run_generations(
     }
     progress.finish();
     Ok((archipelago.result(), evaluator))
+}
+
+/// Writes the run's state as its checkpoint.
+fn write_checkpoint(dir: &Path, archipelago: &Archipelago) -> Result<()> {
+    let checkpoint = archipelago
+        .checkpoint()
+        .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
+    let bytes = bincode::serde::encode_to_vec(&checkpoint, bincode::config::standard())
+        .context("cannot encode the checkpoint")?;
+    write_atomically(&dir.join(CHECKPOINT), &bytes)
 }
 
 /// In a run directory: the exact document the run optimises, and its last checkpoint.

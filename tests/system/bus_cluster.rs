@@ -8,7 +8,7 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::bus_common::{checkpoint_generation, free_endpoint};
+use crate::bus_common::{checkpoint_generation, client_session, free_endpoint};
 use crate::processes::{poll_until, signal};
 
 /// A child process killed if the test ends early.
@@ -49,6 +49,26 @@ fn coordinator_for(
     local: usize,
     generations: u64,
 ) -> Proc {
+    coordinator_with(
+        out,
+        endpoint,
+        run_id,
+        local,
+        generations,
+        &[],
+        Stdio::inherit(),
+    )
+}
+
+fn coordinator_with(
+    out: &Path,
+    endpoint: &str,
+    run_id: &str,
+    local: usize,
+    generations: u64,
+    extra: &[&str],
+    stderr: Stdio,
+) -> Proc {
     let config = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/rastrigin.toml");
     Proc(
         Command::new(env!("CARGO_BIN_EXE_coordinator"))
@@ -60,9 +80,11 @@ fn coordinator_for(
                 "--local-evaluators",
                 &local.to_string(),
             ])
+            .args(extra)
             .arg("--out")
             .arg(out)
             .stdout(Stdio::null())
+            .stderr(stderr)
             .spawn()
             .expect("start the coordinator binary"),
     )
@@ -239,4 +261,92 @@ fn a_mistyped_run_id_is_told_which_runs_there_are_and_the_coordinator_says_so_to
         &coordinator_log,
         &["evaluators of run \"wrong\"", "--run-id right"],
     );
+}
+
+/// A problem that is wrong for 1 % of genomes (chosen by their bits), as a buggy evaluator is.
+struct OnePercentWrong(std::sync::Arc<dyn dlga::problem::Problem>);
+
+impl dlga::problem::Problem for OnePercentWrong {
+    fn variables(&self) -> &[dlga::problem::Variable] {
+        self.0.variables()
+    }
+
+    fn evaluate(&self, genes: &[f64]) -> f64 {
+        let fitness = self.0.evaluate(genes);
+        let hash = genes.iter().fold(0xcbf2_9ce4_8422_2325_u64, |h, g| {
+            (h ^ g.to_bits()).wrapping_mul(0x0000_0100_0000_01b3)
+        });
+        if hash % 100 == 0 {
+            fitness + 1.0
+        } else {
+            fitness
+        }
+    }
+}
+
+#[test]
+#[ignore = "system test (processes): .ci/run runs it with --ignored"]
+fn an_evaluator_wrong_for_one_percent_of_its_items_is_caught_and_the_history_is_exact() {
+    let tmp = tempfile::tempdir().unwrap();
+    // 4 islands x 100 members x 100 generations: some 40,000 evaluations, of which the liar
+    // takes the larger part, so that a 5 % sample catches it (it escapes with odds of about 1e-5).
+    let bigger = ["--set", "ga.population=100"];
+    let local = tmp.path().join("local");
+    finish(coordinator_with(
+        &local,
+        &free_endpoint(),
+        "v0",
+        2,
+        100,
+        &bigger,
+        Stdio::inherit(),
+    ));
+
+    let verified = tmp.path().join("verified");
+    let endpoint = free_endpoint();
+    let mut c = coordinator_with(
+        &verified,
+        &endpoint,
+        "v1",
+        0,
+        100,
+        &[
+            bigger[0],
+            bigger[1],
+            "--verify",
+            "0.05",
+            "--verify-seed",
+            "1",
+        ],
+        Stdio::piped(),
+    );
+    let log = lines_of(c.0.stderr.take().unwrap());
+    let _honest = evaluator(&endpoint, "v1");
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let liar = runtime.block_on(async {
+        let honest = dlga::cli::evaluator::project_builder();
+        let lying: dlga::bus::ProblemBuilder = std::sync::Arc::new(move |text: &str| {
+            Ok(std::sync::Arc::new(OnePercentWrong(honest(text)?)) as _)
+        });
+        let mut options = dlga::bus::EvaluatorOptions::new("v1", 2);
+        options.prefetch_per_thread = 8;
+        dlga::bus::EvaluatorNode::start(client_session(&endpoint).await, options, lying)
+            .await
+            .unwrap()
+    });
+    let liar_id = liar.id().to_string();
+    let line = expect_line(&log, &["returned a wrong fitness", &liar_id]);
+    finish(c);
+    assert_eq!(
+        outcome(&verified),
+        outcome(&local),
+        "the history is the in-process one bit for bit"
+    );
+    let bus: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(verified.join("bus.json")).unwrap()).unwrap();
+    assert_eq!(bus["untrusted"][0]["evaluator"], liar_id.as_str(), "{bus}");
+    assert!(!bus["untrusted"][0]["host"].as_str().unwrap().is_empty());
+    assert!(bus["counters"]["verified"].as_u64().unwrap() > 0, "{bus}");
+    assert!(line.contains("host="), "{line}");
+    runtime.block_on(liar.stop());
 }

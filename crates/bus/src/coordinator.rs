@@ -3,12 +3,20 @@
 //!
 //! It owns a [`Dispatcher`] behind a mutex and a few tasks that only move bytes between it and
 //! Zenoh: the work queryable (requests in, leases out), the results subscriber, the liveliness
-//! subscriber (an evaluator's token gone re-issues its leases), a ticker (lease expiry, parked
-//! requests) and the spec queryable. Every reply goes through one reply task. K local evaluator
-//! threads run as an [`EvaluatorNode`] on the same session and take work over the same path as
-//! remote evaluators, so an in-process run exercises the distributed code; if that node stops, it
-//! is restarted ([`super::local`]).
+//! subscriber (an evaluator's token gone re-issues its leases, and so does its session gone: see
+//! [`follow_evaluators`]), a ticker (lease expiry, parked requests) and the spec queryable. Every
+//! reply goes through one reply task. K local evaluator threads run as an [`EvaluatorNode`] on the
+//! same session and take work over the same path as remote evaluators, so an in-process run
+//! exercises the distributed code; if that node stops, it is restarted ([`super::local`]).
+//!
+//! With verification on ([`DispatcherConfig::verify_fraction`]) the thread waiting in
+//! `evaluate_batch` evaluates the sampled results again itself (the coordinator is the one party
+//! that cannot frame an honest evaluator), and every fitness of the run is remembered with the
+//! evaluator that gave it, so that those of an evaluator caught later can be forgotten and the
+//! run replayed without them ([`ZenohEvaluator::take_caught`]).
 
+use std::collections::{HashMap, HashSet};
+use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
@@ -16,15 +24,18 @@ use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
 use zenoh::query::Query;
 use zenoh::sample::SampleKind;
-use zenoh::Session;
+use zenoh::{Session, Wait};
 
-use super::dispatcher::{Counters, Dispatcher, DispatcherConfig, Reply};
+use super::dispatcher::{
+    session_of, Answer, BatchResults, Caught, Counters, Dispatcher, DispatcherConfig, Reply,
+};
 use super::evaluator::{EvaluatorOptions, EvaluatorStats, ProblemBuilder, StatsHandle};
 use super::keys::RunKeys;
 use super::local::LocalEvaluators;
 use super::wire::{self, spec_hash, Header, SpecReply};
 use super::BusError;
 use dlga_ga::evaluate::{BatchEvaluator, EvalRequest};
+use dlga_ga::problem::Problem;
 
 /// How the coordinator side runs.
 #[derive(Clone)]
@@ -37,7 +48,8 @@ pub struct CoordinatorOptions {
     pub dispatcher: DispatcherConfig,
     /// Local evaluator threads (0: wait for remote evaluators).
     pub local_evaluators: usize,
-    /// Builds the problem for the local evaluators (they fetch the spec over the bus like any).
+    /// Builds the problem for the local evaluators (they fetch the spec over the bus like any),
+    /// and for verification (`dispatcher.verify_fraction`), which needs it.
     pub local_builder: Option<ProblemBuilder>,
     /// Items per local thread held ahead (see [`EvaluatorOptions::prefetch_per_thread`]).
     pub local_prefetch_per_thread: usize,
@@ -105,6 +117,8 @@ pub struct BusStatus {
     pub rate: f64,
     pub elapsed_s: f64,
     pub counters: Counters,
+    /// Evaluators caught returning a wrong fitness (`--verify`), with the host each named.
+    pub untrusted: Vec<Caught>,
     pub local: Option<EvaluatorStats>,
 }
 
@@ -157,6 +171,7 @@ impl BusMonitor {
             rate,
             elapsed_s: self.started.elapsed().as_secs_f64(),
             counters: d.counters().clone(),
+            untrusted: d.untrusted(),
             local: self.local.as_ref().map(StatsHandle::get),
         }
     }
@@ -192,8 +207,23 @@ pub struct ZenohEvaluator {
     replies: mpsc::UnboundedSender<Reply<Query>>,
     tasks: Vec<JoinHandle<()>>,
     local: Option<LocalEvaluators>,
+    /// The coordinator's own problem, for verification (`None`: verification off).
+    verifier: Option<Arc<dyn Problem>>,
+    /// With verification on: every fitness of the run by genome (its genes' bits), with the
+    /// evaluator that gave it (`None`: this coordinator), so that a replayed run asks the bus
+    /// only for what it has not computed, or what a caught evaluator gave.
+    known: Option<HashMap<Vec<u64>, (f64, Option<Arc<str>>)>>,
     /// Declared while this process serves the run (undeclared when it is dropped).
     _token: zenoh::liveliness::LivelinessToken,
+}
+
+/// Evaluators caught by verification since the last [`ZenohEvaluator::take_caught`].
+#[derive(Debug, Clone, Default)]
+pub struct CaughtReport {
+    pub caught: Vec<Caught>,
+    /// How many of their fitness values were in batches already returned to the GA (now
+    /// forgotten): if any, the generations that used them must be run again.
+    pub used: usize,
 }
 
 impl ZenohEvaluator {
@@ -201,6 +231,7 @@ impl ZenohEvaluator {
     pub async fn start(session: Session, options: CoordinatorOptions) -> Result<Self, BusError> {
         let keys = RunKeys::new(&options.run_id)?;
         let hash = spec_hash(&options.spec_text);
+        let verifier = verifier(&options)?;
         let shared = Arc::new(Shared::new(&keys, hash, &options));
         let (reply_tx, reply_rx) = mpsc::unbounded_channel::<Reply<Query>>();
         let (status_tx, status_rx) = mpsc::unbounded_channel::<String>();
@@ -213,7 +244,11 @@ impl ZenohEvaluator {
         let mut tasks = vec![wiring.work_queryable().await?];
         tasks.push(wiring.results_subscriber().await?);
         let token = wiring.coordinator_token().await?;
-        tasks.push(wiring.liveliness_subscriber().await?);
+        tasks.push(
+            wiring
+                .liveliness_subscriber(options.dispatcher.park_timeout)
+                .await?,
+        );
         tasks.push(wiring.ticker(options.dispatcher.park_timeout));
         tasks.push(wiring.spec_queryable(hash, &options.spec_text).await?);
         // Replies, from every source above.
@@ -239,8 +274,25 @@ impl ZenohEvaluator {
             replies: reply_tx,
             tasks,
             local,
+            known: verifier.as_ref().map(|_| HashMap::new()),
+            verifier,
             _token: token,
         })
+    }
+
+    /// The evaluators caught by verification since the last call. Their fitness values are
+    /// forgotten: a replayed run (the same GA from its start) gets every other value from memory
+    /// and has theirs computed again.
+    pub fn take_caught(&mut self) -> CaughtReport {
+        let caught = self.shared.lock().take_caught();
+        let mut used = 0;
+        if let Some(known) = &mut self.known {
+            let ids: HashSet<&str> = caught.iter().map(|c| c.evaluator.as_str()).collect();
+            let before = known.len();
+            known.retain(|_, (_, by)| by.as_deref().is_none_or(|by| !ids.contains(by)));
+            used = before - known.len();
+        }
+        CaughtReport { caught, used }
     }
 
     /// A handle on the figures and the status, for other threads (see [`BusMonitor`]).
@@ -309,23 +361,71 @@ impl BatchEvaluator for ZenohEvaluator {
             return Vec::new();
         }
         let begun = Instant::now();
-        let mut d = self.shared.lock();
-        match d.submit(requests, begun) {
-            Ok(replies) => {
-                for r in replies {
-                    let _ = self.replies.send(r);
+        let genomes: Vec<Vec<u64>> = match &self.known {
+            Some(_) => requests.iter().map(|r| bits(&r.genes)).collect(),
+            None => Vec::new(),
+        };
+        let mut fitness = vec![f64::NAN; requests.len()];
+        let mut asked = Vec::with_capacity(requests.len());
+        let mut positions = Vec::with_capacity(requests.len());
+        for (p, request) in requests.iter().enumerate() {
+            match self.known.as_ref().and_then(|k| k.get(&genomes[p])) {
+                Some((f, _)) => fitness[p] = *f,
+                None => {
+                    asked.push(request.clone());
+                    positions.push(p);
                 }
             }
+        }
+        if !asked.is_empty() {
+            let results = self.dispatch(&asked);
+            for ((p, f), by) in positions.iter().zip(results.fitness).zip(results.by) {
+                fitness[*p] = f;
+                if let Some(known) = &mut self.known {
+                    known.insert(genomes[*p].clone(), (f, by));
+                }
+            }
+        }
+        lock(&self.shared.status).0 =
+            requests.len() as f64 / begun.elapsed().as_secs_f64().max(1e-9);
+        self.monitor.send_status();
+        fitness
+    }
+}
+
+impl ZenohEvaluator {
+    /// Has the bus evaluate `requests`, verifying sampled results on this thread meanwhile.
+    fn dispatch(&mut self, requests: &[EvalRequest]) -> BatchResults {
+        let mut d = self.shared.lock();
+        match d.submit(requests, Instant::now()) {
+            Ok(replies) => self.send(replies),
             Err(e) => {
                 // Only reachable if a previous call was abandoned by a panic; answer failed.
                 tracing::error!(error = %e, "batch refused");
-                return vec![f64::NAN; requests.len()];
+                return BatchResults {
+                    fitness: vec![f64::NAN; requests.len()],
+                    by: vec![None; requests.len()],
+                };
             }
         }
         let mut last_note = Instant::now();
-        let results = loop {
-            if let Some(results) = d.take_results() {
-                break results;
+        loop {
+            if let Some(results) = d.take_results_with_sources() {
+                return results;
+            }
+            let check = self
+                .verifier
+                .clone()
+                .and_then(|p| Some((p, d.next_check()?)));
+            if let Some((problem, (key, genes))) = check {
+                drop(d);
+                // As an evaluator node computes it: a panic is a failed evaluation.
+                let fitness =
+                    catch_unwind(AssertUnwindSafe(|| problem.evaluate(&genes))).unwrap_or(f64::NAN);
+                d = self.shared.lock();
+                let replies = d.on_checked(key, fitness, Instant::now());
+                self.send(replies);
+                continue;
             }
             let (guard, _) = self
                 .shared
@@ -342,13 +442,43 @@ impl BatchEvaluator for ZenohEvaluator {
                     self.keys.run_id()
                 );
             }
-        };
-        drop(d);
-        lock(&self.shared.status).0 =
-            requests.len() as f64 / begun.elapsed().as_secs_f64().max(1e-9);
-        self.monitor.send_status();
-        results
+        }
     }
+
+    fn send(&self, replies: Vec<Reply<Query>>) {
+        for r in replies {
+            let _ = self.replies.send(r);
+        }
+    }
+}
+
+/// A genome's identity: the bits of its genes.
+fn bits(genes: &[f64]) -> Vec<u64> {
+    genes.iter().map(|g| g.to_bits()).collect()
+}
+
+/// The coordinator's own problem, when verification is on.
+fn verifier(options: &CoordinatorOptions) -> Result<Option<Arc<dyn Problem>>, BusError> {
+    let fraction = options.dispatcher.verify_fraction;
+    if fraction == 0.0 {
+        return Ok(None);
+    }
+    if !(fraction > 0.0 && fraction <= 1.0) {
+        return Err(BusError::Config(format!(
+            "verification fraction {fraction} is not in (0, 1]"
+        )));
+    }
+    let builder = options.local_builder.as_ref().ok_or_else(|| {
+        BusError::Config(
+            "verification needs a problem builder (CoordinatorOptions::local_builder)".into(),
+        )
+    })?;
+    let problem = builder(&options.spec_text).map_err(|e| {
+        BusError::Config(format!(
+            "the coordinator cannot build its own spec for verification: {e}"
+        ))
+    })?;
+    Ok(Some(problem))
 }
 
 /// Awaits a declaration on the session; its failure names what could not be declared.
@@ -387,7 +517,11 @@ impl Wiring<'_> {
     async fn results_subscriber(&self) -> Result<JoinHandle<()>, BusError> {
         let subscriber = self.session.declare_subscriber(self.keys.results());
         let results = declare("results subscriber", subscriber).await?;
-        Ok(tokio::spawn(take_results(results, self.shared.clone())))
+        Ok(tokio::spawn(take_results(
+            results,
+            self.shared.clone(),
+            self.reply_tx.clone(),
+        )))
     }
 
     /// This process serves the run: evaluators looking for runs find it by this token.
@@ -398,8 +532,12 @@ impl Wiring<'_> {
     }
 
     /// Declares the subscriber to every evaluator's liveliness token (those already declared
-    /// included) and spawns [`follow_evaluators`] on it.
-    async fn liveliness_subscriber(&self) -> Result<JoinHandle<()>, BusError> {
+    /// included) and spawns [`follow_evaluators`] on it, checking the sessions every
+    /// `park_timeout / 2`.
+    async fn liveliness_subscriber(
+        &self,
+        park_timeout: Duration,
+    ) -> Result<JoinHandle<()>, BusError> {
         let subscriber = self
             .session
             .liveliness()
@@ -408,6 +546,8 @@ impl Wiring<'_> {
         let liveliness = declare("liveliness subscriber", subscriber).await?;
         Ok(tokio::spawn(follow_evaluators(
             liveliness,
+            self.session.clone(),
+            (park_timeout / 2).max(Duration::from_millis(50)),
             self.shared.clone(),
             self.reply_tx.clone(),
             self.keys.clone(),
@@ -458,6 +598,8 @@ async fn start_local_evaluators(
     })?;
     let mut local_options = EvaluatorOptions::new(keys.run_id(), options.local_evaluators);
     local_options.prefetch_per_thread = options.local_prefetch_per_thread;
+    // Its spec is its own coordinator's: if it does not build, the node is restarted.
+    local_options.leave_on_unusable_spec = true;
     Ok(Some(
         LocalEvaluators::start(session.clone(), local_options, builder).await?,
     ))
@@ -505,28 +647,63 @@ async fn serve_work(
 async fn take_results(
     results: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
     shared: Arc<Shared>,
+    reply_tx: mpsc::UnboundedSender<Reply<Query>>,
 ) {
     while let Ok(sample) = results.recv_async().await {
         let mut d = shared.lock();
-        d.on_results(&sample.payload().to_bytes(), Instant::now());
-        if d.is_complete() {
-            shared.done.notify_all();
+        let replies = d.on_results(&sample.payload().to_bytes(), Instant::now());
+        // Also wakes the GA's thread for results to verify.
+        shared.done.notify_all();
+        drop(d);
+        for r in replies {
+            let _ = reply_tx.send(r);
         }
     }
 }
 
 /// Follows evaluators' liveliness tokens: a vanished token re-issues its leases at once; tokens
 /// of other runs are only noted (once per run).
+///
+/// Liveliness is by key, so a token declared under an honest evaluator's id by another session
+/// would hide that evaluator's death. An evaluator id begins with the Zenoh id of its session, so
+/// every `period` the evaluators whose session is no longer connected to this one are taken as
+/// lost, token or not. That needs the evaluators to be this session's peers (peer mode, the
+/// default): through a router Zenoh names only the router, so then only tokens count.
 async fn follow_evaluators(
     liveliness: zenoh::pubsub::Subscriber<
         zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>,
     >,
+    session: Session,
+    period: Duration,
     shared: Arc<Shared>,
     reply_tx: mpsc::UnboundedSender<Reply<Query>>,
     keys: RunKeys,
 ) {
     let mut foreign_runs = std::collections::BTreeSet::new();
-    while let Ok(sample) = liveliness.recv_async().await {
+    let mut check = tokio::time::interval(period);
+    let own = session.zid().to_string();
+    loop {
+        let sample = tokio::select! {
+            sample = liveliness.recv_async() => match sample {
+                Ok(sample) => sample,
+                Err(_) => return,
+            },
+            _ = check.tick() => {
+                // In the same task as the tokens: every token taken in before this snapshot came
+                // through a transport that the snapshot lists if it is still up.
+                if session.info().routers_zid().wait().next().is_some() {
+                    continue;
+                }
+                let mut alive: HashSet<String> =
+                    session.info().peers_zid().wait().map(|z| z.to_string()).collect();
+                alive.insert(own.clone());
+                let replies = shared.lock().on_sessions(&alive, Instant::now());
+                for r in replies {
+                    let _ = reply_tx.send(r);
+                }
+                continue;
+            }
+        };
         let key = sample.key_expr().as_str();
         let Some(id) = keys.evaluator_of(key) else {
             if let Some(run) = super::keys::run_of(key, "evaluators") {
@@ -543,7 +720,7 @@ async fn follow_evaluators(
         let now = Instant::now();
         let mut d = shared.lock();
         if sample.kind() == SampleKind::Put {
-            tracing::info!(evaluator = id, "evaluator joined");
+            tracing::info!(evaluator = id, session = session_of(id), "evaluator joined");
             d.on_evaluator_joined(id);
         } else {
             tracing::info!(evaluator = id, "evaluator left; re-issuing its work");
@@ -586,16 +763,21 @@ async fn serve_spec(
 }
 
 async fn reply_loop(key: String, mut rx: mpsc::UnboundedReceiver<Reply<Query>>) {
-    while let Some((query, batch)) = rx.recv().await {
-        match wire::encode(&batch) {
-            Ok(bytes) => {
-                if let Err(e) = query.reply(key.as_str(), bytes).await {
-                    // The evaluator's query timed out or it left: its lease expires or its
-                    // token goes, and the items are re-issued.
-                    tracing::debug!(error = %e, "work reply not delivered");
-                }
-            }
-            Err(e) => tracing::error!(error = %e, "could not encode a work batch"),
+    while let Some((query, answer)) = rx.recv().await {
+        let sent = match answer {
+            Answer::Work(batch) => match wire::encode(&batch) {
+                Ok(bytes) => query.reply(key.as_str(), bytes).await,
+                Err(e) => Ok(tracing::error!(error = %e, "could not encode a work batch")),
+            },
+            Answer::Refused(refusal) => match wire::encode(&refusal) {
+                Ok(bytes) => query.reply_err(bytes).await,
+                Err(e) => Ok(tracing::error!(error = %e, "could not encode a refusal")),
+            },
+        };
+        if let Err(e) = sent {
+            // The evaluator's query timed out or it left: its lease expires or its token goes,
+            // and the items are re-issued.
+            tracing::debug!(error = %e, "work reply not delivered");
         }
     }
 }

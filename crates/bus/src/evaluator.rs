@@ -9,9 +9,15 @@
 //!
 //! The problem is not configured locally: the first item with an unknown spec hash makes the
 //! fetch task ask the coordinator's spec queryable for the text, check that it hashes to the
-//! hash the work carries, and build it with the [`ProblemBuilder`] the caller supplied. If the
-//! coordinator goes away the fetch task keeps asking (with a backoff), so a restarted coordinator
-//! finds its evaluators still there.
+//! hash the work carries, and build it with the [`ProblemBuilder`] the caller supplied. A spec
+//! that does not build, or work that does not fit it, marks that spec hash unusable here: its
+//! items are given back at once (so the coordinator re-issues them) and the node keeps asking,
+//! since the work and the spec may have come from a rogue queryable rather than the coordinator.
+//! If the coordinator goes away the fetch task keeps asking (with a backoff), so a restarted
+//! coordinator finds its evaluators still there.
+//!
+//! Every result batch carries the MAC keyed with the ticket of the work reply its items came in,
+//! so that the coordinator keeps results only from the session it leased them to.
 //!
 //! Only a coordinator's permanent [`Refusal`] (another protocol version) ends a node, and only once
 //! such refusals have been the *only* answers to its work queries for
@@ -63,6 +69,9 @@ pub struct EvaluatorOptions {
     pub query_timeout: Duration,
     /// How long permanent refusals must be the only answers before the node gives up.
     pub refusal_patience: Duration,
+    /// Stop (rather than give the items back and go on) when a spec does not build: for the
+    /// coordinator's own node, whose spec comes from its own coordinator and which is restarted.
+    pub leave_on_unusable_spec: bool,
 }
 
 impl EvaluatorOptions {
@@ -73,6 +82,7 @@ impl EvaluatorOptions {
             prefetch_per_thread: 2,
             query_timeout: Duration::from_secs(10),
             refusal_patience: Duration::from_secs(5),
+            leave_on_unusable_spec: false,
         }
     }
 }
@@ -86,6 +96,10 @@ pub struct EvaluatorStats {
     pub rejected_items: u64,
     pub spec_fetches: u64,
     pub spec_rejected: u64,
+    /// Spec hashes found unusable here (the spec does not build, or work does not fit it).
+    pub spec_unusable: u64,
+    /// Items given back because their spec is unusable here.
+    pub declined_items: u64,
     pub unanswered_queries: u64,
     /// Work queries that failed in a way worth retrying (timeouts, error replies, refusals that
     /// are not permanent).
@@ -113,6 +127,8 @@ struct Stats {
     rejected_items: AtomicU64,
     spec_fetches: AtomicU64,
     spec_rejected: AtomicU64,
+    spec_unusable: AtomicU64,
+    declined_items: AtomicU64,
     unanswered_queries: AtomicU64,
     transient_errors: AtomicU64,
     refusals: AtomicU64,
@@ -129,6 +145,8 @@ impl Stats {
             rejected_items: g(&self.rejected_items),
             spec_fetches: g(&self.spec_fetches),
             spec_rejected: g(&self.spec_rejected),
+            spec_unusable: g(&self.spec_unusable),
+            declined_items: g(&self.declined_items),
             unanswered_queries: g(&self.unanswered_queries),
             transient_errors: g(&self.transient_errors),
             refusals: g(&self.refusals),
@@ -141,9 +159,24 @@ fn bump(counter: &AtomicU64) {
     counter.fetch_add(1, Ordering::Relaxed);
 }
 
+/// Which work reply an item came in: its results go out under that spec and ticket.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+struct Lease {
+    spec_hash: u64,
+    ticket: u128,
+}
+
+/// What becomes of one leased item: its fitness, or given back.
+enum Outcome {
+    Fitness(ResultItem),
+    Declined(wire::ItemKey),
+}
+
+type Outcomes = mpsc::UnboundedSender<(Lease, Outcome)>;
+
 struct Job {
     problem: Arc<dyn Problem>,
-    spec_hash: u64,
+    lease: Lease,
     item: WorkItem,
 }
 
@@ -239,7 +272,6 @@ impl EvaluatorNode {
                     .map_err(|e| BusError::Config(format!("cannot start an evaluator thread: {e}")))
             })
             .collect::<Result<Vec<_>, _>>()?;
-        drop(results_tx);
 
         let send = tokio::spawn(send_results(
             publisher,
@@ -259,6 +291,8 @@ impl EvaluatorNode {
                 local: local.clone(),
                 stats: stats.clone(),
                 fatal: fatal_tx,
+                outcomes: results_tx,
+                host: host_name(),
             }
             .run(stop_rx),
         );
@@ -276,8 +310,9 @@ impl EvaluatorNode {
         })
     }
 
-    /// Waits until this node cannot go on and returns why: the coordinator refused it (another
-    /// protocol version) or the coordinator's spec does not build here. It has then stopped
+    /// Waits until this node cannot go on and returns why: the coordinator refused it for good
+    /// (another protocol version, or caught by verification) or, for a node with
+    /// [`EvaluatorOptions::leave_on_unusable_spec`], a spec does not build here. It has then stopped
     /// fetching; the caller should [`stop`](Self::stop) it so that its token goes and its leases
     /// are re-issued at once. Never returns for a healthy node.
     pub async fn fatal(&self) -> String {
@@ -340,7 +375,7 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 }
 
 /// One worker thread: evaluate items until told to stop.
-fn work(local: &Local, stats: &Stats, tx: &mpsc::UnboundedSender<(u64, ResultItem)>) {
+fn work(local: &Local, stats: &Stats, tx: &Outcomes) {
     loop {
         let job = {
             let mut jobs = lock(&local.jobs);
@@ -362,7 +397,7 @@ fn work(local: &Local, stats: &Stats, tx: &mpsc::UnboundedSender<(u64, ResultIte
             key: job.item.key,
             fitness,
         };
-        if tx.send((job.spec_hash, result)).is_err() {
+        if tx.send((job.lease, Outcome::Fitness(result))).is_err() {
             return;
         }
         local.outstanding.fetch_sub(1, Ordering::AcqRel);
@@ -370,27 +405,35 @@ fn work(local: &Local, stats: &Stats, tx: &mpsc::UnboundedSender<(u64, ResultIte
     }
 }
 
-/// Publishes ready fitness values, as many per message as are waiting.
+/// Publishes ready fitness values and items given back, as many per message as are waiting,
+/// one message per work reply they came in (spec and ticket).
 async fn send_results(
     publisher: zenoh::pubsub::Publisher<'static>,
     header: Header,
     evaluator: String,
-    mut rx: mpsc::UnboundedReceiver<(u64, ResultItem)>,
+    mut rx: mpsc::UnboundedReceiver<(Lease, Outcome)>,
     stats: Arc<Stats>,
 ) {
     let mut ready = Vec::new();
     while rx.recv_many(&mut ready, 4096).await > 0 {
-        let mut by_spec: HashMap<u64, Vec<ResultItem>> = HashMap::new();
-        for (hash, item) in ready.drain(..) {
-            by_spec.entry(hash).or_default().push(item);
+        let mut by_lease: HashMap<Lease, (Vec<ResultItem>, Vec<wire::ItemKey>)> = HashMap::new();
+        for (lease, outcome) in ready.drain(..) {
+            let (results, declined) = by_lease.entry(lease).or_default();
+            match outcome {
+                Outcome::Fitness(item) => results.push(item),
+                Outcome::Declined(key) => declined.push(key),
+            }
         }
-        for (spec_hash, results) in by_spec {
-            let batch = ResultBatch {
+        for (lease, (results, declined)) in by_lease {
+            let mut batch = ResultBatch {
                 header: header.clone(),
-                spec_hash,
+                spec_hash: lease.spec_hash,
                 evaluator: evaluator.clone(),
                 results,
+                declined,
+                mac: 0,
             };
+            batch.mac = batch.expected_mac(lease.ticket);
             match wire::encode(&batch) {
                 Ok(bytes) => match publisher.put(bytes).await {
                     Ok(()) => bump(&stats.published),
@@ -410,12 +453,16 @@ struct Fetcher {
     id: String,
     options: EvaluatorOptions,
     builder: ProblemBuilder,
-    /// Built problems by spec hash; a spec that failed to build is remembered as its error.
-    problems: HashMap<u64, Result<Arc<dyn Problem>, BuildError>>,
+    /// Built problems by spec hash; `None` for a spec hash found unusable here.
+    problems: HashMap<u64, Option<Arc<dyn Problem>>>,
     local: Arc<Local>,
     stats: Arc<Stats>,
     /// Set once this node cannot serve the run; the fetch loop then ends.
     fatal: watch::Sender<Option<String>>,
+    /// To the send task: items given back.
+    outcomes: Outcomes,
+    /// This machine's name, sent with every request (for the coordinator's log and status).
+    host: String,
 }
 
 /// What one work query brought back, from every queryable that answered.
@@ -428,6 +475,9 @@ struct Round {
     /// The last transient failure: a Zenoh error (e.g. `Timeout`), an error reply that is not a
     /// permanent refusal, a failed query.
     transient: Option<String>,
+    /// The coordinator has not seen this node's token yet (it was declared a moment ago): worth
+    /// a log line only if it lasts.
+    no_token: bool,
 }
 
 impl Round {
@@ -438,6 +488,9 @@ impl Round {
 }
 
 const FIRST_BACKOFF: Duration = Duration::from_millis(50);
+/// Refusals for a token the coordinator has not seen, in a row, before they are logged (about
+/// 10 s of back-off).
+const QUIET_NO_TOKEN: u64 = 15;
 const LAST_BACKOFF: Duration = Duration::from_secs(1);
 
 impl Fetcher {
@@ -501,7 +554,10 @@ impl Fetcher {
                 refused_since = None;
                 match &round.transient {
                     Some(error) => {
-                        if burst == 0 {
+                        // Right after the start the token may still be on its way: that is
+                        // said only if it lasts.
+                        let quiet_start = round.no_token && burst < QUIET_NO_TOKEN;
+                        if burst == 0 && !quiet_start || round.no_token && burst == QUIET_NO_TOKEN {
                             if error == ZENOH_TIMEOUT {
                                 tracing::warn!("work query timed out; retrying");
                             } else {
@@ -555,11 +611,14 @@ impl Fetcher {
     /// One work query to every queryable of the work key; queues the work that came.
     async fn fetch(&mut self, want: usize) -> Round {
         let mut round = Round::default();
+        let capacity = self.options.threads * self.options.prefetch_per_thread.max(1);
         let request = WorkRequest {
             header: Header::new(self.keys.run_id()),
             evaluator: self.id.clone(),
             max_items: u32::try_from(want).unwrap_or(u32::MAX),
             threads: u32::try_from(self.options.threads).unwrap_or(u32::MAX),
+            capacity: u32::try_from(capacity).unwrap_or(u32::MAX),
+            host: self.host.clone(),
         };
         let payload = match wire::encode(&request) {
             Ok(payload) => payload,
@@ -604,6 +663,7 @@ impl Fetcher {
                         }
                         Ok(refusal) => {
                             bump(&self.stats.transient_errors);
+                            round.no_token |= refusal.reason == wire::RefusalReason::NoToken;
                             round.transient = Some(format!("not served now: {}", refusal.text));
                         }
                         Err(_) => {
@@ -621,26 +681,39 @@ impl Fetcher {
         if batch.items.is_empty() {
             return;
         }
-        let Some(problem) = self.problem(batch.spec_hash).await else {
-            self.stats
-                .rejected_items
-                .fetch_add(batch.items.len() as u64, Ordering::Relaxed);
-            return;
+        let lease = Lease {
+            spec_hash: batch.spec_hash,
+            ticket: batch.ticket,
+        };
+        let problem = match self.problem(batch.spec_hash).await {
+            Usable::Yes(problem) => problem,
+            Usable::Unknown => {
+                // No valid spec came (its queryable did not answer): the leases expire.
+                self.stats
+                    .rejected_items
+                    .fetch_add(batch.items.len() as u64, Ordering::Relaxed);
+                return;
+            }
+            Usable::No => return self.decline(lease, batch.items),
         };
         let dimension = problem.variables().len();
-        let mut jobs = Vec::with_capacity(batch.items.len());
-        for item in batch.items {
-            if item.genes.len() == dimension {
-                jobs.push(Job {
-                    problem: problem.clone(),
-                    spec_hash: batch.spec_hash,
-                    item,
-                });
-            } else {
-                bump(&self.stats.rejected_items);
-                tracing::warn!(key = ?item.key, "{}", wire::WireError::WrongDimension { found: item.genes.len(), expected: dimension });
-            }
+        if let Some(item) = batch.items.iter().find(|i| i.genes.len() != dimension) {
+            let misfit = wire::WireError::WrongDimension {
+                found: item.genes.len(),
+                expected: dimension,
+            };
+            self.unusable(batch.spec_hash, format!("work does not fit it: {misfit}"));
+            return self.decline(lease, batch.items);
         }
+        let jobs: Vec<Job> = batch
+            .items
+            .into_iter()
+            .map(|item| Job {
+                problem: problem.clone(),
+                lease,
+                item,
+            })
+            .collect();
         self.local
             .outstanding
             .fetch_add(jobs.len(), Ordering::AcqRel);
@@ -648,17 +721,40 @@ impl Fetcher {
         self.local.ready.notify_all();
     }
 
+    /// Gives items back to the coordinator that leased them: their spec is unusable here.
+    fn decline(&self, lease: Lease, items: Vec<WorkItem>) {
+        self.stats
+            .declined_items
+            .fetch_add(items.len() as u64, Ordering::Relaxed);
+        for item in items {
+            let _ = self.outcomes.send((lease, Outcome::Declined(item.key)));
+        }
+    }
+
+    /// Marks a spec hash unusable here, or, for the coordinator's own node, stops the node.
+    fn unusable(&mut self, hash: u64, why: String) {
+        bump(&self.stats.spec_unusable);
+        let reason = format!("the problem spec {hash:016x} is unusable here: {why}");
+        if self.options.leave_on_unusable_spec {
+            tracing::error!("{reason}");
+            self.fatal.send_replace(Some(reason));
+        } else {
+            tracing::error!("{reason}; its items are given back and this evaluator goes on asking (run the same dlga version on coordinator and evaluators)");
+        }
+        self.problems.insert(hash, None);
+    }
+
     /// The problem of a spec hash, fetched and built the first time it is seen.
-    async fn problem(&mut self, hash: u64) -> Option<Arc<dyn Problem>> {
+    async fn problem(&mut self, hash: u64) -> Usable {
         if let Some(known) = self.problems.get(&hash) {
-            return known.as_ref().ok().cloned();
+            return known.clone().map_or(Usable::No, Usable::Yes);
         }
         bump(&self.stats.spec_fetches);
         let mut replies = match self.query_all(self.keys.spec(), None).await {
             Ok(r) => r,
             Err(e) => {
                 tracing::warn!(error = %e, "spec query failed");
-                return None;
+                return Usable::Unknown;
             }
         };
         while let Some(reply) = replies.recv().await {
@@ -670,16 +766,16 @@ impl Fetcher {
                 .and_then(|s| s.check(self.keys.run_id(), hash).map(|()| s));
             match spec {
                 Ok(spec) => {
-                    let built = (self.builder)(&spec.text);
-                    if let Err(e) = &built {
-                        let reason = format!("the coordinator's problem spec does not build here ({e}); run the same dlga version on coordinator and evaluators");
-                        tracing::error!("{reason}");
-                        // Holding on would keep this run's leases until they expire.
-                        self.fatal.send_replace(Some(reason));
-                    }
-                    let problem = built.as_ref().ok().cloned();
-                    self.problems.insert(hash, built);
-                    return problem;
+                    return match (self.builder)(&spec.text) {
+                        Ok(problem) => {
+                            self.problems.insert(hash, Some(problem.clone()));
+                            Usable::Yes(problem)
+                        }
+                        Err(e) => {
+                            self.unusable(hash, format!("it does not build ({e})"));
+                            Usable::No
+                        }
+                    };
                 }
                 Err(e) => {
                     bump(&self.stats.spec_rejected);
@@ -691,6 +787,25 @@ impl Fetcher {
             spec = format!("{hash:016x}"),
             "no valid problem spec received; the work will be re-issued"
         );
-        None
+        Usable::Unknown
     }
+}
+
+/// Whether the items of a spec hash can be evaluated here.
+enum Usable {
+    Yes(Arc<dyn Problem>),
+    /// The spec does not build, or work does not fit it.
+    No,
+    /// No valid spec came.
+    Unknown,
+}
+
+/// This machine's name as the kernel knows it (Linux), else `$HOSTNAME`, else "unknown".
+fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .or_else(|| std::env::var("HOSTNAME").ok())
+        .map(|h| h.trim().to_string())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "unknown".into())
 }

@@ -3,7 +3,9 @@
 //! Every message starts with [`PROTOCOL_VERSION`] so that a peer of another version is told apart
 //! from garbage, and carries the run id so that two runs sharing a router cannot mix. Work and
 //! results also carry the content hash of the problem spec: an evaluator never computes a fitness
-//! for a model other than the coordinator's. Decoding never panics, refuses more than
+//! for a model other than the coordinator's. A work reply carries the holder's secret ticket and
+//! every result batch a MAC keyed with it ([`results_mac`]), so that only the session that received
+//! a lease can answer for it. Decoding never panics, refuses more than
 //! [`MAX_MESSAGE_BYTES`], refuses trailing bytes, and holds at most about 1 MiB plus 32 times
 //! the message's size whatever its length prefixes claim (`tests/wire_fuzz.rs`).
 
@@ -11,8 +13,10 @@ use serde::{de::DeserializeOwned, Deserialize, Serialize};
 
 use dlga_ga::evaluate::EvalRequest;
 
-/// Bumped whenever a message layout changes (2: refusals are [`Refusal`] messages, not text).
-pub const PROTOCOL_VERSION: u16 = 2;
+/// Bumped whenever a message layout changes (2: refusals are [`Refusal`] messages, not text;
+/// 3: work replies carry the holder's ticket, results its MAC and the items given back, requests
+/// the evaluator's capacity and host, and refusals name a missing token or an untrusted evaluator).
+pub const PROTOCOL_VERSION: u16 = 3;
 
 /// Upper bound of one encoded message (a work batch of a few thousand genomes fits easily, and a
 /// project TOML is far smaller); anything larger is refused before it is decoded.
@@ -88,6 +92,10 @@ pub struct WorkRequest {
     pub max_items: u32,
     /// The evaluator's worker threads (for the coordinator's figures only).
     pub threads: u32,
+    /// Items it holds at most (threads x prefetch): the coordinator never leases it more.
+    pub capacity: u32,
+    /// The host it runs on, as it says (for the log and the status only; nothing checks it).
+    pub host: String,
 }
 
 /// The key of one individual: results are matched, and duplicates dropped, by it.
@@ -120,6 +128,9 @@ pub struct WorkItem {
 pub struct WorkBatch {
     pub header: Header,
     pub spec_hash: u64,
+    /// The requester's secret for this run: the key of the MAC its results must carry. A reply
+    /// goes only to the session that asked, so another session cannot answer for these items.
+    pub ticket: u128,
     pub items: Vec<WorkItem>,
 }
 
@@ -137,6 +148,56 @@ pub struct ResultBatch {
     pub spec_hash: u64,
     pub evaluator: String,
     pub results: Vec<ResultItem>,
+    /// Items leased to it that it cannot compute (their spec does not build here): the
+    /// coordinator gives them to others at once.
+    pub declined: Vec<ItemKey>,
+    /// [`results_mac`] of this batch under the ticket of the work it answers.
+    pub mac: u64,
+}
+
+impl ResultBatch {
+    /// The MAC this batch must carry under `ticket`.
+    pub fn expected_mac(&self, ticket: u128) -> u64 {
+        results_mac(
+            ticket,
+            self.spec_hash,
+            &self.evaluator,
+            &self.results,
+            &self.declined,
+        )
+    }
+}
+
+/// SipHash-2-4, keyed with the holder's ticket, of everything a result batch claims: without the
+/// ticket no other batch can be made to pass, and one seen on the wire can only be replayed as it
+/// is (then its items are duplicates).
+pub fn results_mac(
+    ticket: u128,
+    spec_hash: u64,
+    evaluator: &str,
+    results: &[ResultItem],
+    declined: &[ItemKey],
+) -> u64 {
+    use std::hash::Hasher;
+    let mut mac = siphasher::sip::SipHasher24::new_with_key(&ticket.to_le_bytes());
+    mac.write_u64(spec_hash);
+    mac.write_usize(evaluator.len());
+    mac.write(evaluator.as_bytes());
+    let key = |mac: &mut siphasher::sip::SipHasher24, k: &ItemKey| {
+        mac.write_u32(k.island);
+        mac.write_u64(k.generation);
+        mac.write_u32(k.index);
+    };
+    mac.write_usize(results.len());
+    for r in results {
+        key(&mut mac, &r.key);
+        mac.write_u64(r.fitness.to_bits());
+    }
+    mac.write_usize(declined.len());
+    for k in declined {
+        key(&mut mac, k);
+    }
+    mac.finish()
 }
 
 /// The coordinator's reply on the spec key: the project TOML text and its hash.
@@ -172,12 +233,21 @@ pub enum RefusalReason {
     ProtocolVersion { coordinator: u16 },
     /// Not now (the coordinator is busy or shutting down): ask again later.
     Unavailable,
+    /// The coordinator has seen no liveliness token under the requester's id (yet: a token
+    /// declared a moment ago may still be on its way): ask again.
+    NoToken,
+    /// A fitness this evaluator returned did not agree bit for bit with the coordinator's own
+    /// evaluation of the same genome (`coordinator --verify`): it gets no more work in this run.
+    Untrusted,
 }
 
 impl RefusalReason {
     /// True if asking again cannot help: the evaluator should stop (see the evaluator's rule).
     pub fn is_permanent(self) -> bool {
-        matches!(self, RefusalReason::ProtocolVersion { .. })
+        matches!(
+            self,
+            RefusalReason::ProtocolVersion { .. } | RefusalReason::Untrusted
+        )
     }
 }
 
@@ -209,6 +279,17 @@ impl Refusal {
             text: format!(
                 "protocol version {requested}, expected {PROTOCOL_VERSION}: run the same dlga version on coordinator and evaluators"
             ),
+        }
+    }
+}
+
+impl Refusal {
+    /// A refusal of a request of this protocol version.
+    pub fn new(run_id: &str, reason: RefusalReason, text: impl Into<String>) -> Self {
+        Refusal {
+            header: Header::new(run_id),
+            reason,
+            text: text.into(),
         }
     }
 }
@@ -317,6 +398,7 @@ mod tests {
         WorkBatch {
             header: Header::new("r"),
             spec_hash: spec_hash("x = 1"),
+            ticket: 7,
             items: vec![WorkItem {
                 key: ItemKey {
                     island: 1,
@@ -382,12 +464,39 @@ mod tests {
         assert_eq!(back, refusal);
         assert!(back.reason.is_permanent());
         assert!(!RefusalReason::Unavailable.is_permanent());
+        assert!(!RefusalReason::NoToken.is_permanent());
+        assert!(RefusalReason::Untrusted.is_permanent());
         // Answering a request of version 9, the refusal speaks version 9.
         let bytes = encode(&Refusal::wrong_version("r", 9)).unwrap();
         assert_eq!(
             check_version(&bytes),
             Err(WireError::WrongVersion { found: 9 })
         );
+    }
+
+    #[test]
+    fn the_mac_needs_the_ticket_and_covers_every_claim() {
+        let mut b = ResultBatch {
+            header: Header::new("r"),
+            spec_hash: 5,
+            evaluator: "e".into(),
+            results: vec![ResultItem {
+                key: batch().items[0].key,
+                fitness: 1.5,
+            }],
+            declined: Vec::new(),
+            mac: 0,
+        };
+        let mac = b.expected_mac(42);
+        assert_ne!(mac, b.expected_mac(43), "another ticket");
+        b.results[0].fitness = 1.5000000000000002;
+        assert_ne!(mac, b.expected_mac(42), "another fitness");
+        b.results[0].fitness = 1.5;
+        b.evaluator = "f".into();
+        assert_ne!(mac, b.expected_mac(42), "another evaluator");
+        b.evaluator = "e".into();
+        b.declined.push(b.results[0].key);
+        assert_ne!(mac, b.expected_mac(42), "an item given back");
     }
 
     #[test]

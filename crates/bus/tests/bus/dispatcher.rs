@@ -1,10 +1,12 @@
 //! Dispatcher rules, driven in memory with events and a fake clock (no Zenoh).
 
+use std::collections::HashSet;
 use std::time::{Duration, Instant};
 
-use dlga_bus::dispatcher::{Dispatcher, DispatcherConfig};
+use dlga_bus::dispatcher::{Answer, Dispatcher, DispatcherConfig};
 use dlga_bus::wire::{
-    self, spec_hash, Header, ItemKey, ResultBatch, ResultItem, WorkBatch, WorkRequest,
+    self, spec_hash, Header, ItemKey, RefusalReason, ResultBatch, ResultItem, WorkBatch,
+    WorkRequest,
 };
 use dlga_ga::evaluate::EvalRequest;
 
@@ -16,6 +18,10 @@ fn config() -> DispatcherConfig {
         lease_timeout: Duration::from_secs(10),
         park_timeout: Duration::from_secs(1),
         max_items_per_lease: 1000,
+        max_evaluators: 64,
+        probation_takeover: Duration::from_secs(1),
+        verify_fraction: 0.0,
+        verify_seed: Some(1),
     }
 }
 
@@ -39,30 +45,56 @@ fn fitness(genes: &[f64]) -> f64 {
 }
 
 fn request(evaluator: &str, max_items: u32) -> Vec<u8> {
+    request_of(evaluator, max_items, 1000)
+}
+
+/// A work request of an evaluator that holds at most `capacity` items.
+fn request_of(evaluator: &str, max_items: u32, capacity: u32) -> Vec<u8> {
     wire::encode(&WorkRequest {
         header: Header::new(RUN),
         evaluator: evaluator.into(),
         max_items,
         threads: 1,
+        capacity,
+        host: format!("host-of-{evaluator}"),
     })
     .unwrap()
 }
 
-fn results_of(evaluator: &str, work: &WorkBatch) -> Vec<u8> {
-    wire::encode(&ResultBatch {
+/// A result batch of `evaluator` under `ticket`'s MAC.
+fn signed(evaluator: &str, ticket: u128, results: Vec<ResultItem>) -> Vec<u8> {
+    let mut batch = ResultBatch {
         header: Header::new(RUN),
         spec_hash: spec_hash(SPEC),
         evaluator: evaluator.into(),
-        results: work
-            .items
-            .iter()
-            .map(|i| ResultItem {
-                key: i.key,
-                fitness: fitness(&i.genes),
-            })
-            .collect(),
-    })
-    .unwrap()
+        results,
+        declined: Vec::new(),
+        mac: 0,
+    };
+    batch.mac = batch.expected_mac(ticket);
+    wire::encode(&batch).unwrap()
+}
+
+/// The true results of `work`, as its holder sends them.
+fn results_of(evaluator: &str, work: &WorkBatch) -> Vec<u8> {
+    signed(evaluator, work.ticket, true_results(work))
+}
+
+fn true_results(work: &WorkBatch) -> Vec<ResultItem> {
+    work.items
+        .iter()
+        .map(|i| ResultItem {
+            key: i.key,
+            fitness: fitness(&i.genes),
+        })
+        .collect()
+}
+
+fn work_of(answer: Answer) -> WorkBatch {
+    match answer {
+        Answer::Work(work) => work,
+        Answer::Refused(r) => panic!("refused: {}", r.text),
+    }
 }
 
 fn expected(n: u32) -> Vec<f64> {
@@ -73,9 +105,9 @@ fn expected(n: u32) -> Vec<f64> {
 fn take(d: &mut Dispatcher<u32>, token: u32, evaluator: &str, max: u32, now: Instant) -> WorkBatch {
     let mut replies = d.on_work_request(token, &request(evaluator, max), now);
     assert_eq!(replies.len(), 1, "request was parked");
-    let (t, work) = replies.pop().unwrap();
+    let (t, answer) = replies.pop().unwrap();
     assert_eq!(t, token);
-    work
+    work_of(answer)
 }
 
 #[test]
@@ -99,14 +131,26 @@ fn one_evaluator_completes_a_batch_in_order() {
 fn shares_shrink_so_every_evaluator_gets_work() {
     let t0 = Instant::now();
     let mut d = dispatcher();
-    for e in ["a", "b", "c", "d"] {
+    // Four evaluators wait for work (a fifth token never asks: it shrinks nobody's share).
+    for e in ["a", "b", "c", "d", "idle"] {
         d.on_evaluator_joined(e);
     }
-    d.submit(&batch(80), t0).unwrap();
-    // 80 queued, 4 evaluators: a share is 80 / 8 = 10 even if 1000 are asked for.
-    assert_eq!(take(&mut d, 1, "a", 1000, t0).items.len(), 10);
-    assert_eq!(take(&mut d, 2, "b", 1000, t0).items.len(), 9);
-    assert_eq!(take(&mut d, 3, "c", 3, t0).items.len(), 3);
+    for (token, (e, max)) in [("a", 1000), ("b", 1000), ("c", 3), ("d", 1000)]
+        .into_iter()
+        .enumerate()
+    {
+        assert!(d
+            .on_work_request(token as u32, &request(e, max), t0)
+            .is_empty());
+    }
+    let replies = d.submit(&batch(80), t0).unwrap();
+    let sizes: Vec<usize> = replies
+        .into_iter()
+        .map(|(_, a)| work_of(a).items.len())
+        .collect();
+    // 80 queued, 4 active evaluators: a share is 80 / 8 = 10 even if 1000 are asked for; then
+    // ceil(70 / 8) = 9; c asks for 3; ceil(58 / 8) = 8.
+    assert_eq!(sizes, vec![10, 9, 3, 8]);
 }
 
 #[test]
@@ -114,6 +158,7 @@ fn expired_lease_is_reissued_and_late_duplicate_dropped() {
     let t0 = Instant::now();
     let mut d = dispatcher();
     d.on_evaluator_joined("slow");
+    d.on_evaluator_joined("fast");
     d.submit(&batch(4), t0).unwrap();
     let held = take(&mut d, 1, "slow", 100, t0);
     assert_eq!(held.items.len(), 2);
@@ -141,6 +186,7 @@ fn expired_lease_is_reissued_and_late_duplicate_dropped() {
 fn results_renew_the_holders_other_leases() {
     let t0 = Instant::now();
     let mut d = dispatcher();
+    d.on_evaluator_joined("a");
     d.submit(&batch(4), t0).unwrap();
     let mut work = take(&mut d, 1, "a", 2, t0);
     assert_eq!(work.items.len(), 2);
@@ -159,16 +205,23 @@ fn lost_evaluator_work_is_reissued_at_once() {
     let mut d = dispatcher();
     d.on_evaluator_joined("a");
     d.on_evaluator_joined("b");
-    d.submit(&batch(8), t0).unwrap();
-    let lost = take(&mut d, 1, "a", 100, t0);
+    // Both wait when the batch comes: 8 items, two active evaluators, two items each.
+    assert!(d.on_work_request(1, &request("a", 100), t0).is_empty());
+    assert!(d.on_work_request(2, &request("b", 100), t0).is_empty());
+    let mut first = d.submit(&batch(8), t0).unwrap();
+    assert_eq!(first.len(), 2);
+    let lost = work_of(first.remove(0).1);
     assert_eq!(lost.items.len(), 2);
+    d.on_results(&results_of("b", &work_of(first.remove(0).1)), t0);
     // b asks while a still holds its items.
-    let mut token = 1;
+    let mut token = 2;
     let parked = loop {
         token += 1;
         let mut replies = d.on_work_request(token, &request("b", 100), t0);
         match replies.pop() {
-            Some((_, work)) => d.on_results(&results_of("b", &work), t0),
+            Some((_, work)) => {
+                d.on_results(&results_of("b", &work_of(work)), t0);
+            }
             None => break token,
         }
     };
@@ -178,7 +231,8 @@ fn lost_evaluator_work_is_reissued_at_once() {
     assert_eq!(d.counters().reissued_lost, 2);
     assert_eq!(replies.len(), 1);
     assert_eq!(replies[0].0, parked);
-    d.on_results(&results_of("b", &replies[0].1), t0);
+    let work = work_of(replies[0].1.clone());
+    d.on_results(&results_of("b", &work), t0);
     while !d.is_complete() {
         token += 1;
         let work = take(&mut d, token, "b", 100, t0);
@@ -191,17 +245,19 @@ fn lost_evaluator_work_is_reissued_at_once() {
 fn parked_request_is_served_by_a_new_batch_or_answered_empty() {
     let t0 = Instant::now();
     let mut d = dispatcher();
+    d.on_evaluator_joined("a");
     assert!(d.on_work_request(1, &request("a", 5), t0).is_empty());
     let replies = d.submit(&batch(3), t0).unwrap();
     assert_eq!(replies.len(), 1);
     assert_eq!(replies[0].0, 1);
     // A request with nothing to do gets an empty reply after the park timeout.
     let mut d = dispatcher();
+    d.on_evaluator_joined("a");
     assert!(d.on_work_request(7, &request("a", 5), t0).is_empty());
     assert!(d.on_tick(t0 + Duration::from_millis(500)).is_empty());
     let replies = d.on_tick(t0 + Duration::from_millis(1001));
     assert_eq!(replies.len(), 1);
-    assert!(replies[0].1.items.is_empty());
+    assert!(work_of(replies[0].1.clone()).items.is_empty());
     assert_eq!(d.counters().empty_replies, 1);
 }
 
@@ -223,6 +279,8 @@ fn bad_messages_are_refused_and_counted() {
         evaluator: "a".into(),
         max_items: 1,
         threads: 1,
+        capacity: 1,
+        host: String::new(),
     })
     .unwrap();
     let oversized = vec![0u8; wire::MAX_MESSAGE_BYTES + 1];
@@ -278,6 +336,8 @@ fn bad_messages_are_refused_and_counted() {
             },
             fitness: 0.0,
         }],
+        declined: Vec::new(),
+        mac: 0,
     };
     d.on_results(&wire::encode(&stray).unwrap(), t0);
     assert_eq!(d.counters().stale, 1);
@@ -285,6 +345,7 @@ fn bad_messages_are_refused_and_counted() {
     // NaN fitness is a valid (failed) answer and goes to the GA.
     let mut nan: ResultBatch = wire::decode(&results_of("a", &good)).unwrap();
     nan.results[0].fitness = f64::NAN;
+    nan.mac = nan.expected_mac(good.ticket);
     d.on_results(&wire::encode(&nan).unwrap(), t0);
     assert_eq!(d.counters().failed_fitness, 1);
     let out = d.take_results().unwrap();
@@ -296,6 +357,7 @@ fn bad_messages_are_refused_and_counted() {
 fn wrong_dimension_genome_is_never_dispatched() {
     let t0 = Instant::now();
     let mut d = dispatcher();
+    d.on_evaluator_joined("a");
     let mut b = batch(3);
     b[1].genes.push(0.0);
     d.submit(&b, t0).unwrap();
@@ -323,8 +385,12 @@ fn results_for_islands_another_process_hosts_are_dropped_and_counted() {
     // This process hosts island 0; island 1 belongs to another coordinator of the run.
     let t0 = Instant::now();
     let mut d = dispatcher().hosting(Some(vec![0]));
+    d.on_evaluator_joined("e");
     let requests: Vec<EvalRequest> = batch(4).into_iter().filter(|r| r.island == 0).collect();
     let _ = d.submit(&requests, t0).unwrap();
+    let mut work = take(&mut d, 1, "e", 100, t0);
+    work.items.extend(take(&mut d, 2, "e", 100, t0).items);
+    assert_eq!(work.items.len(), 2);
     let result = |island: u32, index: u32| ResultItem {
         key: ItemKey {
             island,
@@ -334,13 +400,16 @@ fn results_for_islands_another_process_hosts_are_dropped_and_counted() {
         fitness: 1.0,
     };
     let batch_of = |run: &str, hash: u64, results: Vec<ResultItem>| {
-        wire::encode(&ResultBatch {
+        let mut b = ResultBatch {
             header: Header::new(run),
             spec_hash: hash,
             evaluator: "e".into(),
             results,
-        })
-        .unwrap()
+            declined: Vec::new(),
+            mac: 0,
+        };
+        b.mac = b.expected_mac(work.ticket);
+        wire::encode(&b).unwrap()
     };
     let hash = spec_hash(SPEC);
     // A mixed batch: the hosted item counts, the two foreign ones are dropped and counted.
@@ -366,4 +435,328 @@ fn results_for_islands_another_process_hosts_are_dropped_and_counted() {
     assert_eq!((d.counters().rejected, d.counters().foreign), (3, 3));
     d.on_results(&batch_of(RUN, hash, vec![result(0, 2)]), t0);
     assert_eq!(d.take_results(), Some(vec![1.0, 1.0]));
+}
+
+/// Completes the open batch with `evaluator`'s true results.
+fn finish(d: &mut Dispatcher<u32>, evaluator: &str, now: Instant) {
+    let mut token = 1000;
+    while !d.is_complete() {
+        token += 1;
+        let work = take(d, token, evaluator, 1000, now);
+        d.on_results(&results_of(evaluator, &work), now);
+    }
+}
+
+#[test]
+fn results_are_kept_only_from_the_holder() {
+    let t0 = Instant::now();
+    let mut d = dispatcher();
+    d.on_evaluator_joined("honest");
+    d.on_evaluator_joined("forger");
+    d.submit(&batch(8), t0).unwrap();
+    let held = take(&mut d, 1, "honest", 2, t0);
+    assert_eq!(held.items.len(), 2);
+    let forged = |keys: &[ItemKey]| -> Vec<ResultItem> {
+        keys.iter()
+            .map(|&key| ResultItem { key, fitness: -1e6 })
+            .collect()
+    };
+    let all: Vec<ItemKey> = batch(8).iter().map(ItemKey::of).collect();
+    let held_keys: Vec<ItemKey> = held.items.iter().map(|i| i.key).collect();
+    // Never leased: refused as such, whoever claims them and under whatever MAC.
+    let unleased: Vec<ItemKey> = all
+        .iter()
+        .filter(|k| !held_keys.contains(k))
+        .copied()
+        .collect();
+    d.on_results(&signed("not-the-holder", 0, forged(&unleased)), t0);
+    d.on_results(&signed("honest", held.ticket, forged(&unleased)), t0);
+    assert_eq!(d.counters().not_leased, 12);
+    // Leased to honest: another evaluator, even with its own ticket, is not the holder; nor is
+    // a batch under honest's id without honest's ticket.
+    let forger = take(&mut d, 2, "forger", 1, t0);
+    d.on_results(&signed("forger", forger.ticket, forged(&held_keys)), t0);
+    d.on_results(&signed("honest", forger.ticket, forged(&held_keys)), t0);
+    d.on_results(&signed("honest", 0, forged(&held_keys)), t0);
+    assert_eq!(d.counters().not_holder, 6);
+    assert_eq!(d.counters().results, 0);
+    // Forged results renew no lease: honest's two items expire on time.
+    d.on_tick(t0 + Duration::from_secs(10));
+    assert_eq!(d.counters().reissued_expired, 3);
+    // The expired holder may still answer (first result wins); the rest is done honestly.
+    d.on_results(&results_of("honest", &held), t0 + Duration::from_secs(10));
+    assert_eq!(d.counters().results, 2);
+    d.on_results(&results_of("forger", &forger), t0 + Duration::from_secs(10));
+    finish(&mut d, "honest", t0 + Duration::from_secs(10));
+    assert_eq!(d.take_results().unwrap(), expected(8));
+    assert_eq!(d.counters().duplicates, 0);
+}
+
+#[test]
+fn requests_without_a_token_get_no_lease_and_leave_nothing_behind() {
+    let t0 = Instant::now();
+    let mut d = dispatcher();
+    d.on_evaluator_joined("honest");
+    d.submit(&batch(40), t0).unwrap();
+    // 10,000 made-up ids: each refused, not permanently, and nothing is kept of any.
+    let mut x: u64 = 0x2545_f491_4f6c_dd1d;
+    for token in 0..10_000u32 {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        let replies = d.on_work_request(token, &request(&format!("{x:016x}-0"), 4096), t0);
+        match &replies[..] {
+            [(t, Answer::Refused(r))] => {
+                assert_eq!(*t, token);
+                assert_eq!(r.reason, RefusalReason::NoToken);
+                assert!(!r.reason.is_permanent());
+            }
+            other => panic!("not a refusal: {other:?}"),
+        }
+    }
+    assert_eq!(d.counters().no_token, 10_000);
+    assert_eq!((d.counters().requests, d.counters().leased), (0, 0));
+    assert_eq!(d.live_evaluators(), 1);
+    // 500 tokens that never ask shrink nobody's share: honest alone gets half the queue.
+    for i in 0..500 {
+        d.on_evaluator_joined(&format!("phantom-{i}"));
+    }
+    assert_eq!(take(&mut d, 1, "honest", 1000, t0).items.len(), 20);
+    // The table is bounded: tokens beyond it are counted and ignored.
+    let mut small = Dispatcher::<u32>::new(
+        RUN,
+        spec_hash(SPEC),
+        2,
+        DispatcherConfig {
+            max_evaluators: 3,
+            ..config()
+        },
+    );
+    for i in 0..10 {
+        small.on_evaluator_joined(&format!("e{i}"));
+    }
+    assert_eq!(
+        (small.live_evaluators(), small.counters().table_full),
+        (3, 7)
+    );
+}
+
+#[test]
+fn an_evaluator_whose_session_is_gone_is_lost_despite_a_token_under_its_id() {
+    let t0 = Instant::now();
+    let mut d = dispatcher();
+    // Ids begin with the session's Zenoh id; "aa" was killed, and another session still
+    // declares a token under its id, so no token vanishes.
+    d.on_evaluator_joined("aa-0");
+    d.on_evaluator_joined("bb-3");
+    d.submit(&batch(8), t0).unwrap();
+    assert_eq!(take(&mut d, 1, "aa-0", 2, t0).items.len(), 2);
+    assert!(d.on_work_request(2, &request("bb-3", 100), t0).len() == 1);
+    let alive: HashSet<String> = ["bb".to_string()].into();
+    d.on_sessions(&alive, t0);
+    assert_eq!(d.counters().reissued_lost, 2);
+    assert_eq!(d.evaluator_ids(), vec!["bb-3".to_string()]);
+    // Its id now has no token as far as the coordinator knows: refused.
+    let replies = d.on_work_request(3, &request("aa-0", 100), t0);
+    assert!(
+        matches!(&replies[..], [(_, Answer::Refused(r))] if r.reason == RefusalReason::NoToken)
+    );
+}
+
+#[test]
+fn a_hog_holds_little_stands_once_in_line_and_its_leases_go_to_others() {
+    let t0 = Instant::now();
+    let mut d = dispatcher();
+    d.on_evaluator_joined("hog");
+    d.on_evaluator_joined("honest");
+    // The honest evaluator holds at most 4 (it declared 2 threads x prefetch 2).
+    assert!(d
+        .on_work_request(1, &request_of("honest", 4, 4), t0)
+        .is_empty());
+    let first = d.submit(&batch(40), t0).unwrap();
+    assert_eq!(work_of(first[0].1.clone()).items.len(), 4);
+    let mut honest = work_of(first[0].1.clone());
+    // It asks for all it can (capacity 2^32 - 1), hundreds of times: it gets its share of the
+    // unfinished items (two active evaluators: 20, less what it holds), then nothing.
+    let mut hog = 0;
+    let mut replies = Vec::new();
+    for token in 100..400 {
+        replies.extend(d.on_work_request(token, &request_of("hog", u32::MAX, u32::MAX), t0));
+    }
+    for (_, answer) in replies.drain(..) {
+        hog += work_of(answer).items.len();
+    }
+    assert!(hog <= 20, "the hog holds {hog}");
+    assert_eq!(d.leased_to("hog"), hog);
+    // Its requests beyond the first parked one are answered empty at once: it stands once in line.
+    assert!(d.counters().empty_replies >= 290, "{:?}", d.counters());
+    // The honest evaluator works on; it never holds more than it declared.
+    let mut token = 1;
+    let mut now = t0;
+    while !d.is_complete() {
+        d.on_results(&results_of("honest", &honest), now);
+        token += 1;
+        now += Duration::from_millis(100);
+        d.on_tick(now);
+        let replies = d.on_work_request(token, &request_of("honest", 4, 4), now);
+        let mut got: Vec<_> = replies
+            .into_iter()
+            .filter(|(t, _)| *t == token)
+            .map(|(_, a)| work_of(a))
+            .collect();
+        honest = match got.pop() {
+            Some(work) => work,
+            None => {
+                // Parked: served by a later tick (the hog's leases, taken over).
+                now += Duration::from_millis(500);
+                let served = d.on_tick(now);
+                match served.into_iter().find(|(t, _)| *t == token) {
+                    Some((_, a)) => work_of(a),
+                    None => continue,
+                }
+            }
+        };
+        assert!(honest.items.len() <= 4);
+        assert!(d.leased_to("honest") <= 4);
+    }
+    assert!(
+        now < t0 + Duration::from_secs(10),
+        "waited for a lease to expire"
+    );
+    assert_eq!(d.counters().taken_over as usize, hog);
+    assert_eq!(d.counters().reissued_expired, 0);
+    assert_eq!(d.take_results().unwrap(), expected(40));
+}
+
+#[test]
+fn an_expired_lease_goes_to_another_evaluator_when_one_is_waiting() {
+    let t0 = Instant::now();
+    let mut d = dispatcher();
+    d.on_evaluator_joined("slow");
+    d.on_evaluator_joined("other");
+    d.submit(&batch(2), t0).unwrap();
+    // slow proves itself with one result, then sits on the other item.
+    let one = take(&mut d, 1, "slow", 1, t0);
+    d.on_results(&results_of("slow", &one), t0);
+    assert_eq!(take(&mut d, 2, "slow", 1, t0).items.len(), 1);
+    assert!(d.on_work_request(3, &request("other", 5), t0).is_empty());
+    // slow asks again (parked), then its lease expires: the item goes to other.
+    assert!(d.on_work_request(4, &request("slow", 5), t0).is_empty());
+    let t1 = t0 + Duration::from_secs(11);
+    let replies = d.on_tick(t1);
+    let served: Vec<u32> = replies
+        .iter()
+        .filter(|(_, a)| matches!(a, Answer::Work(w) if !w.items.is_empty()))
+        .map(|(t, _)| *t)
+        .collect();
+    assert_eq!(served, vec![3]);
+}
+
+#[test]
+fn items_given_back_are_reissued_at_once_and_their_giver_gets_no_more() {
+    let t0 = Instant::now();
+    let mut d = dispatcher();
+    d.on_evaluator_joined("broken");
+    d.on_evaluator_joined("good");
+    d.submit(&batch(6), t0).unwrap();
+    let work = take(&mut d, 1, "broken", 2, t0);
+    let mut back = ResultBatch {
+        header: Header::new(RUN),
+        spec_hash: spec_hash(SPEC),
+        evaluator: "broken".into(),
+        results: Vec::new(),
+        declined: work.items.iter().map(|i| i.key).collect(),
+        mac: 0,
+    };
+    // Without the holder's MAC nothing is given back.
+    d.on_results(&wire::encode(&back).unwrap(), t0);
+    assert_eq!((d.counters().declined, d.counters().not_holder), (0, 2));
+    back.mac = back.expected_mac(work.ticket);
+    d.on_results(&wire::encode(&back).unwrap(), t0);
+    assert_eq!(d.counters().declined, 2);
+    assert_eq!(d.leased_to("broken"), 0);
+    // broken keeps asking and is parked, never leased; good does everything.
+    assert!(d.on_work_request(2, &request("broken", 10), t0).is_empty());
+    finish(&mut d, "good", t0);
+    assert_eq!(d.take_results().unwrap(), expected(6));
+    assert_eq!(d.counters().reissued_expired, 0);
+}
+
+#[test]
+fn a_wrong_fitness_catches_its_evaluator_and_its_results_are_computed_again() {
+    let t0 = Instant::now();
+    let mut d = Dispatcher::<u32>::new(
+        RUN,
+        spec_hash(SPEC),
+        2,
+        DispatcherConfig {
+            verify_fraction: 0.5,
+            ..config()
+        },
+    );
+    d.on_evaluator_joined("liar");
+    d.on_evaluator_joined("honest");
+    d.submit(&batch(40), t0).unwrap();
+    // The liar answers every item it gets, all wrong by one bit.
+    let mut token = 0;
+    let mut lied = 0;
+    while d.leased_to("liar") == 0 && lied < 20 {
+        token += 1;
+        let work = take(&mut d, token, "liar", 10, t0);
+        let results = work
+            .items
+            .iter()
+            .map(|i| ResultItem {
+                key: i.key,
+                fitness: f64::from_bits(fitness(&i.genes).to_bits() ^ 1),
+            })
+            .collect();
+        d.on_results(&signed("liar", work.ticket, results), t0);
+        lied += work.items.len();
+    }
+    assert!(lied > 0 && d.counters().results == lied as u64);
+    // The coordinator evaluates what was sampled; the first check catches the liar.
+    let (key, genes) = d.next_check().expect("a result to verify");
+    d.on_checked(key, fitness(&genes), t0);
+    assert_eq!(d.counters().verify_mismatches, 1);
+    let caught = d.take_caught();
+    assert_eq!(caught.len(), 1);
+    assert_eq!(
+        (caught[0].evaluator.as_str(), caught[0].host.as_str()),
+        ("liar", "host-of-liar")
+    );
+    assert_eq!(d.untrusted(), caught);
+    // Everything it gave is to be computed again; it is refused from now on, for good.
+    assert_eq!(d.counters().results, 0);
+    assert_eq!(d.remaining(), 39);
+    let replies = d.on_work_request(99, &request("liar", 10), t0);
+    assert!(
+        matches!(&replies[..], [(_, Answer::Refused(r))] if r.reason == RefusalReason::Untrusted && r.reason.is_permanent())
+    );
+    let late = ResultItem {
+        key: ItemKey::of(&batch(40)[0]),
+        fitness: 0.0,
+    };
+    d.on_results(&signed("liar", 0, vec![late]), t0);
+    assert_eq!(d.counters().untrusted, 2, "its request and its late result");
+    // The honest evaluator does the rest; its sampled results agree and become final.
+    while !d.is_complete() {
+        token += 1;
+        let work = d
+            .on_work_request(token, &request("honest", 1000), t0)
+            .pop()
+            .map(|(_, answer)| work_of(answer))
+            .filter(|work| !work.items.is_empty());
+        match work {
+            Some(work) => {
+                d.on_results(&results_of("honest", &work), t0);
+            }
+            None => {
+                let (key, genes) = d.next_check().expect("results waiting for verification");
+                d.on_checked(key, fitness(&genes), t0);
+            }
+        }
+    }
+    assert!(d.counters().verified > 0);
+    assert_eq!(d.take_results().unwrap(), expected(40));
 }

@@ -180,6 +180,8 @@ fn forged(run: &str, generation: u64, n: u32) -> Vec<u8> {
                 fitness: -1e9,
             })
             .collect(),
+        declined: Vec::new(),
+        mac: 0,
     })
     .expect("encode")
 }

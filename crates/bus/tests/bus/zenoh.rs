@@ -152,11 +152,13 @@ async fn evaluator_closed_mid_batch_loses_nothing() {
         ZenohEvaluator::start(coordinator, o).await.unwrap(),
     ));
 
-    // A "thief" evaluator: declares its token, takes a lease, and its session closes.
+    // A "thief" evaluator: declares its token (under an id of its session, as evaluators do),
+    // takes a lease, and its session closes.
     let thief = client_session(&endpoint).await;
+    let thief_id = format!("{}-0", thief.zid());
     let _token = thief
         .liveliness()
-        .declare_token("dlga/drop/evaluators/thief")
+        .declare_token(format!("dlga/drop/evaluators/{thief_id}"))
         .await
         .unwrap();
     let m = ev.lock().unwrap().monitor();
@@ -170,9 +172,11 @@ async fn evaluator_closed_mid_batch_loses_nothing() {
         loop {
             let payload = wire::encode(&WorkRequest {
                 header: Header::new("drop"),
-                evaluator: "thief".into(),
+                evaluator: thief_id.clone(),
                 max_items: 50,
                 threads: 1,
+                capacity: 50,
+                host: "thief-host".into(),
             })
             .unwrap();
             let replies = thief
@@ -383,6 +387,8 @@ async fn other_protocol_version_is_refused_with_both_versions_named() {
         evaluator: "from-the-future".into(),
         max_items: 4,
         threads: 1,
+        capacity: 4,
+        host: String::new(),
     };
     request.header.version = wire::PROTOCOL_VERSION + 1;
     let payload = wire::encode(&request).unwrap();
@@ -579,11 +585,12 @@ async fn local_evaluators_that_stop_are_restarted() {
 }
 
 #[tokio::test(flavor = "multi_thread")]
-async fn evaluator_whose_spec_does_not_build_gives_its_work_back_at_once() {
+async fn evaluator_whose_spec_does_not_build_gives_its_work_back_at_once_and_stays() {
     let endpoint = free_endpoint();
     let coordinator = listener_session(&endpoint).await;
     let mut o = options("nobuild");
-    // Long leases: the work must come back because the node leaves, not because a lease expired.
+    // Long leases: the work must come back because the node gives it back, not because a lease
+    // expired.
     o.dispatcher = DispatcherConfig {
         lease_timeout: Duration::from_secs(3600),
         ..DispatcherConfig::default()
@@ -607,10 +614,10 @@ async fn evaluator_whose_spec_does_not_build_gives_its_work_back_at_once() {
     .await;
     let requests = batch(0, 100);
     let run = tokio::spawn(evaluate(ev.clone(), requests.clone()));
-    let reason = within("the broken evaluator to give up", T, broken.fatal()).await;
-    assert!(reason.contains("does not build here"), "{reason}");
-    assert!(reason.contains("unknown problem kind"), "{reason}");
-    broken.stop().await;
+    wait_until("the broken evaluator to give its items back", T, || {
+        m.counters().declined > 0
+    })
+    .await;
     let healthy = EvaluatorNode::start(
         client_session(&endpoint).await,
         EvaluatorOptions::new("nobuild", 2),
@@ -620,8 +627,25 @@ async fn evaluator_whose_spec_does_not_build_gives_its_work_back_at_once() {
     .unwrap();
     assert_eq!(run.await.unwrap(), direct(&requests));
     let counters = m.counters();
-    assert!(counters.reissued_lost > 0, "{counters:?}");
     assert_eq!(counters.reissued_expired, 0);
+    assert_eq!(counters.reissued_lost, 0, "{counters:?}");
+    // It stays and keeps asking (parked: it gets no more of this spec), never leaving.
+    let replies = broken.stats().work_replies;
+    wait_until("the broken evaluator to ask again", T, || {
+        broken.stats().work_replies > replies
+    })
+    .await;
+    let stats = broken.stats();
+    assert_eq!((stats.spec_unusable, stats.evaluated), (1, 0), "{stats:?}");
+    assert_eq!(stats.declined_items, counters.declined);
+    assert!(
+        tokio::time::timeout(Duration::ZERO, broken.fatal())
+            .await
+            .is_err(),
+        "the broken evaluator left"
+    );
+    assert_eq!(m.evaluators(), 2);
+    broken.stop().await;
     healthy.stop().await;
 }
 

@@ -1,0 +1,195 @@
+//! The dispatcher's table of evaluators: who holds a liveliness token, what each declared, the
+//! secret ticket its results must be keyed with, what it holds and whether it has proved itself.
+//!
+//! The table is bounded ([`super::DispatcherConfig::max_evaluators`]): a work request under an id
+//! with no token is refused without leaving anything behind, and tokens beyond the bound are
+//! counted and ignored, so that ids made up by the thousand cost the coordinator no memory.
+//! Evaluators that were caught returning a wrong fitness are kept apart (bounded the same way),
+//! so that their later requests are refused by name.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+
+/// Longest host name kept from a work request (it is self-declared and only shown).
+const MAX_HOST_CHARS: usize = 64;
+
+/// One evaluator with a liveliness token.
+#[derive(Debug)]
+pub(super) struct Evaluator {
+    /// Worker threads, as declared in its last request (0 before it asked).
+    pub threads: u32,
+    /// Items it may hold at once, as declared (threads x prefetch).
+    pub capacity: usize,
+    pub host: String,
+    /// The key of the MAC its result batches carry; sent only in replies to its own queries.
+    pub ticket: u128,
+    /// Items leased to it now (granted and not answered).
+    pub held: usize,
+    /// Results kept from it in this run; 0 means on probation (see `DispatcherConfig`).
+    pub kept: u64,
+    /// When it last returned a kept result: renews all its leases at once.
+    pub last_progress: Option<Instant>,
+    /// When it last asked for work.
+    pub last_request: Option<Instant>,
+    /// It gave items back because the spec does not build there: it gets no more leases.
+    pub declined: bool,
+    /// Its leases taken over while it was on probation.
+    pub taken_over: u64,
+}
+
+/// An evaluator caught by `--verify`: its id and the host it said it runs on.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Caught {
+    pub evaluator: String,
+    pub host: String,
+}
+
+/// Why a token was not taken into the table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Joined {
+    New,
+    Known,
+    Full,
+    Untrusted,
+}
+
+/// The live evaluators, and the ones caught lying.
+#[derive(Debug, Default)]
+pub(super) struct Evaluators {
+    live: HashMap<Arc<str>, Evaluator>,
+    untrusted: HashMap<Arc<str>, String>,
+    max: usize,
+}
+
+impl Evaluators {
+    pub fn new(max: usize) -> Self {
+        Self {
+            max: max.max(1),
+            ..Self::default()
+        }
+    }
+
+    pub fn join(&mut self, id: &str) -> Joined {
+        if self.untrusted.contains_key(id) {
+            return Joined::Untrusted;
+        }
+        if self.live.contains_key(id) {
+            return Joined::Known;
+        }
+        if self.live.len() >= self.max {
+            return Joined::Full;
+        }
+        self.live.insert(
+            Arc::from(id),
+            Evaluator {
+                threads: 0,
+                capacity: 1,
+                host: String::new(),
+                // Unpredictable (the thread RNG is seeded from the OS): a session that never
+                // received this evaluator's work reply cannot guess it.
+                ticket: rand::random(),
+                held: 0,
+                kept: 0,
+                last_progress: None,
+                last_request: None,
+                declined: false,
+                taken_over: 0,
+            },
+        );
+        Joined::New
+    }
+
+    pub fn remove(&mut self, id: &str) -> Option<Evaluator> {
+        self.live.remove(id)
+    }
+
+    pub fn get(&self, id: &str) -> Option<&Evaluator> {
+        self.live.get(id)
+    }
+
+    pub fn get_mut(&mut self, id: &str) -> Option<&mut Evaluator> {
+        self.live.get_mut(id)
+    }
+
+    /// The table's own copy of an id, so that leases share it instead of copying the string.
+    pub fn key(&self, id: &str) -> Option<Arc<str>> {
+        self.live.get_key_value(id).map(|(k, _)| k.clone())
+    }
+
+    pub fn is_untrusted(&self, id: &str) -> bool {
+        self.untrusted.contains_key(id)
+    }
+
+    /// Moves a live evaluator to the untrusted ones (bounded: the oldest are not evicted, the
+    /// newest beyond the bound are not remembered, and it is still refused while it has no token).
+    pub fn untrust(&mut self, id: &str) -> Option<Caught> {
+        let (key, evaluator) = self.live.remove_entry(id)?;
+        if self.untrusted.len() < self.max {
+            self.untrusted.insert(key, evaluator.host.clone());
+        }
+        Some(Caught {
+            evaluator: id.to_string(),
+            host: evaluator.host,
+        })
+    }
+
+    /// Records what a request declared, and when it came.
+    pub fn declare(&mut self, id: &str, threads: u32, capacity: u32, host: &str, now: Instant) {
+        if let Some(e) = self.live.get_mut(id) {
+            e.last_request = Some(now);
+            e.threads = threads;
+            e.capacity = (capacity as usize).max(1);
+            if e.host.is_empty() {
+                e.host = host.chars().take(MAX_HOST_CHARS).collect();
+            }
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.live.len()
+    }
+
+    pub fn threads(&self) -> u64 {
+        self.live.values().map(|e| u64::from(e.threads)).sum()
+    }
+
+    pub fn ids(&self) -> impl Iterator<Item = &Arc<str>> {
+        self.live.keys()
+    }
+
+    /// Evaluators holding leases now or asking for work within `recent`: the ones that share
+    /// the work (a token that never asks is not one of them).
+    pub fn active(&self, now: Instant, recent: Duration) -> usize {
+        self.live
+            .values()
+            .filter(|e| e.held > 0 || e.last_request.is_some_and(|t| t + recent > now))
+            .count()
+    }
+
+    /// Some evaluator with no kept result yet holds leases (which may be taken over).
+    pub fn on_probation_holding(&self) -> bool {
+        self.live.values().any(|e| e.kept == 0 && e.held > 0)
+    }
+
+    /// The caught evaluators, sorted by id.
+    pub fn caught(&self) -> Vec<Caught> {
+        let mut all: Vec<Caught> = self
+            .untrusted
+            .iter()
+            .map(|(id, host)| Caught {
+                evaluator: id.to_string(),
+                host: host.clone(),
+            })
+            .collect();
+        all.sort_by(|a, b| a.evaluator.cmp(&b.evaluator));
+        all
+    }
+}
+
+/// The session part of an evaluator id (`<session zid>-<node number>`), or the whole id.
+pub fn session_of(id: &str) -> &str {
+    id.rsplit_once('-').map_or(id, |(session, _)| session)
+}
