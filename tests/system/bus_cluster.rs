@@ -336,6 +336,8 @@ fn an_evaluator_wrong_for_one_percent_of_its_items_is_caught_and_the_history_is_
     });
     let liar_id = liar.id().to_string();
     let line = expect_line(&log, &["returned a wrong fitness", &liar_id]);
+    // Generations before the catch used its values: the run is replayed without them.
+    expect_line(&log, &["replaying the run from its start", &liar_id]);
     finish(c);
     assert_eq!(
         outcome(&verified),
