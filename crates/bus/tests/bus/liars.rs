@@ -12,7 +12,7 @@ use dlga_bus::wire::{
     WorkRequest,
 };
 use dlga_bus::{
-    CoordinatorOptions, EvaluatorNode, EvaluatorOptions, SessionOptions, ZenohEvaluator,
+    BusMonitor, CoordinatorOptions, EvaluatorNode, EvaluatorOptions, SessionOptions, ZenohEvaluator,
 };
 use dlga_ga::evaluate::{BatchEvaluator, EvalRequest};
 use dlga_ga::problem::Problem;
@@ -57,6 +57,35 @@ async fn run_on(ev: Arc<Mutex<ZenohEvaluator>>, mut run: Archipelago) -> Archipe
     .unwrap()
 }
 
+/// A coordinator with `options` and one evaluator node (`threads`, the test problem spinning
+/// `spin`) on loopback; returns once the coordinator counts the node.
+async fn one_evaluator(
+    options: CoordinatorOptions,
+    threads: usize,
+    spin: u32,
+) -> (
+    String,
+    Arc<Mutex<ZenohEvaluator>>,
+    BusMonitor,
+    EvaluatorNode,
+) {
+    let endpoint = free_endpoint();
+    let run = options.run_id.clone();
+    let ev = ZenohEvaluator::start(listener_session(&endpoint).await, options)
+        .await
+        .unwrap();
+    let m = ev.monitor();
+    let node = EvaluatorNode::start(
+        client_session(&endpoint).await,
+        EvaluatorOptions::new(&run, threads),
+        builder(spin),
+    )
+    .await
+    .unwrap();
+    wait_until("the evaluator", T, || m.evaluators() == 1).await;
+    (endpoint, Arc::new(Mutex::new(ev)), m, node)
+}
+
 fn forged(run: &str, evaluator: &str, keys: impl Iterator<Item = ItemKey>) -> Vec<u8> {
     wire::encode(&ResultBatch {
         header: Header::new(run),
@@ -76,23 +105,8 @@ async fn a_forger_cannot_change_the_result() {
         reference.step(&mut Direct).unwrap();
     }
 
-    let endpoint = free_endpoint();
-    let ev = ZenohEvaluator::start(
-        listener_session(&endpoint).await,
-        CoordinatorOptions::new("forge", SPEC, 3),
-    )
-    .await
-    .unwrap();
-    let m = ev.monitor();
-    let ev = Arc::new(Mutex::new(ev));
-    let node = EvaluatorNode::start(
-        client_session(&endpoint).await,
-        EvaluatorOptions::new("forge", 2),
-        builder(0),
-    )
-    .await
-    .unwrap();
-    wait_until("the evaluator", T, || m.evaluators() == 1).await;
+    let (endpoint, ev, m, node) =
+        one_evaluator(CoordinatorOptions::new("forge", SPEC, 3), 2, 0).await;
     // The forger never leases anything: it publishes -1e6 for every key of every generation
     // (keys are predictable), under a name of its own and under the honest evaluator's.
     let forger = client_session(&endpoint).await;
@@ -159,71 +173,32 @@ fn request(evaluator: &str, max_items: u32) -> Vec<u8> {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn ten_thousand_made_up_ids_get_nothing_and_leave_nothing() {
-    let endpoint = free_endpoint();
-    let ev = ZenohEvaluator::start(
-        listener_session(&endpoint).await,
-        CoordinatorOptions::new("ids", SPEC, 3),
-    )
-    .await
-    .unwrap();
-    let m = ev.monitor();
-    let ev = Arc::new(Mutex::new(ev));
-    let node = EvaluatorNode::start(
-        client_session(&endpoint).await,
-        EvaluatorOptions::new("ids", 2),
-        builder(200),
-    )
-    .await
-    .unwrap();
-    wait_until("the evaluator", T, || m.evaluators() == 1).await;
-    let undisturbed = Instant::now();
-    for generation in 0..3 {
-        let requests = batch(generation, 400);
-        assert_eq!(
-            evaluate(ev.clone(), requests.clone()).await,
-            direct(&requests)
-        );
-    }
-    let undisturbed = undisturbed.elapsed();
+    let (endpoint, ev, m, node) =
+        one_evaluator(CoordinatorOptions::new("ids", SPEC, 3), 2, 200).await;
+    let undisturbed = three_batches(&ev, 0, 400).await;
 
     // Work requests under a new id each time, with no token, 8 at a time, while the evaluator
     // computes the next batches.
     let asker = client_session(&endpoint).await;
-    let sent = Arc::new(AtomicU64::new(0));
     let flood: Vec<_> = (0..8u64)
         .map(|lane| {
             let asker = asker.clone();
-            let sent = sent.clone();
             tokio::spawn(async move {
                 let mut x = 0x9e37_79b9_7f4a_7c15u64 ^ lane;
                 for _ in 0..1250 {
                     x ^= x << 13;
                     x ^= x >> 7;
                     x ^= x << 17;
-                    let replies = asker
-                        .get("dlga/ids/work")
-                        .payload(request(&format!("{x:016x}-0"), u32::MAX))
-                        .consolidation(ConsolidationMode::None)
-                        .timeout(Duration::from_secs(10))
-                        .await
-                        .unwrap();
+                    let made_up = request(&format!("{x:016x}-0"), u32::MAX);
+                    let replies = ask_for_work(&asker, "dlga/ids/work", made_up).await;
                     while let Ok(reply) = replies.recv_async().await {
                         assert!(reply.result().is_err(), "a made-up id was given work");
                     }
-                    sent.fetch_add(1, Ordering::Relaxed);
                 }
             })
         })
         .collect();
-    let disturbed = Instant::now();
-    for generation in 3..6 {
-        let requests = batch(generation, 400);
-        assert_eq!(
-            evaluate(ev.clone(), requests.clone()).await,
-            direct(&requests)
-        );
-    }
-    let disturbed = disturbed.elapsed();
+    let disturbed = three_batches(&ev, 3, 400).await;
     for f in flood {
         within("the flood to end", T, f).await.unwrap();
     }
@@ -235,22 +210,11 @@ async fn ten_thousand_made_up_ids_get_nothing_and_leave_nothing() {
     node.stop().await;
 }
 
-/// Evaluates on a blocking thread (evaluate_batch blocks until every result is in).
-async fn evaluate(ev: Arc<Mutex<ZenohEvaluator>>, requests: Vec<EvalRequest>) -> Vec<f64> {
-    within(
-        "the batch to complete",
-        T,
-        tokio::task::spawn_blocking(move || ev.lock().unwrap().evaluate_batch(&requests)),
-    )
-    .await
-    .expect("evaluate_batch panicked")
-}
-
-/// Three batches of 1000 items for generations `first..first + 3`, exact; their wall time.
-async fn three_batches(ev: &Arc<Mutex<ZenohEvaluator>>, first: u64) -> Duration {
+/// Three batches of `n` items for generations `first..first + 3`, exact; their wall time.
+async fn three_batches(ev: &Arc<Mutex<ZenohEvaluator>>, first: u64, n: u32) -> Duration {
     let begun = Instant::now();
     for generation in first..first + 3 {
-        let requests = batch(generation, 1000);
+        let requests = batch(generation, n);
         assert_eq!(
             evaluate(ev.clone(), requests.clone()).await,
             direct(&requests)
@@ -262,25 +226,12 @@ async fn three_batches(ev: &Arc<Mutex<ZenohEvaluator>>, first: u64) -> Duration 
 #[tokio::test(flavor = "multi_thread")]
 #[ignore = "timing test (a hog against one honest evaluator, 10-20 s): .ci/run runs it with --ignored"]
 async fn a_hog_cannot_hold_a_run_still() {
-    let endpoint = free_endpoint();
     let mut options = CoordinatorOptions::new("hog", SPEC, 3);
     // Leases far longer than the test: only the dispatcher's rules can take the hog's items.
     options.dispatcher.lease_timeout = Duration::from_secs(600);
     options.dispatcher.probation_takeover = Duration::from_millis(200);
-    let ev = ZenohEvaluator::start(listener_session(&endpoint).await, options)
-        .await
-        .unwrap();
-    let m = ev.monitor();
-    let ev = Arc::new(Mutex::new(ev));
-    let node = EvaluatorNode::start(
-        client_session(&endpoint).await,
-        EvaluatorOptions::new("hog", 1),
-        builder(300_000),
-    )
-    .await
-    .unwrap();
-    wait_until("the honest evaluator", T, || m.evaluators() == 1).await;
-    let before = three_batches(&ev, 0).await;
+    let (endpoint, ev, m, node) = one_evaluator(options, 1, 300_000).await;
+    let before = three_batches(&ev, 0, 1000).await;
 
     // The hog: a token of its own, about 500 requests a second for all it can get, never an answer.
     let hog = client_session(&endpoint).await;
@@ -307,13 +258,7 @@ async fn a_hog_cannot_hold_a_run_still() {
             .unwrap();
             tokio::spawn(async move {
                 while !stop.load(Ordering::Relaxed) {
-                    let replies = hog
-                        .get("dlga/hog/work")
-                        .payload(payload.clone())
-                        .consolidation(ConsolidationMode::None)
-                        .timeout(Duration::from_secs(5))
-                        .await
-                        .unwrap();
+                    let replies = ask_for_work(&hog, "dlga/hog/work", payload.clone()).await;
                     while let Ok(reply) = replies.recv_async().await {
                         if let Ok(sample) = reply.result() {
                             let work: WorkBatch =
@@ -326,12 +271,12 @@ async fn a_hog_cannot_hold_a_run_still() {
             })
         })
         .collect();
-    let during = three_batches(&ev, 3).await;
+    let during = three_batches(&ev, 3, 1000).await;
     stop.store(true, Ordering::Relaxed);
     for lane in lanes {
         lane.await.unwrap();
     }
-    let after = three_batches(&ev, 6).await;
+    let after = three_batches(&ev, 6, 1000).await;
     let undisturbed = before.max(after);
     eprintln!(
         "three batches: {before:?} before the hog, {during:?} with it, {after:?} after; the hog was given {} items, {} taken over",
@@ -450,12 +395,7 @@ async fn a_rogue_queryable_cannot_make_an_evaluator_quit() {
     );
     assert!(stats.declined_items > 0, "{stats:?}");
     assert_eq!(stats.evaluated, 900, "nothing of the rogues' was computed");
-    assert!(
-        tokio::time::timeout(Duration::ZERO, node.fatal())
-            .await
-            .is_err(),
-        "the evaluator gave up"
-    );
+    assert_not_given_up(&node).await;
     assert_eq!(m.evaluators(), 1);
     node.stop().await;
     for t in tasks {

@@ -20,17 +20,6 @@ fn options(run: &str) -> CoordinatorOptions {
     CoordinatorOptions::new(run, SPEC, 3)
 }
 
-/// Evaluates on a blocking thread (evaluate_batch blocks until every result is in).
-async fn evaluate(ev: Arc<Mutex<ZenohEvaluator>>, requests: Vec<EvalRequest>) -> Vec<f64> {
-    within(
-        "the batch to complete",
-        T,
-        tokio::task::spawn_blocking(move || ev.lock().unwrap().evaluate_batch(&requests)),
-    )
-    .await
-    .expect("evaluate_batch panicked")
-}
-
 #[tokio::test(flavor = "multi_thread")]
 async fn two_evaluators_compute_what_direct_evaluation_computes() {
     let endpoint = free_endpoint();
@@ -394,13 +383,7 @@ async fn other_protocol_version_is_refused_with_both_versions_named() {
     let payload = wire::encode(&request).unwrap();
     let refusal = within("the refusal", T, async {
         loop {
-            let replies = newer
-                .get("dlga/vers/work")
-                .payload(payload.clone())
-                .consolidation(ConsolidationMode::None)
-                .timeout(Duration::from_secs(5))
-                .await
-                .unwrap();
+            let replies = ask_for_work(&newer, "dlga/vers/work", payload.clone()).await;
             // The first queries may go out before the sessions have routed to each other.
             if let Ok(reply) = replies.recv_async().await {
                 let err = reply.result().expect_err("an error reply, not work");
@@ -535,12 +518,7 @@ async fn error_replies_and_forged_refusals_cannot_stop_an_evaluator_beside_its_c
     assert!(stats.refusals >= 20, "{stats:?}");
     assert!(stats.transient_errors >= 40, "{stats:?}");
     assert_eq!(stats.evaluated, 900);
-    assert!(
-        tokio::time::timeout(Duration::ZERO, node.fatal())
-            .await
-            .is_err(),
-        "the evaluator gave up"
-    );
+    assert_not_given_up(&node).await;
     assert_eq!(m.evaluators(), 1);
     node.stop().await;
     wait_until("its token to go", T, || m.evaluators() == 0).await;
@@ -638,12 +616,7 @@ async fn evaluator_whose_spec_does_not_build_gives_its_work_back_at_once_and_sta
     let stats = broken.stats();
     assert_eq!((stats.spec_unusable, stats.evaluated), (1, 0), "{stats:?}");
     assert_eq!(stats.declined_items, counters.declined);
-    assert!(
-        tokio::time::timeout(Duration::ZERO, broken.fatal())
-            .await
-            .is_err(),
-        "the broken evaluator left"
-    );
+    assert_not_given_up(&broken).await;
     assert_eq!(m.evaluators(), 2);
     broken.stop().await;
     healthy.stop().await;

@@ -4,11 +4,11 @@
 #![allow(dead_code)] // each test binary uses its own subset of these helpers
 
 use std::future::Future;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use dlga_bus::{ProblemBuilder, SessionOptions};
-use dlga_ga::evaluate::EvalRequest;
+use dlga_bus::{EvaluatorNode, ProblemBuilder, SessionOptions, ZenohEvaluator};
+use dlga_ga::evaluate::{BatchEvaluator, EvalRequest};
 use dlga_ga::problem::{Problem, Variable};
 
 pub const SPEC: &str = "# test problem\n[problem]\nkind = \"sphere-test\"\ndimension = 3\n";
@@ -118,6 +118,41 @@ pub async fn within<T>(what: &str, timeout: Duration, f: impl Future<Output = T>
     tokio::time::timeout(timeout, f)
         .await
         .unwrap_or_else(|_| panic!("timed out after {timeout:?}: {what}"))
+}
+
+/// Queries the work key `key` with `payload` (as an evaluator does: every queryable, no
+/// consolidation, 5 s at most) and returns the replies.
+pub async fn ask_for_work(
+    session: &zenoh::Session,
+    key: &str,
+    payload: Vec<u8>,
+) -> zenoh::handlers::FifoChannelHandler<zenoh::query::Reply> {
+    session
+        .get(key)
+        .payload(payload)
+        .consolidation(zenoh::query::ConsolidationMode::None)
+        .timeout(Duration::from_secs(5))
+        .await
+        .expect("send a work query")
+}
+
+/// Fails the test if `node` has given up (its fatal reason is already there).
+pub async fn assert_not_given_up(node: &EvaluatorNode) {
+    if let Ok(reason) = tokio::time::timeout(Duration::ZERO, node.fatal()).await {
+        panic!("the evaluator gave up: {reason}");
+    }
+}
+
+/// Evaluates on a blocking thread (evaluate_batch blocks until every result is in), failing the
+/// test if the batch takes longer than two minutes.
+pub async fn evaluate(ev: Arc<Mutex<ZenohEvaluator>>, requests: Vec<EvalRequest>) -> Vec<f64> {
+    within(
+        "the batch to complete",
+        Duration::from_secs(120),
+        tokio::task::spawn_blocking(move || ev.lock().unwrap().evaluate_batch(&requests)),
+    )
+    .await
+    .expect("evaluate_batch panicked")
 }
 
 /// The generation of the last checkpoint a coordinator wrote into `dir`, if any yet.
