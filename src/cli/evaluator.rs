@@ -79,8 +79,9 @@ pub fn project_builder() -> ProblemBuilder {
     Arc::new(|text: &str| Ok(Project::from_text("the coordinator's spec", text, &[])?.problem()?))
 }
 
-/// Runs an evaluator until Ctrl-C (or SIGTERM), or until it cannot serve the run (refused by
-/// the coordinator, or the spec does not build here), which is an error.
+/// Runs an evaluator until Ctrl-C (or SIGTERM), or until the coordinator refuses it for good
+/// (another protocol version, or caught returning a wrong fitness), which is an error. A spec
+/// that does not build here is not: its items are given back and the evaluator goes on.
 pub async fn run_evaluator(args: EvaluatorArgs, builder: ProblemBuilder) -> Result<(), BusError> {
     if args.connect.is_empty() && args.listen.is_none() && args.zenoh_config.is_none() {
         return Err(BusError::Config(

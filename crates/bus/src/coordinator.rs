@@ -212,10 +212,13 @@ pub struct ZenohEvaluator {
     /// With verification on: every fitness of the run by genome (its genes' bits), with the
     /// evaluator that gave it (`None`: this coordinator), so that a replayed run asks the bus
     /// only for what it has not computed, or what a caught evaluator gave.
-    known: Option<HashMap<Vec<u64>, (f64, Option<Arc<str>>)>>,
+    known: Option<Known>,
     /// Declared while this process serves the run (undeclared when it is dropped).
     _token: zenoh::liveliness::LivelinessToken,
 }
+
+/// Fitness values by genome (its genes' bits), with the evaluator that gave each.
+type Known = HashMap<Vec<u64>, (f64, Option<Arc<str>>)>;
 
 /// Evaluators caught by verification since the last [`ZenohEvaluator::take_caught`].
 #[derive(Debug, Clone, Default)]
@@ -765,16 +768,18 @@ async fn serve_spec(
 async fn reply_loop(key: String, mut rx: mpsc::UnboundedReceiver<Reply<Query>>) {
     while let Some((query, answer)) = rx.recv().await {
         let sent = match answer {
-            Answer::Work(batch) => match wire::encode(&batch) {
-                Ok(bytes) => query.reply(key.as_str(), bytes).await,
-                Err(e) => Ok(tracing::error!(error = %e, "could not encode a work batch")),
-            },
-            Answer::Refused(refusal) => match wire::encode(&refusal) {
-                Ok(bytes) => query.reply_err(bytes).await,
-                Err(e) => Ok(tracing::error!(error = %e, "could not encode a refusal")),
-            },
+            Answer::Work(batch) => wire::encode(&batch).map(|bytes| (bytes, true)),
+            Answer::Refused(refusal) => wire::encode(&refusal).map(|bytes| (bytes, false)),
         };
-        if let Err(e) = sent {
+        let delivered = match sent {
+            Ok((bytes, true)) => query.reply(key.as_str(), bytes).await,
+            Ok((bytes, false)) => query.reply_err(bytes).await,
+            Err(e) => {
+                tracing::error!(error = %e, "could not encode a work reply");
+                continue;
+            }
+        };
+        if let Err(e) = delivered {
             // The evaluator's query timed out or it left: its lease expires or its token goes,
             // and the items are re-issued.
             tracing::debug!(error = %e, "work reply not delivered");

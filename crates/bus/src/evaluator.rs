@@ -19,7 +19,8 @@
 //! Every result batch carries the MAC keyed with the ticket of the work reply its items came in,
 //! so that the coordinator keeps results only from the session it leased them to.
 //!
-//! Only a coordinator's permanent [`Refusal`] (another protocol version) ends a node, and only once
+//! Only a coordinator's permanent [`Refusal`] (another protocol version, or caught returning a
+//! wrong fitness) ends a node, and only once
 //! such refusals have been the *only* answers to its work queries for
 //! [`EvaluatorOptions::refusal_patience`]: a round in which any coordinator served work, or a
 //! queryable timed out, ends that streak. Everything else that goes wrong with a query (Zenoh's

@@ -108,10 +108,13 @@ fn decoders() -> Vec<Decoder> {
         evaluator: "e-1".into(),
         max_items: 8,
         threads: 1,
+        capacity: 2,
+        host: "a-host".into(),
     };
     let work = |n: u32| WorkBatch {
         header: header(),
         spec_hash: spec_hash("x = 1"),
+        ticket: u128::MAX / 3,
         items: (0..n)
             .map(|i| WorkItem {
                 key: key(i),
@@ -129,6 +132,8 @@ fn decoders() -> Vec<Decoder> {
                 fitness: f64::from(i).sqrt(),
             })
             .collect(),
+        declined: (0..n / 2).map(key).collect(),
+        mac: 7,
     };
     let spec = SpecReply {
         header: header(),
@@ -382,6 +387,7 @@ fn valid_messages_of_every_size_class_decode() {
         let batch = WorkBatch {
             header: Header::new("r"),
             spec_hash: 1,
+            ticket: 5,
             items: (0..n)
                 .map(|i| WorkItem {
                     key: key(i),

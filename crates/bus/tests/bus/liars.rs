@@ -17,7 +17,6 @@ use dlga_bus::{
 use dlga_ga::evaluate::{BatchEvaluator, EvalRequest};
 use dlga_ga::problem::Problem;
 use dlga_ga::Archipelago;
-use zenoh::query::ConsolidationMode;
 
 const T: Duration = Duration::from_secs(120);
 

@@ -11,7 +11,6 @@ use dlga_bus::wire::{self, spec_hash, Header, Refusal, RefusalReason, WorkBatch,
 use dlga_bus::{
     CoordinatorOptions, EvaluatorNode, EvaluatorOptions, SessionOptions, ZenohEvaluator,
 };
-use dlga_ga::evaluate::{BatchEvaluator, EvalRequest};
 use zenoh::query::ConsolidationMode;
 
 const T: Duration = Duration::from_secs(60);
