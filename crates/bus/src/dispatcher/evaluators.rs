@@ -38,6 +38,16 @@ pub(super) struct Evaluator {
     pub declined: bool,
     /// Its leases taken over while it was on probation.
     pub taken_over: u64,
+    /// Results from it that came after another's for the same item and agreed bit for bit: not
+    /// kept, but proof that it works (a slow start whose leases were taken over).
+    pub agreed: u64,
+}
+
+impl Evaluator {
+    /// No result of it kept or confirmed yet in this run.
+    pub fn on_probation(&self) -> bool {
+        self.kept == 0 && self.agreed == 0
+    }
 }
 
 /// An evaluator caught by `--verify`: its id and the host it said it runs on.
@@ -97,6 +107,7 @@ impl Evaluators {
                 last_request: None,
                 declined: false,
                 taken_over: 0,
+                agreed: 0,
             },
         );
         Joined::New
@@ -171,7 +182,7 @@ impl Evaluators {
 
     /// Some evaluator with no kept result yet holds leases (which may be taken over).
     pub fn on_probation_holding(&self) -> bool {
-        self.live.values().any(|e| e.kept == 0 && e.held > 0)
+        self.live.values().any(|e| e.on_probation() && e.held > 0)
     }
 
     /// The caught evaluators, sorted by id.

@@ -25,7 +25,7 @@
 //!   the queue, and to another evaluator than the one that let it lapse when another is waiting.
 //!   An evaluator that has not returned a kept result yet in this run is on probation: a lease it
 //!   has held for `probation_takeover` goes to an evaluator that has nothing else to do, and it
-//!   gets no more until it answers.
+//!   gets no more until it answers (a late answer that agrees with the kept one counts).
 //! - A result is kept only from an evaluator that holds or held the item's lease in this batch,
 //!   under the MAC keyed with that evaluator's ticket (sent only in replies to its own queries);
 //!   exactly one fitness is kept per key (island, generation, index). Everything else is refused
@@ -572,8 +572,13 @@ impl<T> Dispatcher<T> {
             return;
         };
         match &entry.state {
-            State::Done { .. } | State::Checking { .. } => {
+            State::Done { fitness: kept, .. } | State::Checking { fitness: kept, .. } => {
                 self.counters.duplicates += 1;
+                if kept.to_bits() == fitness.to_bits() {
+                    if let Some(e) = self.evaluators.get_mut(holder) {
+                        e.agreed += 1;
+                    }
+                }
                 return;
             }
             State::Leased {
@@ -837,7 +842,7 @@ impl<T> Dispatcher<T> {
         };
         // Gave items back, or, on probation, let leases be taken over: nothing more until it
         // answers.
-        if e.declined || e.kept == 0 && e.taken_over > 0 {
+        if e.declined || e.on_probation() && e.taken_over > 0 {
             return 0;
         }
         let active = self.evaluators.active(now, self.config.park_timeout).max(1);
@@ -919,7 +924,7 @@ impl<T> Dispatcher<T> {
                 State::Leased { holder, issued }
                     if holder != evaluator
                         && *issued + patience <= now
-                        && evaluators.get(holder).is_some_and(|h| h.kept == 0) =>
+                        && evaluators.get(holder).is_some_and(|h| h.on_probation()) =>
                 {
                     Some((*issued, *k, holder.clone()))
                 }

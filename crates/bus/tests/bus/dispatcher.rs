@@ -760,3 +760,28 @@ fn a_wrong_fitness_catches_its_evaluator_and_its_results_are_computed_again() {
     assert!(d.counters().verified > 0);
     assert_eq!(d.take_results().unwrap(), expected(40));
 }
+
+#[test]
+fn a_slow_start_whose_leases_were_taken_over_is_served_again_once_it_answers() {
+    let t0 = Instant::now();
+    let mut d = dispatcher();
+    d.on_evaluator_joined("slow");
+    d.on_evaluator_joined("quick");
+    d.submit(&batch(8), t0).unwrap();
+    let slow = take(&mut d, 1, "slow", 2, t0);
+    // quick does the queue, then takes over slow's leases (on probation, held over a second).
+    let t1 = t0 + Duration::from_secs(2);
+    let mut token = 1;
+    while !d.is_complete() {
+        token += 1;
+        let work = take(&mut d, token, "quick", 100, t1);
+        d.on_results(&results_of("quick", &work), t1);
+    }
+    assert_eq!(d.counters().taken_over, 2);
+    // slow's late answers agree with the kept ones: not kept, but they end its probation.
+    d.on_results(&results_of("slow", &slow), t1);
+    assert_eq!(d.counters().duplicates, 2);
+    assert_eq!(d.take_results().unwrap(), expected(8));
+    d.submit(&batch(8), t1).unwrap();
+    assert!(!take(&mut d, 99, "slow", 2, t1).items.is_empty());
+}
