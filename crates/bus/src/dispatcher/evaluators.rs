@@ -41,12 +41,16 @@ pub(super) struct Evaluator {
     /// Results from it that came after another's for the same item and agreed bit for bit: not
     /// kept, but proof that it works (a slow start whose leases were taken over).
     pub agreed: u64,
+    /// Results from it, under its valid MAC, for a batch already closed: not kept and not
+    /// comparable any more, but proof that it is alive and computing (a slow start whose
+    /// taken-over items were all answered by others before its answers came).
+    pub late: u64,
 }
 
 impl Evaluator {
     /// No result of it kept or confirmed yet in this run.
     pub fn on_probation(&self) -> bool {
-        self.kept == 0 && self.agreed == 0
+        self.kept == 0 && self.agreed == 0 && self.late == 0
     }
 }
 
@@ -108,6 +112,7 @@ impl Evaluators {
                 declined: false,
                 taken_over: 0,
                 agreed: 0,
+                late: 0,
             },
         );
         Joined::New

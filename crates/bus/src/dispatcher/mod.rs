@@ -25,7 +25,8 @@
 //!   the queue, and to another evaluator than the one that let it lapse when another is waiting.
 //!   An evaluator that has not returned a kept result yet in this run is on probation: a lease it
 //!   has held for `probation_takeover` goes to an evaluator that has nothing else to do, and it
-//!   gets no more until it answers (a late answer that agrees with the kept one counts).
+//!   gets no more until it answers (a late answer that agrees with the kept one counts, and so
+//!   does one, under its MAC, for a batch already closed).
 //! - A result is kept only from an evaluator that holds or held the item's lease in this batch,
 //!   under the MAC keyed with that evaluator's ticket (sent only in replies to its own queries);
 //!   exactly one fitness is kept per key (island, generation, index). Everything else is refused
@@ -548,6 +549,9 @@ impl<T> Dispatcher<T> {
                 .is_none_or(|h| h.contains(&key.island));
             if hosted {
                 self.counters.stale += 1;
+                if let Some(e) = holder.and_then(|h| self.evaluators.get_mut(h)) {
+                    e.late += 1;
+                }
             } else {
                 self.counters.foreign += 1;
             }

@@ -785,3 +785,28 @@ fn a_slow_start_whose_leases_were_taken_over_is_served_again_once_it_answers() {
     d.submit(&batch(8), t1).unwrap();
     assert!(!take(&mut d, 99, "slow", 2, t1).items.is_empty());
 }
+
+#[test]
+fn a_slow_start_whose_batch_closed_before_its_late_answers_is_served_again() {
+    let t0 = Instant::now();
+    let mut d = dispatcher();
+    d.on_evaluator_joined("slow");
+    d.on_evaluator_joined("quick");
+    d.submit(&batch(8), t0).unwrap();
+    let slow = take(&mut d, 1, "slow", 2, t0);
+    let t1 = t0 + Duration::from_secs(2);
+    let mut token = 1;
+    while !d.is_complete() {
+        token += 1;
+        let work = take(&mut d, token, "quick", 100, t1);
+        d.on_results(&results_of("quick", &work), t1);
+    }
+    assert_eq!(d.counters().taken_over, 2);
+    // The batch is closed before slow's answers come: they cannot be compared any more, but
+    // under its MAC they show it computes, so it is not shut out for the rest of the run.
+    assert_eq!(d.take_results().unwrap(), expected(8));
+    d.on_results(&results_of("slow", &slow), t1);
+    assert_eq!(d.counters().stale, 2);
+    d.submit(&batch(8), t1).unwrap();
+    assert!(!take(&mut d, 99, "slow", 2, t1).items.is_empty());
+}
