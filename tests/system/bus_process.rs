@@ -184,12 +184,13 @@ async fn hung_evaluator_loses_its_leases_and_its_late_results_are_dropped() {
         }
         signal(&hung.0, "CONT");
     }
-    let got = within("the run to complete without the hung evaluator", T, run)
-        .await
-        .unwrap();
-    assert_eq!(got, expected);
+    // Continued at once, well within Zenoh's session lease (10 s): stopped until the run ended
+    // (which took longer than that on a loaded machine, one round in 159), its session expired
+    // and its late results were published into a closed session and never came.
     let before = monitor.counters();
     signal(&hung.0, "CONT");
+    let got = within("the run to complete", T, run).await.unwrap();
+    assert_eq!(got, expected);
     wait_until("its late results to arrive", T, || {
         let c = monitor.counters();
         c.duplicates + c.stale > before.duplicates + before.stale
