@@ -104,8 +104,11 @@ async fn a_forger_cannot_change_the_result() {
         reference.step(&mut Direct).unwrap();
     }
 
+    // Items that take a few milliseconds keep every batch open long enough for forged results
+    // to meet items both queued and leased (with instant items a whole batch can open and close
+    // between two of them: a clean-clone CI run counted all 305,616 as stale).
     let (endpoint, ev, m, node) =
-        one_evaluator(CoordinatorOptions::new("forge", SPEC, 3), 2, 0).await;
+        one_evaluator(CoordinatorOptions::new("forge", SPEC, 3), 2, 200_000).await;
     // The forger never leases anything: it publishes -1e6 for every key of every generation
     // (keys are predictable), under a name of its own and under the honest evaluator's.
     let forger = client_session(&endpoint).await;
