@@ -761,15 +761,16 @@ fn a_wrong_fitness_catches_its_evaluator_and_its_results_are_computed_again() {
     assert_eq!(d.take_results().unwrap(), expected(40));
 }
 
-#[test]
-fn a_slow_start_whose_leases_were_taken_over_is_served_again_once_it_answers() {
+/// "slow" leases 2 items of a batch of 8 and stays silent; "quick" does the queue, then takes
+/// over slow's leases (on probation, held over a second) and completes the batch. Returns the
+/// dispatcher, slow's work and the time then.
+fn slow_start_taken_over() -> (Dispatcher<u32>, WorkBatch, Instant) {
     let t0 = Instant::now();
     let mut d = dispatcher();
     d.on_evaluator_joined("slow");
     d.on_evaluator_joined("quick");
     d.submit(&batch(8), t0).unwrap();
     let slow = take(&mut d, 1, "slow", 2, t0);
-    // quick does the queue, then takes over slow's leases (on probation, held over a second).
     let t1 = t0 + Duration::from_secs(2);
     let mut token = 1;
     while !d.is_complete() {
@@ -778,6 +779,12 @@ fn a_slow_start_whose_leases_were_taken_over_is_served_again_once_it_answers() {
         d.on_results(&results_of("quick", &work), t1);
     }
     assert_eq!(d.counters().taken_over, 2);
+    (d, slow, t1)
+}
+
+#[test]
+fn a_slow_start_whose_leases_were_taken_over_is_served_again_once_it_answers() {
+    let (mut d, slow, t1) = slow_start_taken_over();
     // slow's late answers agree with the kept ones: not kept, but they end its probation.
     d.on_results(&results_of("slow", &slow), t1);
     assert_eq!(d.counters().duplicates, 2);
@@ -788,20 +795,7 @@ fn a_slow_start_whose_leases_were_taken_over_is_served_again_once_it_answers() {
 
 #[test]
 fn a_slow_start_whose_batch_closed_before_its_late_answers_is_served_again() {
-    let t0 = Instant::now();
-    let mut d = dispatcher();
-    d.on_evaluator_joined("slow");
-    d.on_evaluator_joined("quick");
-    d.submit(&batch(8), t0).unwrap();
-    let slow = take(&mut d, 1, "slow", 2, t0);
-    let t1 = t0 + Duration::from_secs(2);
-    let mut token = 1;
-    while !d.is_complete() {
-        token += 1;
-        let work = take(&mut d, token, "quick", 100, t1);
-        d.on_results(&results_of("quick", &work), t1);
-    }
-    assert_eq!(d.counters().taken_over, 2);
+    let (mut d, slow, t1) = slow_start_taken_over();
     // The batch is closed before slow's answers come: they cannot be compared any more, but
     // under its MAC they show it computes, so it is not shut out for the rest of the run.
     assert_eq!(d.take_results().unwrap(), expected(8));

@@ -213,16 +213,8 @@ impl Layout {
             let twist = &net.twists[t];
             let (stiff, damp, flank) = match modes[t] {
                 Mode::Open => (0.0, 0.0, 0.0),
-                Mode::Linear { drive } => (
-                    twist.stiffness,
-                    twist.damping,
-                    if drive { 0.5 } else { -0.5 } * twist.gap,
-                ),
-                Mode::Capped { drive } => (
-                    2.0 * twist.stiffness,
-                    0.0,
-                    if drive { 0.5 } else { -0.5 } * twist.gap,
-                ),
+                Mode::Linear { drive } => (twist.stiffness, twist.damping, twist.flank(drive)),
+                Mode::Capped { drive } => (2.0 * twist.stiffness, 0.0, twist.flank(drive)),
             };
             let (a, b) = (local(twist.left), local(twist.right));
             let (ra, rb) = (twist.left_ratio, twist.right_ratio);

@@ -55,23 +55,26 @@ pub(super) struct Twist {
 }
 
 impl Twist {
+    /// The twist of the flank a lash bears on: the drive flank or the coast flank.
+    #[inline]
+    pub fn flank(&self, drive: bool) -> f64 {
+        if drive {
+            0.5 * self.gap
+        } else {
+            -0.5 * self.gap
+        }
+    }
+
     /// Torque at the end of a step of length `dt` that starts at twist `phi` and relative speed
     /// `rel`, as (history, conductance): T' = history + conductance x rel'.
     #[inline]
     pub fn companion(&self, mode: Mode, dt: f64, phi: f64, rel: f64) -> (f64, f64) {
         let (k, c) = (self.stiffness, self.damping);
         let predicted = phi + 0.5 * dt * rel;
-        let flank = |drive: bool| {
-            if drive {
-                0.5 * self.gap
-            } else {
-                -0.5 * self.gap
-            }
-        };
         match mode {
             Mode::Open => (0.0, 0.0),
-            Mode::Linear { drive } => (k * (predicted - flank(drive)), c + 0.5 * k * dt),
-            Mode::Capped { drive } => (2.0 * k * (predicted - flank(drive)), k * dt),
+            Mode::Linear { drive } => (k * (predicted - self.flank(drive)), c + 0.5 * k * dt),
+            Mode::Capped { drive } => (2.0 * k * (predicted - self.flank(drive)), k * dt),
         }
     }
 
@@ -79,17 +82,12 @@ impl Twist {
     /// the mode is the one the law gives there).
     #[inline]
     pub fn torque(&self, mode: Mode, phi: f64, rel: f64) -> f64 {
-        let flank = |drive: bool| {
-            if drive {
-                0.5 * self.gap
-            } else {
-                -0.5 * self.gap
-            }
-        };
         match mode {
             Mode::Open => 0.0,
-            Mode::Linear { drive } => self.stiffness * (phi - flank(drive)) + self.damping * rel,
-            Mode::Capped { drive } => 2.0 * self.stiffness * (phi - flank(drive)),
+            Mode::Linear { drive } => {
+                self.stiffness * (phi - self.flank(drive)) + self.damping * rel
+            }
+            Mode::Capped { drive } => 2.0 * self.stiffness * (phi - self.flank(drive)),
         }
     }
 
