@@ -364,11 +364,11 @@ impl DrivelineSpec {
             check_component(&place, &component.kind)?;
         }
         let input = &self.input;
-        positive_or_zero("[input]", "start", input.start, "s")?;
-        finite("[input]", "torque", input.torque, "N m")?;
-        positive("[input]", "duration", input.duration, "s")?;
-        positive_or_zero("[input]", "rise_time", input.rise_time, "s")?;
-        positive_or_zero("[input]", "fall_time", input.fall_time, "s")?;
+        positive_or_zero("[input]", "start", input.start)?;
+        finite("[input]", "torque", input.torque)?;
+        positive("[input]", "duration", input.duration)?;
+        positive_or_zero("[input]", "rise_time", input.rise_time)?;
+        positive_or_zero("[input]", "fall_time", input.fall_time)?;
         if input.rise_time > input.duration {
             return Err(ModelError::field(
                 "[input]",
@@ -378,9 +378,9 @@ impl DrivelineSpec {
             ));
         }
         let sim = &self.simulation;
-        positive("[simulation]", "duration", sim.duration, "s")?;
+        positive("[simulation]", "duration", sim.duration)?;
         if let Some(step) = sim.step {
-            positive("[simulation]", "step", step, "s")?;
+            positive("[simulation]", "step", step)?;
             if step > sim.duration {
                 return Err(ModelError::field(
                     "[simulation]",
@@ -394,7 +394,7 @@ impl DrivelineSpec {
             }
         }
         if let Some(interval) = sim.output_interval {
-            positive("[simulation]", "output_interval", interval, "s")?;
+            positive("[simulation]", "output_interval", interval)?;
         }
         let drop = self.objectives.first_peak_drop;
         if !(drop > 0.0 && drop < 1.0) {
@@ -515,24 +515,24 @@ fn typed<T: serde::de::DeserializeOwned>(
 fn check_component(place: &str, kind: &ComponentKind) -> Result<(), ModelError> {
     match kind {
         ComponentKind::Inertia(s) => {
-            positive(place, "inertia", s.inertia, "kg m^2")?;
-            positive_or_zero(place, "damping", s.damping, "N m s/rad")?;
+            positive(place, "inertia", s.inertia)?;
+            positive_or_zero(place, "damping", s.damping)?;
         }
         ComponentKind::Gear(s) => {
-            positive(place, "ratio", s.ratio, "(input speed / output speed)")?;
-            positive_or_zero(place, "inertia", s.inertia, "kg m^2")?;
-            positive_or_zero(place, "damping", s.damping, "N m s/rad")?;
+            positive(place, "ratio", s.ratio)?;
+            positive_or_zero(place, "inertia", s.inertia)?;
+            positive_or_zero(place, "damping", s.damping)?;
         }
-        ComponentKind::Joint(s) => positive_or_zero(place, "damping", s.damping, "N m s/rad")?,
+        ComponentKind::Joint(s) => positive_or_zero(place, "damping", s.damping)?,
         ComponentKind::Ground => {}
         ComponentKind::SpringDamper(s) => {
-            positive(place, "stiffness", s.stiffness, "N m/rad")?;
-            positive_or_zero(place, "damping", s.damping, "N m s/rad")?;
+            positive(place, "stiffness", s.stiffness)?;
+            positive_or_zero(place, "damping", s.damping)?;
         }
         ComponentKind::Lash(s) => {
-            positive_or_zero(place, "gap", s.gap, "rad")?;
-            positive(place, "stiffness", s.stiffness, "N m/rad")?;
-            positive_or_zero(place, "damping", s.damping, "N m s/rad")?;
+            positive_or_zero(place, "gap", s.gap)?;
+            positive(place, "stiffness", s.stiffness)?;
+            positive_or_zero(place, "damping", s.damping)?;
         }
         ComponentKind::Shaft(s) => check_shaft(place, s)?,
     }
@@ -540,20 +540,20 @@ fn check_component(place: &str, kind: &ComponentKind) -> Result<(), ModelError> 
 }
 
 fn check_shaft(place: &str, s: &ShaftSpec) -> Result<(), ModelError> {
-    let optional = |field: &str, value: Option<f64>, unit: &str| match value {
-        Some(v) => positive(place, field, v, unit),
+    let optional = |field: &str, value: Option<f64>| match value {
+        Some(v) => positive(place, field, v),
         None => Ok(()),
     };
-    optional("length", s.length, "m")?;
-    optional("outer_diameter", s.outer_diameter, "m")?;
-    optional("wall", s.wall, "m")?;
-    optional("polar_moment", s.polar_moment, "m^4")?;
-    optional("shear_modulus", s.shear_modulus, "N/m^2")?;
-    optional("density", s.density, "kg/m^3")?;
-    optional("impedance", s.impedance, "N m s/rad")?;
-    optional("delay", s.delay, "s")?;
+    optional("length", s.length)?;
+    optional("outer_diameter", s.outer_diameter)?;
+    optional("wall", s.wall)?;
+    optional("polar_moment", s.polar_moment)?;
+    optional("shear_modulus", s.shear_modulus)?;
+    optional("density", s.density)?;
+    optional("impedance", s.impedance)?;
+    optional("delay", s.delay)?;
     if let Some(inner) = s.inner_diameter {
-        positive_or_zero(place, "inner_diameter", inner, "m")?;
+        positive_or_zero(place, "inner_diameter", inner)?;
     }
     if s.count == 0 {
         return Err(ModelError::field(
@@ -594,14 +594,11 @@ fn check_shaft(place: &str, s: &ShaftSpec) -> Result<(), ModelError> {
             message: "has no `length` (m); or give `impedance` and `delay` directly".into(),
         });
     }
-    for (field, value, unit) in [
-        ("shear_modulus", s.shear_modulus, "N/m^2"),
-        ("density", s.density, "kg/m^3"),
-    ] {
+    for (field, value) in [("shear_modulus", s.shear_modulus), ("density", s.density)] {
         if value.is_none() {
             return Err(ModelError::Shape {
                 place: place.into(),
-                message: format!("has no `{field}` ({unit})"),
+                message: format!("has no `{field}` ({})", unit_of(field)),
             });
         }
     }
@@ -650,7 +647,31 @@ fn check_shaft(place: &str, s: &ShaftSpec) -> Result<(), ModelError> {
     }
 }
 
-pub(crate) fn finite(place: &str, field: &str, value: f64, unit: &str) -> Result<(), ModelError> {
+/// The unit of a numeric field of a component, `[input]` or `[simulation]`, by the field's name
+/// (the last part of a path such as `clutch.stiffness`); SI throughout. One table for the
+/// messages that refuse a value and for whatever shows a value with its unit (the dashboard's
+/// best genes); empty for a name that is not such a field.
+pub fn unit_of(field: &str) -> &'static str {
+    match field {
+        "inertia" => "kg m^2",
+        "damping" | "impedance" => "N m s/rad",
+        "stiffness" => "N m/rad",
+        "ratio" => "input speed / output speed",
+        "gap" => "rad",
+        "length" | "outer_diameter" | "inner_diameter" | "wall" => "m",
+        "polar_moment" => "m^4",
+        "shear_modulus" => "N/m^2",
+        "density" => "kg/m^3",
+        "torque" => "N m",
+        "delay" | "start" | "duration" | "rise_time" | "fall_time" | "step" | "output_interval" => {
+            "s"
+        }
+        _ => "",
+    }
+}
+
+pub(crate) fn finite(place: &str, field: &str, value: f64) -> Result<(), ModelError> {
+    let unit = unit_of(field);
     if value.is_finite() {
         Ok(())
     } else {
@@ -663,7 +684,8 @@ pub(crate) fn finite(place: &str, field: &str, value: f64, unit: &str) -> Result
     }
 }
 
-pub(crate) fn positive(place: &str, field: &str, value: f64, unit: &str) -> Result<(), ModelError> {
+pub(crate) fn positive(place: &str, field: &str, value: f64) -> Result<(), ModelError> {
+    let unit = unit_of(field);
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
@@ -676,12 +698,8 @@ pub(crate) fn positive(place: &str, field: &str, value: f64, unit: &str) -> Resu
     }
 }
 
-pub(crate) fn positive_or_zero(
-    place: &str,
-    field: &str,
-    value: f64,
-    unit: &str,
-) -> Result<(), ModelError> {
+pub(crate) fn positive_or_zero(place: &str, field: &str, value: f64) -> Result<(), ModelError> {
+    let unit = unit_of(field);
     if value.is_finite() && value >= 0.0 {
         Ok(())
     } else {
