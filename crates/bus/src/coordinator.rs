@@ -22,6 +22,8 @@ use super::dispatcher::{Counters, Dispatcher, DispatcherConfig, Reply};
 use super::evaluator::{EvaluatorOptions, EvaluatorStats, ProblemBuilder, StatsHandle};
 use super::keys::RunKeys;
 use super::local::LocalEvaluators;
+use super::roster::Roster;
+use super::status::EvaluatorFigures;
 use super::wire::{self, spec_hash, Header, SpecReply};
 use super::BusError;
 use dlga_ga::evaluate::{BatchEvaluator, EvalRequest};
@@ -67,10 +69,11 @@ struct Shared {
     done: Condvar,
     /// Rate of the last batch (evaluations per second) and the GA's part of the status.
     status: Mutex<(f64, serde_json::Value)>,
+    roster: Roster,
 }
 
 impl Shared {
-    fn new(keys: &RunKeys, spec_hash: u64, options: &CoordinatorOptions) -> Self {
+    fn new(keys: &RunKeys, spec_hash: u64, options: &CoordinatorOptions, zid: &str) -> Self {
         Shared {
             dispatcher: Mutex::new(
                 Dispatcher::new(
@@ -83,6 +86,7 @@ impl Shared {
             ),
             done: Condvar::new(),
             status: Mutex::new((0.0, serde_json::Value::Null)),
+            roster: Roster::new(zid, options.local_evaluators),
         }
     }
 
@@ -106,6 +110,8 @@ pub struct BusStatus {
     pub elapsed_s: f64,
     pub counters: Counters,
     pub local: Option<EvaluatorStats>,
+    /// Each evaluator's figures (see [`super::roster`]).
+    pub roster: Vec<EvaluatorFigures>,
 }
 
 /// Reads the dispatcher's figures and publishes the status; cheap to clone, usable from any
@@ -158,6 +164,7 @@ impl BusMonitor {
             elapsed_s: self.started.elapsed().as_secs_f64(),
             counters: d.counters().clone(),
             local: self.local.as_ref().map(StatsHandle::get),
+            roster: self.shared.roster.figures(Instant::now()),
         }
     }
 
@@ -169,11 +176,16 @@ impl BusMonitor {
     }
 
     fn send_status(&self) {
+        let _ = self.status_tx.send(self.status_json());
+    }
+
+    /// The status JSON as it stands.
+    pub fn status_json(&self) -> String {
         let mut status = serde_json::to_value(self.bus_status()).unwrap_or_default();
         if let Some(map) = status.as_object_mut() {
             map.insert("ga".into(), lock(&self.shared.status).1.clone());
         }
-        let _ = self.status_tx.send(status.to_string());
+        status.to_string()
     }
 }
 
@@ -201,7 +213,8 @@ impl ZenohEvaluator {
     pub async fn start(session: Session, options: CoordinatorOptions) -> Result<Self, BusError> {
         let keys = RunKeys::new(&options.run_id)?;
         let hash = spec_hash(&options.spec_text);
-        let shared = Arc::new(Shared::new(&keys, hash, &options));
+        let zid = session.zid().to_string();
+        let shared = Arc::new(Shared::new(&keys, hash, &options, &zid));
         let (reply_tx, reply_rx) = mpsc::unbounded_channel::<Reply<Query>>();
         let (status_tx, status_rx) = mpsc::unbounded_channel::<String>();
         let wiring = Wiring {
@@ -216,11 +229,12 @@ impl ZenohEvaluator {
         tasks.push(wiring.liveliness_subscriber().await?);
         tasks.push(wiring.ticker(options.dispatcher.park_timeout));
         tasks.push(wiring.spec_queryable(hash, &options.spec_text).await?);
+        tasks.push(wiring.evaluator_info_subscriber().await?);
         // Replies, from every source above.
         tasks.push(tokio::spawn(reply_loop(keys.work(), reply_rx)));
         tasks.push(tokio::spawn(status_loop(
             session.clone(),
-            keys.status(),
+            status_keys(&keys, &zid)?,
             status_rx,
         )));
         let local = start_local_evaluators(&session, &keys, &options).await?;
@@ -270,6 +284,22 @@ impl ZenohEvaluator {
     /// See [`BusMonitor::publish_status`].
     pub fn publish_status(&self, ga: serde_json::Value) {
         self.monitor.publish_status(ga);
+    }
+
+    /// Publishes the status with `ga` and returns once it is sent (the last status of a run,
+    /// which must not be lost when the session closes right after). Statuses still queued may
+    /// arrive after it: readers order them by `elapsed_s`.
+    pub async fn publish_last_status(&self, ga: serde_json::Value) -> Result<(), BusError> {
+        lock(&self.shared.status).1 = ga;
+        let json = self.monitor.status_json();
+        for key in status_keys(&self.keys, &self.session.zid().to_string())? {
+            self.session
+                .put(key, json.clone())
+                .congestion_control(zenoh::qos::CongestionControl::Block)
+                .await
+                .map_err(|e| BusError::Zenoh(format!("cannot publish the status: {e}")))?;
+        }
+        Ok(())
     }
 
     /// Stops the local evaluators and the tasks; undeclares everything of this run.
@@ -414,6 +444,19 @@ impl Wiring<'_> {
         )))
     }
 
+    /// Declares the subscriber to evaluator processes' info and spawns [`take_evaluator_info`].
+    async fn evaluator_info_subscriber(&self) -> Result<JoinHandle<()>, BusError> {
+        let subscriber = self
+            .session
+            .declare_subscriber(self.keys.all_evaluator_info());
+        let info = declare("evaluator info subscriber", subscriber).await?;
+        Ok(tokio::spawn(take_evaluator_info(
+            info,
+            self.shared.clone(),
+            self.keys.clone(),
+        )))
+    }
+
     /// Spawns [`tick_loop`], often enough for the dispatcher's park timeout.
     fn ticker(&self, park_timeout: Duration) -> JoinHandle<()> {
         let period =
@@ -507,8 +550,14 @@ async fn take_results(
     shared: Arc<Shared>,
 ) {
     while let Ok(sample) = results.recv_async().await {
+        let payload = sample.payload().to_bytes();
+        let now = Instant::now();
         let mut d = shared.lock();
-        d.on_results(&sample.payload().to_bytes(), Instant::now());
+        let before = d.counters().clone();
+        d.on_results(&payload, now);
+        shared
+            .roster
+            .took_results(&payload, &before, d.counters(), now);
         if d.is_complete() {
             shared.done.notify_all();
         }
@@ -545,8 +594,10 @@ async fn follow_evaluators(
         if sample.kind() == SampleKind::Put {
             tracing::info!(evaluator = id, "evaluator joined");
             d.on_evaluator_joined(id);
+            shared.roster.joined(id, now);
         } else {
             tracing::info!(evaluator = id, "evaluator left; re-issuing its work");
+            shared.roster.left(id, now);
             for r in d.on_evaluator_lost(id, now) {
                 let _ = reply_tx.send(r);
             }
@@ -600,10 +651,32 @@ async fn reply_loop(key: String, mut rx: mpsc::UnboundedReceiver<Reply<Query>>) 
     }
 }
 
-async fn status_loop(session: Session, key: String, mut rx: mpsc::UnboundedReceiver<String>) {
+async fn status_loop(session: Session, keys: [String; 2], mut rx: mpsc::UnboundedReceiver<String>) {
     while let Some(json) = rx.recv().await {
-        if let Err(e) = session.put(key.as_str(), json).await {
-            tracing::debug!(error = %e, "could not publish status");
+        for key in &keys {
+            if let Err(e) = session.put(key.as_str(), json.clone()).await {
+                tracing::debug!(error = %e, "could not publish status");
+            }
         }
+    }
+}
+
+/// Where the status goes: the run's key, which any client can watch, and this process's own,
+/// so that a dashboard tells the processes of a split run apart.
+fn status_keys(keys: &RunKeys, zid: &str) -> Result<[String; 2], BusError> {
+    Ok([keys.status(), keys.process_status(zid)?])
+}
+
+/// Takes evaluator processes' info messages into the roster.
+async fn take_evaluator_info(
+    info: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    shared: Arc<Shared>,
+    keys: RunKeys,
+) {
+    while let Ok(sample) = info.recv_async().await {
+        let payload = sample.payload().to_bytes();
+        shared
+            .roster
+            .take_info(&keys, sample.key_expr().as_str(), &payload);
     }
 }

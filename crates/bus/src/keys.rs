@@ -15,11 +15,26 @@ pub const ALL_COORDINATORS: &str = "dlga/*/coordinators/*";
 /// another run connected to it.
 pub const ALL_EVALUATORS: &str = "dlga/*/evaluators/*";
 
+/// Every coordinator process's status of every run (`dlga/<run-id>/status/<process>`): what a
+/// dashboard subscribes to. The run-level key `dlga/<run-id>/status` carries the same messages
+/// for clients that watch one run.
+pub const ALL_PROCESS_STATUS: &str = "dlga/*/status/*";
+
 /// The run id of a key under `dlga/<run-id>/<kind>/...`, if the key is of that kind.
 pub fn run_of<'a>(key: &'a str, kind: &str) -> Option<&'a str> {
     let mut chunks = key.strip_prefix(ROOT)?.strip_prefix('/')?.splitn(3, '/');
     let run = chunks.next()?;
     (chunks.next()? == kind && check_id("run id", run).is_ok()).then_some(run)
+}
+
+/// The run id and process id of a key `dlga/<run-id>/<kind>/<process>`, both valid ids.
+pub fn run_and_process_of<'a>(key: &'a str, kind: &str) -> Option<(&'a str, &'a str)> {
+    let run = run_of(key, kind)?;
+    // `dlga/` + run + `/` + kind + `/`; what follows must be one plain chunk.
+    let process = key.get(ROOT.len() + run.len() + kind.len() + 3..)?;
+    check_id("coordinator id", process)
+        .is_ok()
+        .then_some((run, process))
 }
 
 /// Why a run id or evaluator id cannot be used as one chunk of a key expression.
@@ -85,6 +100,40 @@ impl RunKeys {
     /// JSON status, published by the coordinator every batch.
     pub fn status(&self) -> String {
         format!("{ROOT}/{}/status", self.run_id)
+    }
+
+    /// The status of one coordinator process of the run (the same JSON as [`Self::status`]; a
+    /// run split over processes has one such key per process, so that a dashboard sees them all).
+    pub fn process_status(&self, process_id: &str) -> Result<String, BadId> {
+        check_id("coordinator id", process_id)?;
+        Ok(format!("{ROOT}/{}/status/{process_id}", self.run_id))
+    }
+
+    /// The coordinator process's queryable that answers with its islands' history so far.
+    pub fn history(&self, process_id: &str) -> Result<String, BadId> {
+        check_id("coordinator id", process_id)?;
+        Ok(format!("{ROOT}/{}/history/{process_id}", self.run_id))
+    }
+
+    /// Where an evaluator process says which host it runs on (a JSON [`EvaluatorInfo`]).
+    ///
+    /// [`EvaluatorInfo`]: crate::status::EvaluatorInfo
+    pub fn evaluator_info(&self, evaluator_id: &str) -> Result<String, BadId> {
+        check_id("evaluator id", evaluator_id)?;
+        Ok(format!(
+            "{ROOT}/{}/evaluators/{evaluator_id}/info",
+            self.run_id
+        ))
+    }
+
+    /// Every evaluator's info key of this run (the coordinator subscribes).
+    pub fn all_evaluator_info(&self) -> String {
+        format!("{ROOT}/{}/evaluators/*/info", self.run_id)
+    }
+
+    /// The evaluator id of an info key of this run.
+    pub fn evaluator_of_info<'a>(&self, key: &'a str) -> Option<&'a str> {
+        self.evaluator_of(key.strip_suffix("/info")?)
     }
 
     /// The emigrants one island sends at the migration at the end of `generation` (published by
@@ -159,6 +208,24 @@ mod tests {
         assert_eq!(run_of("dlga/r1/evaluators/e-1", "evaluators"), Some("r1"));
         assert_eq!(run_of("dlga/r1/evaluators/e-1", "coordinators"), None);
         assert_eq!(run_of("other/r1/evaluators/e-1", "evaluators"), None);
+        assert_eq!(k.process_status("z1").unwrap(), "dlga/r1/status/z1");
+        assert_eq!(k.history("z1").unwrap(), "dlga/r1/history/z1");
+        assert_eq!(
+            run_and_process_of("dlga/r1/status/z1", "status"),
+            Some(("r1", "z1"))
+        );
+        assert_eq!(run_and_process_of("dlga/r1/status", "status"), None);
+        assert_eq!(run_and_process_of("dlga/r1/status/z1/x", "status"), None);
+        assert_eq!(run_and_process_of("dlga/r1/status/<b>", "status"), None);
+        assert_eq!(
+            k.evaluator_info("e-1").unwrap(),
+            "dlga/r1/evaluators/e-1/info"
+        );
+        assert_eq!(
+            k.evaluator_of_info("dlga/r1/evaluators/e-1/info"),
+            Some("e-1")
+        );
+        assert_eq!(k.evaluator_of_info("dlga/r1/evaluators/e-1"), None);
     }
 
     #[test]

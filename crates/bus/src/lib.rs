@@ -11,6 +11,9 @@
 //!   evaluator threads, restarted if they stop.
 //! - [`migrants`]: [`MigrantBus`], migrants between coordinator processes that split a run's
 //!   islands (`--host-islands`), synchronous (reproducible) or asynchronous.
+//! - [`status`]: the status JSON, typed for its writer and its readers; [`roster`]: the
+//!   coordinator's per-evaluator figures in it; [`history`]: the queryable that answers with a
+//!   process's history so far (what a dashboard shows).
 //!
 //! Pattern (docs/design.md, the bus protocol): evaluators *pull* work by querying the coordinator's
 //! work queryable (`ConsolidationMode::None`, all targets), so each item goes to one evaluator
@@ -21,10 +24,13 @@ pub mod coordinator;
 pub mod discovery;
 pub mod dispatcher;
 pub mod evaluator;
+pub mod history;
 pub mod keys;
 mod local;
 pub mod migrants;
+pub mod roster;
 pub mod session;
+pub mod status;
 pub mod wire;
 
 pub use coordinator::{BusMonitor, CoordinatorOptions, ZenohEvaluator};

@@ -1,0 +1,337 @@
+//! Per-evaluator figures for the status (`roster`): who is connected, on which host, with how many
+//! threads, how fast its results come, when it was last heard from and how many of its results
+//! were refused.
+//!
+//! The roster is kept beside the dispatcher, not in it: it reads the same events (liveliness
+//! tokens, result batches, with the counters before and after the dispatcher took a batch) and
+//! adds what only a display needs, the host an evaluator process announces on its info key
+//! ([`announce`]). Everything in it comes from the bus, so it is bounded: only evaluators whose
+//! liveliness token was seen get an entry, at most [`MAX_LIVE`] of them, and of those that left
+//! the last [`MAX_GONE`] are kept.
+
+use std::collections::BTreeMap;
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use zenoh::Session;
+
+use super::dispatcher::Counters;
+use super::keys::RunKeys;
+use super::status::{EvaluatorFigures, EvaluatorInfo};
+use super::wire::{self, ResultBatch};
+
+/// Evaluators with a token that get an entry; more are served but not listed.
+pub const MAX_LIVE: usize = 4096;
+/// Evaluators that left and are still listed (the most recent).
+pub const MAX_GONE: usize = 64;
+/// Entries in one status message: live ones first, then those that left most recently.
+pub const MAX_LISTED: usize = 256;
+/// Longest host name kept from an info message.
+const MAX_HOST: usize = 128;
+/// Largest info message read.
+const MAX_INFO_BYTES: usize = 4096;
+/// How often an evaluator process repeats its info (a coordinator that starts later learns it).
+pub const ANNOUNCE_EVERY: Duration = Duration::from_secs(5);
+/// Shortest window the results-per-second figure is taken over.
+const RATE_WINDOW: Duration = Duration::from_secs(1);
+
+#[derive(Debug)]
+struct Entry {
+    host: Option<String>,
+    threads: u32,
+    live: bool,
+    last_seen: Instant,
+    results: u64,
+    refused: u64,
+    /// Results at the start of the current rate window.
+    mark: (Instant, u64),
+    rate: f64,
+}
+
+#[derive(Debug)]
+struct Inner {
+    entries: BTreeMap<String, Entry>,
+}
+
+/// The roster of one coordinator process.
+#[derive(Debug)]
+pub struct Roster {
+    /// Ids of this process's own evaluator nodes start with this (its session id and a dash).
+    local_prefix: String,
+    host: String,
+    local_threads: u32,
+    inner: Mutex<Inner>,
+}
+
+impl Roster {
+    /// The roster of the coordinator on session `zid`, whose own evaluator nodes run
+    /// `local_threads` threads on this host.
+    pub fn new(zid: &str, local_threads: usize) -> Self {
+        Self {
+            local_prefix: format!("{zid}-"),
+            host: host_name(),
+            local_threads: u32::try_from(local_threads).unwrap_or(u32::MAX),
+            inner: Mutex::new(Inner {
+                entries: BTreeMap::new(),
+            }),
+        }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
+        self.inner.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// An evaluator's liveliness token appeared.
+    pub fn joined(&self, id: &str, now: Instant) {
+        let mut inner = self.lock();
+        if let Some(entry) = inner.entries.get_mut(id) {
+            entry.live = true;
+            entry.last_seen = now;
+            return;
+        }
+        if inner.entries.values().filter(|e| e.live).count() >= MAX_LIVE {
+            return;
+        }
+        let local = id.starts_with(&self.local_prefix);
+        inner.entries.insert(
+            id.to_string(),
+            Entry {
+                host: local.then(|| self.host.clone()),
+                threads: if local { self.local_threads } else { 0 },
+                live: true,
+                last_seen: now,
+                results: 0,
+                refused: 0,
+                mark: (now, 0),
+                rate: 0.0,
+            },
+        );
+    }
+
+    /// An evaluator's liveliness token vanished.
+    pub fn left(&self, id: &str, now: Instant) {
+        let mut inner = self.lock();
+        if let Some(entry) = inner.entries.get_mut(id) {
+            entry.live = false;
+            entry.last_seen = now;
+            entry.rate = 0.0;
+        }
+        let mut gone: Vec<(Instant, String)> = inner
+            .entries
+            .iter()
+            .filter(|(_, e)| !e.live)
+            .map(|(id, e)| (e.last_seen, id.clone()))
+            .collect();
+        if gone.len() > MAX_GONE {
+            gone.sort_unstable();
+            for (_, id) in &gone[..gone.len() - MAX_GONE] {
+                inner.entries.remove(id);
+            }
+        }
+    }
+
+    /// The dispatcher took a result batch (`payload`): the change of its counters from `before`
+    /// to `after` is the batch's sender's.
+    pub fn took_results(&self, payload: &[u8], before: &Counters, after: &Counters, now: Instant) {
+        // Read the sender's id again rather than teach the dispatcher about displays; a batch
+        // that does not decode has no sender to name (the dispatcher counted it as rejected).
+        let Ok(batch) = wire::decode::<ResultBatch>(payload) else {
+            return;
+        };
+        let refused = |c: &Counters| c.duplicates + c.stale + c.rejected;
+        let mut inner = self.lock();
+        let Some(entry) = inner.entries.get_mut(batch.evaluator.as_str()) else {
+            return;
+        };
+        entry.results += after.results.saturating_sub(before.results);
+        entry.refused += refused(after).saturating_sub(refused(before));
+        entry.last_seen = now;
+    }
+
+    /// An evaluator process said who it is.
+    pub fn info(&self, id: &str, info: EvaluatorInfo) {
+        let mut inner = self.lock();
+        if let Some(entry) = inner.entries.get_mut(id) {
+            entry.host = Some(info.host.chars().take(MAX_HOST).collect());
+            entry.threads = info.threads;
+        }
+    }
+
+    /// The figures for a status message: live evaluators first (by id), then those that left,
+    /// most recent first, at most [`MAX_LISTED`].
+    pub fn figures(&self, now: Instant) -> Vec<EvaluatorFigures> {
+        let mut inner = self.lock();
+        for entry in inner.entries.values_mut().filter(|e| e.live) {
+            let (since, results) = entry.mark;
+            let window = now.saturating_duration_since(since);
+            if window >= RATE_WINDOW {
+                entry.rate = (entry.results - results) as f64 / window.as_secs_f64();
+                entry.mark = (now, entry.results);
+            }
+        }
+        let mut listed: Vec<(&String, &Entry)> = inner.entries.iter().collect();
+        listed.sort_by_key(|(id, e)| {
+            let gone_since = (!e.live).then_some(std::cmp::Reverse(e.last_seen));
+            (!e.live, gone_since, *id)
+        });
+        listed
+            .into_iter()
+            .take(MAX_LISTED)
+            .map(|(id, e)| EvaluatorFigures {
+                id: id.clone(),
+                host: e.host.clone(),
+                threads: e.threads,
+                local: id.starts_with(&self.local_prefix),
+                live: e.live,
+                items_per_s: e.rate,
+                results: e.results,
+                refused: e.refused,
+                last_seen_s: now.saturating_duration_since(e.last_seen).as_secs_f64(),
+            })
+            .collect()
+    }
+
+    /// Takes an info message (`payload` on `key`) of run `keys`; anything malformed is dropped.
+    pub fn take_info(&self, keys: &RunKeys, key: &str, payload: &[u8]) {
+        let Some(id) = keys.evaluator_of_info(key) else {
+            return;
+        };
+        if payload.len() > MAX_INFO_BYTES {
+            return;
+        }
+        if let Ok(info) = serde_json::from_slice::<EvaluatorInfo>(payload) {
+            self.info(id, info);
+        }
+    }
+}
+
+/// This machine's host name (`unknown` where it cannot be read).
+pub fn host_name() -> String {
+    std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .or_else(|_| std::fs::read_to_string("/etc/hostname"))
+        .ok()
+        .map(|s| s.trim().to_string())
+        .filter(|s| !s.is_empty())
+        .or_else(|| std::env::var("HOSTNAME").ok())
+        .or_else(|| std::env::var("COMPUTERNAME").ok())
+        .unwrap_or_else(|| "unknown".into())
+}
+
+/// Publishes an evaluator process's info (its host and threads) on its info key every
+/// [`ANNOUNCE_EVERY`] until the returned task is aborted; coordinators show it in their roster.
+pub fn announce(
+    session: Session,
+    keys: &RunKeys,
+    evaluator_id: &str,
+    threads: usize,
+) -> Result<tokio::task::JoinHandle<()>, super::BusError> {
+    let key = keys.evaluator_info(evaluator_id)?;
+    let info = EvaluatorInfo {
+        host: host_name(),
+        threads: u32::try_from(threads).unwrap_or(u32::MAX),
+    };
+    let payload = serde_json::to_string(&info).unwrap_or_default();
+    Ok(tokio::spawn(async move {
+        let mut every = tokio::time::interval(ANNOUNCE_EVERY);
+        loop {
+            every.tick().await;
+            if let Err(e) = session.put(key.as_str(), payload.clone()).await {
+                tracing::debug!(error = %e, "could not announce the evaluator");
+            }
+        }
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wire::{Header, ItemKey, ResultItem};
+
+    fn batch(evaluator: &str, n: u32) -> Vec<u8> {
+        wire::encode(&ResultBatch {
+            header: Header::new("r"),
+            spec_hash: 1,
+            evaluator: evaluator.into(),
+            results: (0..n)
+                .map(|index| ResultItem {
+                    key: ItemKey {
+                        island: 0,
+                        generation: 0,
+                        index,
+                    },
+                    fitness: 1.0,
+                })
+                .collect(),
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn results_and_refusals_go_to_their_sender_and_only_known_evaluators_are_listed() {
+        let roster = Roster::new("z0", 2);
+        let t0 = Instant::now();
+        roster.joined("z0-0", t0);
+        roster.joined("remote-1", t0);
+        roster.info(
+            "remote-1",
+            EvaluatorInfo {
+                host: "box".into(),
+                threads: 8,
+            },
+        );
+        let before = Counters::default();
+        let after = Counters {
+            results: 30,
+            duplicates: 2,
+            ..Counters::default()
+        };
+        roster.took_results(&batch("remote-1", 32), &before, &after, t0);
+        // An id without a token is not listed, whatever it sends.
+        roster.took_results(&batch("phantom", 5), &before, &after, t0);
+        roster.info("phantom", EvaluatorInfo::default());
+        let figures = roster.figures(t0 + Duration::from_secs(2));
+        assert_eq!(figures.len(), 2);
+        let remote = figures.iter().find(|f| f.id == "remote-1").unwrap();
+        assert_eq!((remote.results, remote.refused), (30, 2));
+        assert_eq!(
+            (remote.host.as_deref(), remote.threads, remote.local),
+            (Some("box"), 8, false)
+        );
+        assert!((remote.items_per_s - 15.0).abs() < 1e-9, "{remote:?}");
+        let local = figures.iter().find(|f| f.id == "z0-0").unwrap();
+        assert!(local.local && local.threads == 2 && local.host.is_some());
+    }
+
+    #[test]
+    fn evaluators_that_left_are_bounded() {
+        let roster = Roster::new("z0", 1);
+        let t0 = Instant::now();
+        for i in 0..(MAX_GONE + 10) {
+            let id = format!("e{i}");
+            let t = t0 + Duration::from_millis(i as u64);
+            roster.joined(&id, t);
+            roster.left(&id, t);
+        }
+        let figures = roster.figures(t0 + Duration::from_secs(1));
+        assert_eq!(figures.len(), MAX_GONE);
+        assert!(figures.iter().all(|f| !f.live));
+        // The most recent are kept, most recent first.
+        assert_eq!(figures[0].id, format!("e{}", MAX_GONE + 9));
+    }
+
+    #[test]
+    fn a_malformed_info_is_dropped() {
+        let roster = Roster::new("z0", 1);
+        let keys = RunKeys::new("r").unwrap();
+        roster.joined("e1", Instant::now());
+        roster.take_info(&keys, "dlga/r/evaluators/e1/info", b"{not json");
+        roster.take_info(&keys, "dlga/r/evaluators/e1/info", &[b' '; 5000]);
+        roster.take_info(
+            &keys,
+            "dlga/r/evaluators/e1/info",
+            br#"{"host": "h", "threads": 3}"#,
+        );
+        let f = roster.figures(Instant::now());
+        assert_eq!((f[0].host.as_deref(), f[0].threads), (Some("h"), 3));
+    }
+}

@@ -1,0 +1,365 @@
+//! The status a coordinator process publishes, typed: the coordinator command writes it and the
+//! dashboard reads it. It stays JSON, so that any Zenoh client can read it too.
+//!
+//! A status message is the bus part ([`super::coordinator::BusStatus`]) with the GA's part under
+//! `ga` ([`GaStatus`]). Readers take it as a [`StatusView`], whose every field has a default, so
+//! that a field they do not know or miss costs nothing; a number that is not finite is written as
+//! `null` (JSON has no NaN), hence the `Option<f64>` wherever the GA can produce one.
+
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+use serde::{Deserialize, Serialize};
+
+use dlga_ga::{GenerationRecord, StopReason};
+
+/// Where a run is.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RunState {
+    #[default]
+    Running,
+    Finished,
+    Failed,
+}
+
+/// One island after its last generation.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct IslandStatus {
+    pub island: u32,
+    pub best: Option<f64>,
+    pub mean: Option<f64>,
+    pub diversity: Option<f64>,
+    /// Of this generation.
+    pub evaluations: u64,
+    pub cache_hits: u64,
+}
+
+/// One gene of the best design, with its unit (empty where the variable has none).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Gene {
+    pub name: String,
+    pub value: f64,
+    pub unit: String,
+}
+
+/// The GA's part of the status (`ga`), for the islands this process hosts.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct GaStatus {
+    pub state: RunState,
+    /// Why the run stopped (`generations`, `target`, ...), once it has.
+    pub stop_reason: Option<String>,
+    /// Why a failed run failed.
+    pub error: Option<String>,
+    /// The problem kind and objective, e.g. `driveline: gearbox_out_speed_first_peak`.
+    pub problem: String,
+    /// When this process started the run (seconds since the Unix epoch; a resumed run's resume).
+    pub started_unix_s: f64,
+    /// The last generation finished (`None` before generation 0 is).
+    pub generation: Option<u64>,
+    /// `[ga] generations`: where the run stops unless another criterion stops it first.
+    pub generations: u64,
+    /// Seconds to the last generation at this process's pace so far (other criteria may stop the
+    /// run earlier).
+    pub eta_s: Option<f64>,
+    pub best_fitness: Option<f64>,
+    pub best_island: Option<u32>,
+    pub best_genes: Vec<Gene>,
+    /// Totals since the start of the run.
+    pub evaluations: u64,
+    pub cache_hits: u64,
+    pub failures: u64,
+    /// Evaluators and evaluations per second when this part was written (as the bus part says).
+    pub evaluators: usize,
+    pub rate: f64,
+    pub islands: Vec<IslandStatus>,
+    /// The islands this process runs, and the run's number of islands (a split run has several
+    /// processes, each with its own status key).
+    pub hosted_islands: Vec<u32>,
+    pub island_count: u32,
+}
+
+/// What a coordinator process knows of one evaluator, for the status's `roster`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct EvaluatorFigures {
+    pub id: String,
+    /// As the evaluator said ([`EvaluatorInfo`]); the coordinator's own threads name its host.
+    pub host: Option<String>,
+    pub threads: u32,
+    /// The coordinator's own evaluator threads.
+    pub local: bool,
+    /// Its liveliness token is there.
+    pub live: bool,
+    /// Results kept per second, over the last second or more.
+    pub items_per_s: f64,
+    /// Results kept, and results refused (late copies, stale, malformed, wrong run or spec).
+    pub results: u64,
+    pub refused: u64,
+    /// Seconds since its token appeared or it last sent results.
+    pub last_seen_s: f64,
+}
+
+/// What an evaluator process publishes about itself on `dlga/<run>/evaluators/<id>/info`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct EvaluatorInfo {
+    pub host: String,
+    pub threads: u32,
+}
+
+/// The bus's counters as a reader takes them (the names of `dispatcher::Counters`).
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct CounterView {
+    pub results: u64,
+    pub failed_fitness: u64,
+    pub duplicates: u64,
+    pub stale: u64,
+    pub foreign: u64,
+    pub reissued_expired: u64,
+    pub reissued_lost: u64,
+    pub rejected: u64,
+    pub rejected_dimension: u64,
+}
+
+/// A whole status message as a reader takes it.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct StatusView {
+    pub evaluators: usize,
+    pub evaluator_threads: u64,
+    pub evaluations: u64,
+    pub rate: f64,
+    /// Seconds since the process started serving the run: a later message has a larger value,
+    /// which is how a reader puts messages that crossed back in order.
+    pub elapsed_s: f64,
+    pub counters: CounterView,
+    pub roster: Vec<EvaluatorFigures>,
+    /// `None` until the coordinator command wrote its first GA part (or for a bare
+    /// `ZenohEvaluator`, which has none).
+    pub ga: Option<GaStatus>,
+}
+
+/// A finite number, or `None` (written as `null`).
+pub fn finite(x: f64) -> Option<f64> {
+    x.is_finite().then_some(x)
+}
+
+/// Builds the GA's part of the status of one coordinator process from its generation records.
+#[derive(Debug, Clone)]
+pub struct StatusTracker {
+    status: GaStatus,
+    /// Variable names and units, in gene order.
+    variables: Vec<(String, String)>,
+    started: Instant,
+    /// The first generation this process finished, for the pace behind the ETA.
+    first_generation: Option<u64>,
+}
+
+impl StatusTracker {
+    /// A run of `problem` over `variables` (name, unit) that stops after `generations`, hosting
+    /// `hosted` of `island_count` islands, starting now.
+    pub fn new(
+        problem: &str,
+        variables: Vec<(String, String)>,
+        generations: u64,
+        hosted: &[u32],
+        island_count: u32,
+    ) -> Self {
+        let started_unix_s = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64());
+        Self {
+            status: GaStatus {
+                problem: problem.to_string(),
+                started_unix_s,
+                generations,
+                hosted_islands: hosted.to_vec(),
+                island_count,
+                ..GaStatus::default()
+            },
+            variables,
+            started: Instant::now(),
+            first_generation: None,
+        }
+    }
+
+    /// The status as it stands.
+    pub fn status(&self) -> &GaStatus {
+        &self.status
+    }
+
+    /// After a generation, with the bus's evaluators and rate at that moment.
+    pub fn generation(&mut self, record: &GenerationRecord, evaluators: usize, rate: f64) {
+        let s = &mut self.status;
+        s.generation = Some(record.generation);
+        s.best_fitness = finite(record.best_fitness);
+        s.best_island = Some(record.best_island);
+        s.best_genes = self
+            .variables
+            .iter()
+            .zip(&record.best_genes)
+            .map(|((name, unit), &value)| Gene {
+                name: name.clone(),
+                value,
+                unit: unit.clone(),
+            })
+            .collect();
+        s.evaluations = record.evaluations;
+        s.cache_hits = record.cache_hits;
+        s.failures = record.failures;
+        s.evaluators = evaluators;
+        s.rate = rate;
+        s.islands = record
+            .islands
+            .iter()
+            .map(|i| IslandStatus {
+                island: i.island,
+                best: finite(i.best),
+                mean: finite(i.mean),
+                diversity: finite(i.diversity),
+                evaluations: i.evaluations,
+                cache_hits: i.cache_hits,
+            })
+            .collect();
+        let first = *self.first_generation.get_or_insert(record.generation);
+        // Generation numbers count from 0, so `generations` of them end at generations - 1.
+        let done = record.generation + 1 - first;
+        let left = s.generations.saturating_sub(record.generation + 1);
+        s.eta_s = Some(self.started.elapsed().as_secs_f64() / done as f64 * left as f64);
+    }
+
+    /// The run ended for `reason`.
+    pub fn finished(&mut self, reason: StopReason) {
+        self.status.state = RunState::Finished;
+        self.status.eta_s = Some(0.0);
+        self.status.stop_reason = serde_json::to_value(reason)
+            .ok()
+            .and_then(|v| v.as_str().map(String::from));
+    }
+
+    /// The run failed with `error`.
+    pub fn failed(&mut self, error: &str) {
+        self.status.state = RunState::Failed;
+        self.status.eta_s = None;
+        self.status.error = Some(error.to_string());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dlga_ga::IslandRecord;
+
+    fn record(generation: u64) -> GenerationRecord {
+        let island = |i: u32, best: f64| IslandRecord {
+            generation,
+            island: i,
+            best,
+            mean: f64::NAN,
+            std: 0.0,
+            diversity: 0.1,
+            evaluations: 8,
+            cache_hits: 1,
+            failures: 0,
+            immigrants: 0,
+        };
+        GenerationRecord {
+            generation,
+            islands: vec![island(0, 2.0), island(1, 1.5)],
+            best_fitness: 1.5,
+            best_genes: vec![0.4, 400.0],
+            best_island: 1,
+            evaluations: 16 * (generation + 1),
+            cache_hits: 2,
+            failures: 0,
+            migrants: 0,
+        }
+    }
+
+    #[test]
+    fn the_tracker_writes_what_a_reader_takes_back() {
+        let variables = vec![
+            ("flywheel.inertia".to_string(), "kg m^2".to_string()),
+            ("clutch.stiffness".to_string(), "N m/rad".to_string()),
+        ];
+        let mut t = StatusTracker::new("driveline: x", variables, 10, &[0, 1], 2);
+        assert_eq!(t.status().generation, None);
+        t.generation(&record(0), 1, 100.0);
+        t.generation(&record(1), 1, 100.0);
+        let s = t.status();
+        assert_eq!(s.generation, Some(1));
+        assert_eq!(s.best_genes[1].unit, "N m/rad");
+        assert!(s.eta_s.unwrap() >= 0.0);
+        t.finished(StopReason::Generations);
+        let json = serde_json::json!({"evaluators": 1, "ga": t.status()}).to_string();
+        // A NaN mean is written as null and read back as None.
+        assert!(json.contains("\"mean\":null"), "{json}");
+        let view: StatusView = serde_json::from_str(&json).unwrap();
+        let ga = view.ga.unwrap();
+        assert_eq!(&ga, t.status());
+        assert_eq!(ga.state, RunState::Finished);
+        assert_eq!(ga.stop_reason.as_deref(), Some("generations"));
+    }
+
+    #[test]
+    fn the_bus_part_is_read_with_its_counters_and_roster() {
+        use crate::coordinator::BusStatus;
+        use crate::dispatcher::Counters;
+        let bus = BusStatus {
+            run_id: "r".into(),
+            evaluators: 2,
+            evaluator_threads: 4,
+            evaluations: 9,
+            rate: 1.5,
+            elapsed_s: 2.0,
+            counters: Counters {
+                results: 9,
+                duplicates: 1,
+                stale: 2,
+                reissued_expired: 3,
+                reissued_lost: 4,
+                rejected: 5,
+                rejected_dimension: 6,
+                failed_fitness: 7,
+                foreign: 8,
+                ..Counters::default()
+            },
+            local: None,
+            roster: vec![EvaluatorFigures {
+                id: "e1".into(),
+                results: 9,
+                ..EvaluatorFigures::default()
+            }],
+        };
+        let view: StatusView = serde_json::from_value(serde_json::to_value(&bus).unwrap()).unwrap();
+        let expected = CounterView {
+            results: 9,
+            duplicates: 1,
+            stale: 2,
+            reissued_expired: 3,
+            reissued_lost: 4,
+            rejected: 5,
+            rejected_dimension: 6,
+            failed_fitness: 7,
+            foreign: 8,
+        };
+        assert_eq!(
+            view.counters, expected,
+            "CounterView reads dispatcher::Counters"
+        );
+        assert_eq!((view.evaluators, view.elapsed_s), (2, 2.0));
+        assert_eq!(view.roster, bus.roster);
+    }
+
+    #[test]
+    fn a_status_without_a_ga_part_or_with_unknown_fields_is_read() {
+        let view: StatusView =
+            serde_json::from_str(r#"{"ga": null, "later_field": [1, 2], "rate": 3.5}"#).unwrap();
+        assert_eq!(view.ga, None);
+        assert_eq!(view.rate, 3.5);
+    }
+}
