@@ -15,6 +15,7 @@ use anyhow::{bail, Context, Result};
 use clap::Parser;
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 
+use super::run_status::{RunReport, RunShape};
 use crate::bus::migrants::check_peer_specs;
 use crate::bus::{
     coordinator::BusStatus, wire::spec_hash, CoordinatorOptions, MigrantBus, MigrationMode,
@@ -89,6 +90,10 @@ pub struct Args {
     /// Override a value: PATH=VALUE, e.g. ga.population=40 or clutch.damping=5 (repeatable).
     #[arg(long = "set", value_name = "PATH=VALUE")]
     pub overrides: Vec<String>,
+    /// Serve the live dashboard of the runs on this coordinator's bus on ADDR (IP:PORT, e.g.
+    /// 127.0.0.1:8080), as the dashboard command does.
+    #[arg(long, value_name = "ADDR")]
+    pub dashboard: Option<String>,
 }
 
 fn parse_lease_timeout(text: &str) -> Result<f64, String> {
@@ -144,14 +149,15 @@ struct Plan {
 /// Runs the optimisation to the end.
 pub async fn run(args: Args) -> Result<()> {
     let plan = plan(&args)?;
-    let session = SessionOptions {
+    let options = SessionOptions {
         listen: args.listen.clone(),
         connect: args.connect.clone(),
         zenoh_config: args.zenoh_config.clone(),
         multicast_scouting: args.zenoh_config.is_none().then_some(false),
-    }
-    .open()
-    .await?;
+    };
+    let web = super::dashboard::bind_for_coordinator(args.dashboard.as_deref(), &options).await?;
+    let session = options.open().await?;
+    let dashboard = super::dashboard::start_in_coordinator(web, &session, args.quiet).await?;
     let (evaluator, exchange) = start_bus(&args, &plan, &session).await?;
     let doc = &plan.project.doc;
     let generations = GaConfig::from_document(doc, args.seed)
@@ -161,15 +167,36 @@ pub async fn run(args: Args) -> Result<()> {
         .map(|spec| spec.objective_label())
         .unwrap_or_default();
     let progress = IslandProgress::new(&plan.hosted, generations, &objective, args.quiet);
+    let shape = RunShape {
+        doc,
+        variables: plan.problem.variables(),
+        generations,
+        hosted: &plan.hosted,
+        island_count: plan.archipelago.islands().len(),
+        history: plan.archipelago.history(),
+    };
+    let report = RunReport::start(&session, &args.run_id, shape, evaluator.monitor()).await?;
     let started = Instant::now();
     let archipelago = plan.archipelago;
     let checkpoint_dir = plan.out.clone();
+    let reports = report.clone();
     let (result, evaluator) = tokio::task::spawn_blocking(move || {
-        run_generations(archipelago, evaluator, exchange, checkpoint_dir, progress)
+        run_generations(
+            archipelago,
+            evaluator,
+            exchange,
+            checkpoint_dir,
+            progress,
+            reports,
+        )
     })
     .await
     .context("the optimisation thread panicked")??;
     let wall = started.elapsed().as_secs_f64();
+    report.finished(result.stop, &evaluator).await?;
+    if let Some(dashboard) = &dashboard {
+        dashboard.settle(&args.run_id, DASHBOARD_SETTLE).await;
+    }
     let bus = evaluator.bus_status();
     evaluator.close().await;
     let _ = session.close().await;
@@ -322,12 +349,16 @@ fn run_generations(
     mut exchange: Box<dyn MigrantExchange + Send>,
     checkpoint_dir: Option<PathBuf>,
     progress: IslandProgress,
+    report: RunReport,
 ) -> Result<(RunResult, ZenohEvaluator)> {
     let monitor = evaluator.monitor();
     while archipelago.stop_reason().is_none() {
         let record = archipelago
             .step_with(&mut evaluator, exchange.as_mut())
-            .map_err(|e| anyhow::anyhow!("generation failed: {e}"))?
+            .map_err(|e| {
+                report.failed(&format!("generation failed: {e}"));
+                anyhow::anyhow!("generation failed: {e}")
+            })?
             .clone();
         if let Some(dir) = &checkpoint_dir {
             let checkpoint = archipelago
@@ -338,26 +369,16 @@ fn run_generations(
             write_atomically(&dir.join(CHECKPOINT), &bytes)?;
         }
         let bus = monitor.bus_status();
-        let islands: Vec<_> = record
-            .islands
-            .iter()
-            .map(|i| serde_json::json!({"island": i.island, "best": i.best, "mean": i.mean}))
-            .collect();
-        monitor.publish_status(serde_json::json!({
-            "generation": record.generation,
-            "best_fitness": record.best_fitness,
-            "best_island": record.best_island,
-            "evaluations": record.evaluations,
-            "cache_hits": record.cache_hits,
-            "evaluators": bus.evaluators,
-            "rate": bus.rate,
-            "islands": islands,
-        }));
+        report.generation(&record, &bus);
         progress.update(&record, &bus);
     }
     progress.finish();
     Ok((archipelago.result(), evaluator))
 }
+
+/// How long a coordinator that serves its own dashboard waits, at the end, for its pages to be
+/// sent how the run ended.
+const DASHBOARD_SETTLE: std::time::Duration = std::time::Duration::from_secs(2);
 
 /// In a run directory: the exact document the run optimises, and its last checkpoint.
 const RUN_SPEC: &str = "run-spec.toml";

@@ -112,6 +112,8 @@ pub async fn run_evaluator(args: EvaluatorArgs, builder: ProblemBuilder) -> Resu
         connect = ?args.connect,
         "evaluator ready; waiting for work"
     );
+    let keys = crate::bus::keys::RunKeys::new(&run_id)?;
+    let announce = crate::bus::roster::announce(session.clone(), &keys, node.id(), threads)?;
     let watch = tokio::spawn(say_why_no_work(
         session.clone(),
         run_id,
@@ -122,6 +124,7 @@ pub async fn run_evaluator(args: EvaluatorArgs, builder: ProblemBuilder) -> Resu
         reason = node.fatal() => Some(reason),
     };
     watch.abort();
+    announce.abort();
     tracing::info!("stopping: finishing running evaluations");
     let stats = node.stats();
     node.stop().await;
@@ -191,7 +194,8 @@ async fn say_why_no_work(session: zenoh::Session, run_id: String, stats: StatsHa
     }
 }
 
-async fn shutdown_signal() {
+/// Resolves on Ctrl-C or SIGTERM.
+pub async fn shutdown_signal() {
     #[cfg(unix)]
     {
         use tokio::signal::unix::{signal, SignalKind};
