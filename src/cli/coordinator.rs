@@ -369,7 +369,7 @@ fn run_generations(
             write_atomically(&dir.join(CHECKPOINT), &bytes)?;
         }
         let bus = monitor.bus_status();
-        report.generation(&record, &bus);
+        report.generation(&record);
         progress.update(&record, &bus);
     }
     progress.finish();

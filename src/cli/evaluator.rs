@@ -113,7 +113,7 @@ pub async fn run_evaluator(args: EvaluatorArgs, builder: ProblemBuilder) -> Resu
         "evaluator ready; waiting for work"
     );
     let keys = crate::bus::keys::RunKeys::new(&run_id)?;
-    let announce = crate::bus::roster::announce(session.clone(), &keys, node.id(), threads)?;
+    let info = crate::bus::roster::serve_info(&session, &keys, node.id(), threads).await?;
     let watch = tokio::spawn(say_why_no_work(
         session.clone(),
         run_id,
@@ -124,7 +124,7 @@ pub async fn run_evaluator(args: EvaluatorArgs, builder: ProblemBuilder) -> Resu
         reason = node.fatal() => Some(reason),
     };
     watch.abort();
-    announce.abort();
+    info.abort();
     tracing::info!("stopping: finishing running evaluations");
     let stats = node.stats();
     node.stop().await;

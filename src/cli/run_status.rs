@@ -7,7 +7,6 @@ use std::sync::{Arc, Mutex};
 
 use anyhow::Result;
 
-use crate::bus::coordinator::BusStatus;
 use crate::bus::history::HistoryServer;
 use crate::bus::status::StatusTracker;
 use crate::bus::{BusMonitor, ZenohEvaluator};
@@ -84,9 +83,9 @@ impl RunReport {
     }
 
     /// After a generation.
-    pub fn generation(&self, record: &GenerationRecord, bus: &BusStatus) {
+    pub fn generation(&self, record: &GenerationRecord) {
         self.history.record(record);
-        self.lock().generation(record, bus.evaluators, bus.rate);
+        self.lock().generation(record);
         self.publish();
     }
 

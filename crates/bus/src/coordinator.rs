@@ -69,7 +69,7 @@ struct Shared {
     done: Condvar,
     /// Rate of the last batch (evaluations per second) and the GA's part of the status.
     status: Mutex<(f64, serde_json::Value)>,
-    roster: Roster,
+    roster: Arc<Roster>,
 }
 
 impl Shared {
@@ -86,7 +86,7 @@ impl Shared {
             ),
             done: Condvar::new(),
             status: Mutex::new((0.0, serde_json::Value::Null)),
-            roster: Roster::new(zid, options.local_evaluators),
+            roster: Arc::new(Roster::new(zid, options.local_evaluators)),
         }
     }
 
@@ -229,7 +229,7 @@ impl ZenohEvaluator {
         tasks.push(wiring.liveliness_subscriber().await?);
         tasks.push(wiring.ticker(options.dispatcher.park_timeout));
         tasks.push(wiring.spec_queryable(hash, &options.spec_text).await?);
-        tasks.push(wiring.evaluator_info_subscriber().await?);
+        tasks.push(wiring.evaluator_info_asker());
         // Replies, from every source above.
         tasks.push(tokio::spawn(reply_loop(keys.work(), reply_rx)));
         tasks.push(tokio::spawn(status_loop(
@@ -444,17 +444,13 @@ impl Wiring<'_> {
         )))
     }
 
-    /// Declares the subscriber to evaluator processes' info and spawns [`take_evaluator_info`].
-    async fn evaluator_info_subscriber(&self) -> Result<JoinHandle<()>, BusError> {
-        let subscriber = self
-            .session
-            .declare_subscriber(self.keys.all_evaluator_info());
-        let info = declare("evaluator info subscriber", subscriber).await?;
-        Ok(tokio::spawn(take_evaluator_info(
-            info,
-            self.shared.clone(),
+    /// Spawns the task that asks evaluators that join for their host ([`super::roster`]).
+    fn evaluator_info_asker(&self) -> JoinHandle<()> {
+        tokio::spawn(super::roster::ask_evaluators(
+            self.session.clone(),
             self.keys.clone(),
-        )))
+            self.shared.roster.clone(),
+        ))
     }
 
     /// Spawns [`tick_loop`], often enough for the dispatcher's park timeout.
@@ -665,18 +661,4 @@ async fn status_loop(session: Session, keys: [String; 2], mut rx: mpsc::Unbounde
 /// so that a dashboard tells the processes of a split run apart.
 fn status_keys(keys: &RunKeys, zid: &str) -> Result<[String; 2], BusError> {
     Ok([keys.status(), keys.process_status(zid)?])
-}
-
-/// Takes evaluator processes' info messages into the roster.
-async fn take_evaluator_info(
-    info: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
-    shared: Arc<Shared>,
-    keys: RunKeys,
-) {
-    while let Ok(sample) = info.recv_async().await {
-        let payload = sample.payload().to_bytes();
-        shared
-            .roster
-            .take_info(&keys, sample.key_expr().as_str(), &payload);
-    }
 }

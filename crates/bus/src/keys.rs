@@ -115,7 +115,8 @@ impl RunKeys {
         Ok(format!("{ROOT}/{}/history/{process_id}", self.run_id))
     }
 
-    /// Where an evaluator process says which host it runs on (a JSON [`EvaluatorInfo`]).
+    /// The evaluator process's queryable that says which host it runs on (a JSON
+    /// [`EvaluatorInfo`]); the coordinator asks it when the evaluator's token appears.
     ///
     /// [`EvaluatorInfo`]: crate::status::EvaluatorInfo
     pub fn evaluator_info(&self, evaluator_id: &str) -> Result<String, BadId> {
@@ -124,11 +125,6 @@ impl RunKeys {
             "{ROOT}/{}/evaluators/{evaluator_id}/info",
             self.run_id
         ))
-    }
-
-    /// Every evaluator's info key of this run (the coordinator subscribes).
-    pub fn all_evaluator_info(&self) -> String {
-        format!("{ROOT}/{}/evaluators/*/info", self.run_id)
     }
 
     /// The evaluator id of an info key of this run.

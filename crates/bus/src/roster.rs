@@ -4,15 +4,17 @@
 //!
 //! The roster is kept beside the dispatcher, not in it: it reads the same events (liveliness
 //! tokens, result batches, with the counters before and after the dispatcher took a batch) and
-//! adds what only a display needs, the host an evaluator process announces on its info key
-//! ([`announce`]). Everything in it comes from the bus, so it is bounded: only evaluators whose
-//! liveliness token was seen get an entry, at most [`MAX_LIVE`] of them, and of those that left
-//! the last [`MAX_GONE`] are kept.
+//! adds what only a display needs, the host of each evaluator process, which the coordinator asks
+//! it for ([`ask_evaluators`]) on its info queryable ([`serve_info`]) when its token appears.
+//! Everything in it comes from the bus, so it is bounded: only evaluators whose liveliness token
+//! was seen get an entry, at most [`MAX_LIVE`] of them, and of those that left the last
+//! [`MAX_GONE`] are kept.
 
 use std::collections::BTreeMap;
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+use tokio::sync::mpsc;
 use zenoh::Session;
 
 use super::dispatcher::Counters;
@@ -30,8 +32,17 @@ pub const MAX_LISTED: usize = 256;
 const MAX_HOST: usize = 128;
 /// Largest info message read.
 const MAX_INFO_BYTES: usize = 4096;
-/// How often an evaluator process repeats its info (a coordinator that starts later learns it).
-pub const ANNOUNCE_EVERY: Duration = Duration::from_secs(5);
+/// Pauses before each question to a new evaluator for its info: its queryable is declared just
+/// after its token, so the first question may come too early.
+const ASK_AFTER: [Duration; 5] = [
+    Duration::ZERO,
+    Duration::from_millis(500),
+    Duration::from_secs(1),
+    Duration::from_secs(2),
+    Duration::from_secs(4),
+];
+/// How long one question waits.
+const ASK_TIMEOUT: Duration = Duration::from_secs(2);
 /// Shortest window the results-per-second figure is taken over.
 const RATE_WINDOW: Duration = Duration::from_secs(1);
 
@@ -61,6 +72,8 @@ pub struct Roster {
     host: String,
     local_threads: u32,
     inner: Mutex<Inner>,
+    /// Where the ids of remote evaluators that joined go to be asked for their info.
+    to_ask: Mutex<Option<mpsc::UnboundedSender<String>>>,
 }
 
 impl Roster {
@@ -74,6 +87,7 @@ impl Roster {
             inner: Mutex::new(Inner {
                 entries: BTreeMap::new(),
             }),
+            to_ask: Mutex::new(None),
         }
     }
 
@@ -93,6 +107,11 @@ impl Roster {
             return;
         }
         let local = id.starts_with(&self.local_prefix);
+        if !local {
+            if let Some(tx) = &*self.to_ask.lock().unwrap_or_else(|p| p.into_inner()) {
+                let _ = tx.send(id.to_string());
+            }
+        }
         inner.entries.insert(
             id.to_string(),
             Entry {
@@ -146,6 +165,14 @@ impl Roster {
         entry.results += after.results.saturating_sub(before.results);
         entry.refused += refused(after).saturating_sub(refused(before));
         entry.last_seen = now;
+    }
+
+    /// True while evaluator `id` is there and has not said who it is.
+    fn lacks_info(&self, id: &str) -> bool {
+        self.lock()
+            .entries
+            .get(id)
+            .is_some_and(|e| e.live && e.host.is_none())
     }
 
     /// An evaluator process said who it is.
@@ -217,10 +244,46 @@ pub fn host_name() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
-/// Publishes an evaluator process's info (its host and threads) on its info key every
-/// [`ANNOUNCE_EVERY`] until the returned task is aborted; coordinators show it in their roster.
-pub fn announce(
-    session: Session,
+/// Asks every remote evaluator of `roster` that joins for its info, until `roster` is gone.
+pub async fn ask_evaluators(session: Session, keys: RunKeys, roster: Arc<Roster>) {
+    let (tx, mut joined) = mpsc::unbounded_channel();
+    *roster.to_ask.lock().unwrap_or_else(|p| p.into_inner()) = Some(tx);
+    while let Some(id) = joined.recv().await {
+        tokio::spawn(ask_info(
+            session.clone(),
+            keys.clone(),
+            id,
+            Arc::downgrade(&roster),
+        ));
+    }
+}
+
+/// Asks evaluator `id` for its info until it answers, leaves, or [`ASK_AFTER`] is through.
+async fn ask_info(session: Session, keys: RunKeys, id: String, roster: std::sync::Weak<Roster>) {
+    let Ok(key) = keys.evaluator_info(&id) else {
+        return;
+    };
+    for pause in ASK_AFTER {
+        tokio::time::sleep(pause).await;
+        let Some(roster) = roster.upgrade().filter(|r| r.lacks_info(&id)) else {
+            return;
+        };
+        let Ok(replies) = session.get(key.as_str()).timeout(ASK_TIMEOUT).await else {
+            continue;
+        };
+        while let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                let payload = sample.payload().to_bytes();
+                roster.take_info(&keys, sample.key_expr().as_str(), &payload);
+            }
+        }
+    }
+}
+
+/// Answers coordinators that ask evaluator `evaluator_id` (an evaluator process with `threads`
+/// threads) for its info, until the returned task is aborted.
+pub async fn serve_info(
+    session: &Session,
     keys: &RunKeys,
     evaluator_id: &str,
     threads: usize,
@@ -231,12 +294,14 @@ pub fn announce(
         threads: u32::try_from(threads).unwrap_or(u32::MAX),
     };
     let payload = serde_json::to_string(&info).unwrap_or_default();
+    let queryable = session
+        .declare_queryable(key.as_str())
+        .await
+        .map_err(|e| super::BusError::Zenoh(format!("cannot declare the info queryable: {e}")))?;
     Ok(tokio::spawn(async move {
-        let mut every = tokio::time::interval(ANNOUNCE_EVERY);
-        loop {
-            every.tick().await;
-            if let Err(e) = session.put(key.as_str(), payload.clone()).await {
-                tracing::debug!(error = %e, "could not announce the evaluator");
+        while let Ok(query) = queryable.recv_async().await {
+            if let Err(e) = query.reply(key.as_str(), payload.clone()).await {
+                tracing::debug!(error = %e, "could not send the evaluator's info");
             }
         }
     }))

@@ -71,9 +71,6 @@ pub struct GaStatus {
     pub evaluations: u64,
     pub cache_hits: u64,
     pub failures: u64,
-    /// Evaluators and evaluations per second when this part was written (as the bus part says).
-    pub evaluators: usize,
-    pub rate: f64,
     pub islands: Vec<IslandStatus>,
     /// The islands this process runs, and the run's number of islands (a split run has several
     /// processes, each with its own status key).
@@ -102,7 +99,7 @@ pub struct EvaluatorFigures {
     pub last_seen_s: f64,
 }
 
-/// What an evaluator process publishes about itself on `dlga/<run>/evaluators/<id>/info`.
+/// What an evaluator process answers about itself on `dlga/<run>/evaluators/<id>/info`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct EvaluatorInfo {
@@ -192,8 +189,8 @@ impl StatusTracker {
         &self.status
     }
 
-    /// After a generation, with the bus's evaluators and rate at that moment.
-    pub fn generation(&mut self, record: &GenerationRecord, evaluators: usize, rate: f64) {
+    /// After a generation.
+    pub fn generation(&mut self, record: &GenerationRecord) {
         let s = &mut self.status;
         s.generation = Some(record.generation);
         s.best_fitness = finite(record.best_fitness);
@@ -211,8 +208,6 @@ impl StatusTracker {
         s.evaluations = record.evaluations;
         s.cache_hits = record.cache_hits;
         s.failures = record.failures;
-        s.evaluators = evaluators;
-        s.rate = rate;
         s.islands = record
             .islands
             .iter()
@@ -288,8 +283,8 @@ mod tests {
         ];
         let mut t = StatusTracker::new("driveline: x", variables, 10, &[0, 1], 2);
         assert_eq!(t.status().generation, None);
-        t.generation(&record(0), 1, 100.0);
-        t.generation(&record(1), 1, 100.0);
+        t.generation(&record(0));
+        t.generation(&record(1));
         let s = t.status();
         assert_eq!(s.generation, Some(1));
         assert_eq!(s.best_genes[1].unit, "N m/rad");
