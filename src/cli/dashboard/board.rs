@@ -571,7 +571,9 @@ fn run_json(id: &str, run: &Run) -> Value {
         "evaluations": sum(|g| g.evaluations),
         "cache_hits": sum(|g| g.cache_hits),
         "failures": sum(|g| g.failures),
-        "rate": views.iter().map(|v| v.rate).sum::<f64>(),
+        // Measured by each process over its last second (a status's own `rate` is of its last
+        // batch alone, which a fast problem makes meaningless).
+        "rate": roster.iter().filter(|e| e.live).fold(0.0, |sum, e| sum + e.items_per_s),
         "island_count": parts.iter().map(|g| g.island_count).max(),
         "islands": islands.iter().map(|i| json!({
             "island": i.island, "best": i.best, "mean": i.mean, "diversity": i.diversity,

@@ -76,6 +76,14 @@
     return String(Number(x.toPrecision(6)));
   }
 
+  // A tick label: short.
+  function tick(x) {
+    if (x === 0) return '0';
+    const a = Math.abs(x);
+    if (a >= 1e5 || a < 1e-2) return x.toExponential(2);
+    return String(Number(x.toPrecision(4)));
+  }
+
   function count(n) {
     return n === null || n === undefined ? '\u2014' : Number(n).toLocaleString('en-US');
   }
@@ -176,7 +184,7 @@
         const u = y0 + ((y1 - y0) * i) / 4;
         const y = log ? Math.pow(10, u) : u;
         children.push(svg('line', { x1: m.l, x2: W - m.r, y1: py(y), y2: py(y), class: 'grid' }));
-        children.push(svg('text', { x: m.l - 6, y: py(y) + 4, 'text-anchor': 'end', class: 'tick' }, fmt(y)));
+        children.push(svg('text', { x: m.l - 6, y: py(y) + 4, 'text-anchor': 'end', class: 'tick' }, tick(y)));
       }
       if (log) children.push(svg('text', { x: m.l + 4, y: m.t + 10, class: 'tick' }, 'log scale'));
       for (let i = 0; i <= 4; i++) {
@@ -246,7 +254,7 @@
           setText('trace-note', body.error || 'no time history');
           return;
         }
-        drawTrace(body);
+        drawTrace(body, s.problem);
       })
       .catch((e) => {
         trace.busy = false;
@@ -254,13 +262,23 @@
       });
   }
 
-  function drawTrace(t) {
+  function drawTrace(t, problem) {
     setText('trace-title', t.node + ' ' + t.quantity + ' (' + t.unit + '): best design so far against the original');
     chart('chart-trace', [
       { label: 'original', x: t.original.t, y: t.original.v, colour: '#5f6b7a', attrs: { 'data-series': 'original' } },
       { label: 'best design', x: t.optimised.t, y: t.optimised.v, colour: '#cf222e', attrs: { 'data-series': 'optimised' } },
     ], { xfmt: (x) => x.toFixed(2) + ' s' });
     setText('trace-note', 'simulated by the dashboard from the run\u2019s spec; time in s');
+    // The run's own objective, when it is one of them (not a weighted sum).
+    const name = problem.replace(/^driveline: /, '');
+    const own = t.objectives[name];
+    let text = '';
+    if (own) {
+      const change = own.reduction_percent === null ? null : -own.reduction_percent;
+      const signed = change === null ? '\u2014' : (change > 0 ? '+' : '\u2212') + Math.abs(change).toFixed(1) + ' %';
+      text = name + ': ' + fmt(own.original) + ' \u2192 ' + fmt(own.optimised) + ' (' + signed + ')';
+    }
+    setText('objective', text);
     fill('objectives', Object.entries(t.objectives).map(([name, c]) =>
       row([cell(name), cell(fmt(c.original), 'num'), cell(fmt(c.optimised), 'num'), cell(c.reduction_percent === null ? '\u2014' : c.reduction_percent.toFixed(1) + ' %', 'num')])));
   }
@@ -327,7 +345,7 @@
     setText('evaluations', count(s.evaluations));
     setText('cache-hits', count(s.cache_hits) + ' cache hits, ' + count(s.failures) + ' failed');
     setText('eta', s.state === 'running' ? duration(s.eta_s) : '\u2014');
-    setText('rate', fmt(s.rate) + ' evaluations/s');
+    setText('rate', fmt(s.rate) + ' results/s');
     setText('evaluator-count', String(s.evaluators));
     const threads = s.roster.filter((e) => e.live).reduce((n, e) => n + e.threads, 0);
     setText('threads', threads + ' threads');
