@@ -11,13 +11,12 @@
 //! evaluator computes a batch, which must come out exact with nothing counted from the forger; a
 //! forger with valid credentials (the control) shows that such forgeries would be counted.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use crate::bus_common::{batch, builder, direct, free_endpoint, wait_until, within, SPEC};
+use crate::bus_common::{batch, builder, direct, free_endpoint, wait_until, within, Pki, SPEC};
 use dlga_bus::wire::{self, spec_hash, Header, ItemKey, ResultBatch, ResultItem};
 use dlga_bus::{
     BusMonitor, CoordinatorOptions, EvaluatorNode, EvaluatorOptions, SessionOptions, ZenohEvaluator,
@@ -25,58 +24,6 @@ use dlga_bus::{
 use dlga_ga::evaluate::{BatchEvaluator, EvalRequest};
 
 const T: Duration = Duration::from_secs(60);
-
-/// Test certificates and configs in a temporary directory, removed when the test ends.
-struct Pki {
-    dir: tempfile::TempDir,
-}
-
-impl Pki {
-    fn new() -> Self {
-        let dir = tempfile::tempdir().expect("create a temporary directory");
-        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/make-test-certs.sh");
-        let out = Command::new("bash")
-            .arg(&script)
-            .arg(dir.path().join("certs"))
-            .output()
-            .unwrap_or_else(|e| panic!("cannot run bash {}: {e}", script.display()));
-        assert!(
-            out.status.success(),
-            "{} failed; it needs openssl (apt-get install openssl):\n{}",
-            script.display(),
-            String::from_utf8_lossy(&out.stderr)
-        );
-        Self { dir }
-    }
-
-    fn certs(&self) -> PathBuf {
-        self.dir.path().join("certs")
-    }
-
-    /// An example config of `configs/`, its relative `certs/...` paths pointed at this PKI, with
-    /// `edits` (from, to) applied, saved as `save_as`: the file a user would write, so that the
-    /// examples themselves are what is tested.
-    fn example(&self, name: &str, save_as: &str, edits: &[(&str, &str)]) -> PathBuf {
-        let source = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../configs")
-            .join(name);
-        let mut text = std::fs::read_to_string(&source)
-            .unwrap_or_else(|e| panic!("cannot read {}: {e}", source.display()));
-        let certs = format!("\"{}/", self.certs().display());
-        text = text.replace("\"certs/", &certs);
-        for (from, to) in edits {
-            assert!(text.contains(from), "{name} has no {from:?} to replace");
-            text = text.replace(from, to);
-        }
-        self.write(save_as, &text)
-    }
-
-    fn write(&self, name: &str, text: &str) -> PathBuf {
-        let path = self.dir.path().join(name);
-        std::fs::write(&path, text).expect("write a config");
-        path
-    }
-}
 
 /// Opens a session from a config file (or none) with explicit endpoints and no multicast.
 /// `fail_fast`: one attempt per connect endpoint and an error if none connects, instead of

@@ -1,9 +1,12 @@
 //! Helpers shared by the Zenoh bus tests: a small test problem, loopback sessions on free ports,
-//! and waiting on a condition with a timeout (never a bare sleep).
+//! waiting on a condition with a timeout (never a bare sleep), and test certificates with the
+//! example configs pointed at them.
 
 #![allow(dead_code)] // each test binary uses its own subset of these helpers
 
 use std::future::Future;
+use std::path::{Path, PathBuf};
+use std::process::Command;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -126,4 +129,63 @@ pub fn checkpoint_generation(dir: &std::path::Path) -> Option<u64> {
     let (checkpoint, _): (dlga_ga::Checkpoint, _) =
         bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).ok()?;
     Some(checkpoint.generation)
+}
+
+/// The repository's root: the crate that includes these helpers is either at the root or in
+/// `crates/`.
+fn repository() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .ancestors()
+        .find(|dir| dir.join("scripts/make-test-certs.sh").is_file())
+        .expect("the repository's scripts/ above the crate")
+}
+
+/// Test certificates and configs in a temporary directory, removed when the test ends.
+pub struct Pki {
+    dir: tempfile::TempDir,
+}
+
+impl Pki {
+    pub fn new() -> Self {
+        let dir = tempfile::tempdir().expect("create a temporary directory");
+        let script = repository().join("scripts/make-test-certs.sh");
+        let out = Command::new("bash")
+            .arg(&script)
+            .arg(dir.path().join("certs"))
+            .output()
+            .unwrap_or_else(|e| panic!("cannot run bash {}: {e}", script.display()));
+        assert!(
+            out.status.success(),
+            "{} failed; it needs openssl (apt-get install openssl):\n{}",
+            script.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        Self { dir }
+    }
+
+    pub fn certs(&self) -> PathBuf {
+        self.dir.path().join("certs")
+    }
+
+    /// An example config of `configs/`, its relative `certs/...` paths pointed at this PKI, with
+    /// `edits` (from, to) applied, saved as `save_as`: the file a user would write, so that the
+    /// examples themselves are what is tested.
+    pub fn example(&self, name: &str, save_as: &str, edits: &[(&str, &str)]) -> PathBuf {
+        let source = repository().join("configs").join(name);
+        let mut text = std::fs::read_to_string(&source)
+            .unwrap_or_else(|e| panic!("cannot read {}: {e}", source.display()));
+        let certs = format!("\"{}/", self.certs().display());
+        text = text.replace("\"certs/", &certs);
+        for (from, to) in edits {
+            assert!(text.contains(from), "{name} has no {from:?} to replace");
+            text = text.replace(from, to);
+        }
+        self.write(save_as, &text)
+    }
+
+    pub fn write(&self, name: &str, text: &str) -> PathBuf {
+        let path = self.dir.path().join(name);
+        std::fs::write(&path, text).expect("write a config");
+        path
+    }
 }
