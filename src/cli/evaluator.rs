@@ -113,6 +113,8 @@ pub async fn run_evaluator(args: EvaluatorArgs, builder: ProblemBuilder) -> Resu
         connect = ?args.connect,
         "evaluator ready; waiting for work"
     );
+    let keys = crate::bus::keys::RunKeys::new(&run_id)?;
+    let info = crate::bus::roster::serve_info(&session, &keys, node.id(), threads).await?;
     let watch = tokio::spawn(say_why_no_work(
         session.clone(),
         run_id,
@@ -123,6 +125,7 @@ pub async fn run_evaluator(args: EvaluatorArgs, builder: ProblemBuilder) -> Resu
         reason = node.fatal() => Some(reason),
     };
     watch.abort();
+    info.abort();
     tracing::info!("stopping: finishing running evaluations");
     let stats = node.stats();
     node.stop().await;
@@ -192,6 +195,7 @@ async fn say_why_no_work(session: zenoh::Session, run_id: String, stats: StatsHa
     }
 }
 
+/// Resolves on Ctrl-C or SIGTERM.
 pub(crate) async fn shutdown_signal() {
     #[cfg(unix)]
     {

@@ -2,6 +2,7 @@
 //! command's subcommands and the writers of CSV, JSON and plots that every command uses.
 
 pub mod coordinator;
+pub mod dashboard;
 pub mod driveline;
 pub mod evaluator;
 pub mod figures;
@@ -10,6 +11,7 @@ pub mod logging;
 pub mod output;
 pub mod report;
 pub mod router;
+pub mod run_status;
 
 /// The exit status of a synchronous command: success, or the error with its causes on stderr
 /// and failure (the one ending the `driveline`, `report` and `ga-quality` binaries share).

@@ -11,7 +11,7 @@ use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Longest host name kept from a work request (it is self-declared and only shown).
 const MAX_HOST_CHARS: usize = 64;
@@ -55,7 +55,8 @@ impl Evaluator {
 }
 
 /// An evaluator caught by `--verify`: its id and the host it said it runs on.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct Caught {
     pub evaluator: String,
     pub host: String,

@@ -484,6 +484,15 @@ impl<T> Dispatcher<T> {
         }
     }
 
+    /// The evaluator that sent result batch `payload`, if the batch carries the MAC of that
+    /// evaluator's ticket: only then may anything in it be put to that evaluator's name (anyone
+    /// can write any id into a batch).
+    pub fn authentic_sender(&self, payload: &[u8]) -> Option<String> {
+        let batch = wire::decode::<ResultBatch>(payload).ok()?;
+        let evaluator = self.evaluators.get(&batch.evaluator)?;
+        (batch.mac == batch.expected_mac(evaluator.ticket)).then_some(batch.evaluator)
+    }
+
     /// A result batch (the payload of a sample on the results key) arrived. Returns the replies
     /// to parked requests that the items it frees or gives back can now serve.
     pub fn on_results(&mut self, payload: &[u8], now: Instant) -> Vec<Reply<T>> {
