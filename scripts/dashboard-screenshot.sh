@@ -4,6 +4,8 @@
 # is at generation GENERATION (default 40), while it still runs.
 #
 # Usage: scripts/dashboard-screenshot.sh [OUT.png] [GENERATION]
+# The page shows this machine's host name; README's picture was taken as root under
+# `unshare --uts bash -c 'hostname workstation && scripts/dashboard-screenshot.sh'`.
 # Binaries come from BIN_DIR (default target/release, built if missing); needs Chromium and curl.
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -293,7 +293,7 @@ impl EvaluatorNode {
                 stats: stats.clone(),
                 fatal: fatal_tx,
                 outcomes: results_tx,
-                host: host_name(),
+                host: super::roster::host_name(),
             }
             .run(stop_rx),
         );
@@ -799,14 +799,4 @@ enum Usable {
     No,
     /// No valid spec came.
     Unknown,
-}
-
-/// This machine's name as the kernel knows it (Linux), else `$HOSTNAME`, else "unknown".
-fn host_name() -> String {
-    std::fs::read_to_string("/proc/sys/kernel/hostname")
-        .ok()
-        .or_else(|| std::env::var("HOSTNAME").ok())
-        .map(|h| h.trim().to_string())
-        .filter(|h| !h.is_empty())
-        .unwrap_or_else(|| "unknown".into())
 }
