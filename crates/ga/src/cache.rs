@@ -59,8 +59,8 @@ impl Hasher for FxHasher {
 
 /// What the cache knows of a genome.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Lookup {
-    Known(f64),
+pub enum Lookup<F = f64> {
+    Known(F),
     /// Request `index` of the batch now out will give it.
     Pending(usize),
     Unknown,
@@ -68,18 +68,28 @@ pub enum Lookup {
 
 /// Genome to fitness. Each genome has a slot: slots below `fitness.len()` are known, the others
 /// are the requests of the batch now out, in order, so completing a batch needs no hashing.
-#[derive(Debug, Clone, Default)]
-pub struct FitnessCache {
+#[derive(Debug, Clone)]
+pub struct FitnessCache<F = f64> {
     map: HashMap<GenesKey, usize, BuildHasherDefault<FxHasher>>,
-    fitness: Vec<f64>,
+    fitness: Vec<F>,
     pending: usize,
 }
 
-impl FitnessCache {
-    pub fn get(&self, key: &GenesKey) -> Lookup {
+impl<F> Default for FitnessCache<F> {
+    fn default() -> Self {
+        FitnessCache {
+            map: HashMap::default(),
+            fitness: Vec::new(),
+            pending: 0,
+        }
+    }
+}
+
+impl<F: Clone> FitnessCache<F> {
+    pub fn get(&self, key: &GenesKey) -> Lookup<F> {
         match self.map.get(key) {
             None => Lookup::Unknown,
-            Some(&slot) if slot < self.fitness.len() => Lookup::Known(self.fitness[slot]),
+            Some(&slot) if slot < self.fitness.len() => Lookup::Known(self.fitness[slot].clone()),
             Some(&slot) => Lookup::Pending(slot - self.fitness.len()),
         }
     }
@@ -93,7 +103,7 @@ impl FitnessCache {
     }
 
     /// The batch's fitness, one per reserved request, in order.
-    pub fn complete(&mut self, fitness: impl IntoIterator<Item = f64>) {
+    pub fn complete(&mut self, fitness: impl IntoIterator<Item = F>) {
         let start = self.fitness.len();
         self.fitness.extend(fitness.into_iter().take(self.pending));
         // Fewer results than requests cannot happen (the archipelago checks the count); were it
@@ -104,7 +114,7 @@ impl FitnessCache {
 
     /// Records a genome whose fitness is known from elsewhere (an immigrant from an island run
     /// by another process), unless it is known already; only between batches.
-    pub fn insert_known(&mut self, genes: &[f64], fitness: f64) {
+    pub fn insert_known(&mut self, genes: &[f64], fitness: F) {
         if self.pending > 0 {
             return;
         }
@@ -116,7 +126,7 @@ impl FitnessCache {
     }
 
     /// Every known genome with its fitness, in the order they were first evaluated.
-    pub fn entries(&self) -> Vec<(Vec<f64>, f64)> {
+    pub fn entries(&self) -> Vec<(Vec<f64>, F)> {
         let mut known: Vec<(usize, &GenesKey)> = self
             .map
             .iter()
@@ -126,12 +136,12 @@ impl FitnessCache {
         known.sort_unstable_by_key(|(slot, _)| *slot);
         known
             .into_iter()
-            .map(|(slot, k)| (k.0.clone(), self.fitness[slot]))
+            .map(|(slot, k)| (k.0.clone(), self.fitness[slot].clone()))
             .collect()
     }
 
     /// A cache holding `entries` (as returned by [`FitnessCache::entries`]).
-    pub fn from_entries(entries: Vec<(Vec<f64>, f64)>) -> FitnessCache {
+    pub fn from_entries(entries: Vec<(Vec<f64>, F)>) -> FitnessCache<F> {
         let mut cache = FitnessCache::default();
         for (genes, fitness) in entries {
             cache.map.insert(GenesKey(genes), cache.fitness.len());

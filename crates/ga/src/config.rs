@@ -50,9 +50,25 @@ pub enum MutationConfig {
     BitFlip,
 }
 
+/// Which GA the islands run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Algorithm {
+    /// One fitness: selection, crossover, mutation, elitism ([`crate::island`]).
+    Generational,
+    /// Several objectives: NSGA-II ([`crate::nsga2`]) on every island.
+    Nsga2,
+}
+
+/// Largest archive of non-dominated designs (`[ga] archive`).
+pub const MAX_ARCHIVE: usize = 100_000;
+
 /// The `[ga]` table.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GaConfig {
+    pub algorithm: Algorithm,
+    /// Non-dominated designs the run keeps (NSGA-II).
+    pub archive: usize,
     pub seed: u64,
     pub encoding: EncodingConfig,
     /// Members per island.
@@ -103,6 +119,12 @@ impl GaConfig {
     ) -> Result<GaConfig, FieldError> {
         let empty = toml::Table::new();
         let mut f = Fields::new("ga", table(doc, "ga", &empty)?);
+        let algorithm =
+            match f.choice_or("algorithm", "generational", &["generational", "nsga2"])? {
+                "nsga2" => Algorithm::Nsga2,
+                _ => Algorithm::Generational,
+            };
+        let archive = f.usize_or("archive", 1000, 1, MAX_ARCHIVE)?;
         let seed = f.u64_or("seed", 1, 0, u64::MAX)?;
         let binary = f.choice_or("encoding", "real", &["real", "binary"])? == "binary";
         let precision = precision(&mut f)?;
@@ -218,8 +240,23 @@ impl GaConfig {
         };
         let cache = f.bool_or("cache", true)?;
         let termination = Termination::from_fields(&mut f)?;
+        if algorithm == Algorithm::Nsga2 {
+            for (field, set) in [
+                ("target_fitness", termination.target_fitness.is_some()),
+                ("stagnation", termination.stagnation.is_some()),
+            ] {
+                if set {
+                    return Err(f.error(
+                        field,
+                        "not with algorithm = \"nsga2\": several objectives have no single best fitness; stop by generations, max_evaluations or time_limit",
+                    ));
+                }
+            }
+        }
         f.finish()?;
         Ok(GaConfig {
+            algorithm,
+            archive,
             seed: seed_override.unwrap_or(seed),
             encoding: if binary {
                 EncodingConfig::Binary { precision, gray }

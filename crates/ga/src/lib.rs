@@ -24,6 +24,8 @@
 //!   archive of the non-dominated set and the hypervolume.
 //! - [`nsga2`]: NSGA-II on one population with the operators above, and a driver of N
 //!   generations through a [`evaluate::BatchEvaluator`].
+//! - [`pareto_archipelago`]: N NSGA-II islands (`[ga] algorithm = "nsga2"`) with migration of
+//!   non-dominated members, the run's archive and its hypervolume per generation.
 //! - [`records`]: per island and generation statistics, and the result (serde, no file I/O).
 //! - [`pool`]: a thread-pool [`evaluate::BatchEvaluator`] for local runs.
 
@@ -39,6 +41,7 @@ pub mod migration;
 pub mod mutation;
 pub mod nsga2;
 pub mod pareto;
+pub mod pareto_archipelago;
 pub mod policies;
 pub mod pool;
 pub mod problem;
@@ -50,8 +53,9 @@ pub mod termination;
 pub mod topology;
 
 pub use archipelago::{Archipelago, Checkpoint, StepError};
-pub use config::{GaConfig, IslandsConfig};
+pub use config::{Algorithm, GaConfig, IslandsConfig};
 pub use evaluate::{BatchEvaluator, EvalRequest};
+pub use pareto_archipelago::{ParetoArchipelago, ParetoCheckpoint, ParetoRecord, ParetoResult};
 pub use pool::ThreadPoolEvaluator;
 pub use records::{GenerationRecord, IslandRecord, RunResult};
 pub use termination::StopReason;

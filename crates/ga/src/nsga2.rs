@@ -31,6 +31,7 @@ use crate::pareto::{
 use crate::problem::Evaluation;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 use std::cmp::Ordering;
 use std::num::NonZeroUsize;
 
@@ -52,6 +53,23 @@ pub enum Nsga2Error {
     ReferenceLength { got: usize, objectives: usize },
     #[error("reference point: {0}")]
     Reference(#[from] HypervolumeError),
+    #[error("a batch is pending: finish the generation before taking the population's state")]
+    BatchPending,
+    #[error("the saved population does not fit this run: {0}")]
+    State(String),
+}
+
+/// A population's whole state between two generations (for checkpoints): with the same
+/// breeding settings, [`Nsga2::restore`] continues exactly where it was taken.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Nsga2State {
+    pub generation: u64,
+    pub population: Vec<Solution>,
+    pub ranks: Vec<usize>,
+    pub crowding: Vec<f64>,
+    pub rng_word_pos: u128,
+    pub evaluations: u64,
+    pub failures: u64,
 }
 
 /// One NSGA-II population and its random stream.
@@ -165,6 +183,73 @@ impl Nsga2 {
             });
         }
         Ok(check_reference(reference)?)
+    }
+
+    /// The state to continue from later; only between generations.
+    pub fn state(&self) -> Result<Nsga2State, Nsga2Error> {
+        if !self.offspring.is_empty() {
+            return Err(Nsga2Error::BatchPending);
+        }
+        Ok(Nsga2State {
+            generation: self.generation,
+            population: self.population.clone(),
+            ranks: self.ranks.clone(),
+            crowding: self.crowding.clone(),
+            rng_word_pos: self.rng.get_word_pos(),
+            evaluations: self.evaluations,
+            failures: self.failures,
+        })
+    }
+
+    /// Continues from `state` (taken from a population of the same run and settings).
+    pub fn restore(&mut self, state: Nsga2State) -> Result<(), Nsga2Error> {
+        let n = state.population.len();
+        let genes = self.breeding.variables.len();
+        if n > self.breeding.population
+            || state.ranks.len() != n
+            || state.crowding.len() != n
+            || state.population.iter().any(|s| {
+                s.member.genes.len() != genes || s.evaluation.objectives.len() != self.objectives
+            })
+        {
+            return Err(Nsga2Error::State(format!(
+                "population {}: at most {} members of {genes} genes and {} objectives expected",
+                self.index, self.breeding.population, self.objectives
+            )));
+        }
+        self.generation = state.generation;
+        self.population = state.population;
+        self.ranks = state.ranks;
+        self.crowding = state.crowding;
+        self.rng.set_word_pos(state.rng_word_pos);
+        self.evaluations = state.evaluations;
+        self.failures = state.failures;
+        self.offspring.clear();
+        Ok(())
+    }
+
+    /// Takes `immigrants` in: they join the population (all but failed ones and genomes it already
+    /// holds) and the same environmental selection as after a generation brings it back to its
+    /// size, so an immigrant stays only if it is better by rank and crowding than a member it
+    /// displaces. Returns how many stayed. Draws nothing from the random stream.
+    pub fn immigrate(&mut self, immigrants: &[Solution]) -> usize {
+        let mut pool = std::mem::take(&mut self.population);
+        let residents = pool.len();
+        for s in immigrants {
+            let known = pool
+                .iter()
+                .any(|p| genes_equal(&p.member.genes, &s.member.genes));
+            if !s.evaluation.has_failed() && !known {
+                pool.push(s.clone());
+            }
+        }
+        let arrived = pool[residents..].to_vec();
+        (self.population, self.ranks, self.crowding) =
+            environmental_selection(pool, self.breeding.population);
+        arrived
+            .iter()
+            .filter(|a| self.population.iter().any(|p| p == *a))
+            .count()
     }
 
     /// The `count` best members by the crowded comparison, best first: the non-dominated members
@@ -308,6 +393,11 @@ impl Nsga2 {
             failures: self.failures,
         })
     }
+}
+
+/// Bit-for-bit equal genes.
+fn genes_equal(a: &[f64], b: &[f64]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
 }
 
 /// (mu + lambda) selection of `mu` solutions of `pool`: whole fronts while they fit, the next cut

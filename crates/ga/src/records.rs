@@ -43,15 +43,8 @@ impl IslandRecord {
             .map(|m| m.fitness)
             .fold(f64::INFINITY, f64::min);
         let (mean, std) = mean_std(members.iter().map(|m| m.fitness).filter(|f| f.is_finite()));
-        let diversity = if members.is_empty() {
-            0.0
-        } else {
-            let per_variable = variables
-                .iter()
-                .enumerate()
-                .map(|(k, v)| mean_std(members.iter().map(|m| m.genes[k])).1 / (v.upper - v.lower));
-            per_variable.sum::<f64>() / variables.len().max(1) as f64
-        };
+        let genes: Vec<&[f64]> = members.iter().map(|m| m.genes.as_slice()).collect();
+        let diversity = diversity(&genes, variables);
         IslandRecord {
             generation,
             island,
@@ -77,6 +70,19 @@ pub fn mean_std<I: Iterator<Item = f64> + Clone>(xs: I) -> (f64, f64) {
     let mean = sum / n as f64;
     let var = xs.map(|x| (x - mean) * (x - mean)).sum::<f64>() / n as f64;
     (mean, var.sqrt())
+}
+
+/// Mean over the variables of the standard deviation of that variable over `genes` divided by its
+/// range (see [`IslandRecord::diversity`]); 0 for no members.
+pub(crate) fn diversity(genes: &[&[f64]], variables: &[Variable]) -> f64 {
+    if genes.is_empty() {
+        return 0.0;
+    }
+    let per_variable = variables
+        .iter()
+        .enumerate()
+        .map(|(k, v)| mean_std(genes.iter().map(|g| g[k])).1 / (v.upper - v.lower));
+    per_variable.sum::<f64>() / variables.len().max(1) as f64
 }
 
 /// One generation of the whole archipelago.

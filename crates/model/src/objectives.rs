@@ -237,15 +237,18 @@ pub fn sum_terms(terms: &[Term], mut value: impl FnMut(&Term) -> f64) -> f64 {
 
 /// The weighted sum of planned terms computed from a trace (as [`compute`] would give them).
 pub fn of_trace(trace: &Trace, terms: &[Term], first_peak_drop: f64) -> f64 {
-    sum_terms(terms, |term| {
-        let column = |signal: &[f64]| fed(signal, first_peak_drop).value(term.statistic);
-        match term.signal {
-            Signal::Speed(i) => column(&trace.speed[i]),
-            Signal::Accel(i) => column(&trace.accel[i]),
-            Signal::LashTorque(l) => column(&trace.torque[trace.lashes[l].torque_column]),
-            Signal::LashImpacts(l) => f64::from(trace.lashes[l].impacts),
-        }
-    })
+    sum_terms(terms, |term| term_of_trace(trace, term, first_peak_drop))
+}
+
+/// One planned term's value (unweighted) computed from a trace.
+pub fn term_of_trace(trace: &Trace, term: &Term, first_peak_drop: f64) -> f64 {
+    let column = |signal: &[f64]| fed(signal, first_peak_drop).value(term.statistic);
+    match term.signal {
+        Signal::Speed(i) => column(&trace.speed[i]),
+        Signal::Accel(i) => column(&trace.accel[i]),
+        Signal::LashTorque(l) => column(&trace.torque[trace.lashes[l].torque_column]),
+        Signal::LashImpacts(l) => f64::from(trace.lashes[l].impacts),
+    }
 }
 
 /// Every objective of the trace by name.

@@ -36,6 +36,10 @@ pub(super) fn run(
                 Objective::Weighted(_) => {
                     bail!("the [problem] objective is a weighted sum: name one with --objective")
                 }
+                Objective::Several(names) => bail!(
+                    "[problem] has several objectives ({}): name one with --objective",
+                    names.join(", ")
+                ),
             },
             _ => "gearbox_out_speed_first_peak".to_string(),
         },

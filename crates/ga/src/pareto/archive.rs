@@ -29,6 +29,16 @@ impl Archive {
         }
     }
 
+    /// An archive holding `solutions` (as [`solutions`](Self::solutions) returned them, e.g.
+    /// from a checkpoint), at most `capacity` of them.
+    pub fn with_solutions(capacity: NonZeroUsize, mut solutions: Vec<Solution>) -> Archive {
+        solutions.truncate(capacity.get());
+        Archive {
+            capacity,
+            solutions,
+        }
+    }
+
     pub fn capacity(&self) -> usize {
         self.capacity.get()
     }

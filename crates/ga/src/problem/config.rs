@@ -1,11 +1,13 @@
 //! The `[problem]` table: which function to minimise. Either a standard function in some
-//! dimension (`kind = "rastrigin"`, `dimension = 10`) or the driveline (`kind = "driveline"`, an
-//! objective or weighted objectives, and `[[problem.variable]]` entries naming model parameters by
-//! path). Only the shape is checked here; whether a path or objective exists is for the driveline
-//! problem, which knows the model.
+//! dimension (`kind = "rastrigin"`, `dimension = 10`), a multi-objective test problem
+//! (`kind = "zdt1"`), or the driveline (`kind = "driveline"`, an objective, weighted objectives or
+//! several objectives minimised together, constraints, and `[[problem.variable]]` entries naming
+//! model parameters by path). Only the shape is checked here; whether a path or objective exists
+//! is for the driveline problem, which knows the model.
 
 use super::fields::{quoted, table, FieldError, Fields};
 use super::functions::Function;
+use super::multi_functions::MultiFunction;
 use super::Variable;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -20,6 +22,12 @@ pub enum ProblemSpec {
         function: Function,
         dimension: usize,
     },
+    /// A multi-objective test problem in its standard dimension.
+    MultiStandard {
+        function: MultiFunction,
+        /// `[problem] reference_point`: where the hypervolume is measured from.
+        reference_point: Option<Vec<f64>>,
+    },
     Driveline(DrivelineProblemSpec),
 }
 
@@ -29,13 +37,26 @@ pub struct DrivelineProblemSpec {
     pub objective: Objective,
     /// One per `[[problem.variable]]`; `name` is the model path (`flywheel.inertia`).
     pub variables: Vec<Variable>,
+    /// `[[problem.constraint]]`: objectives that must stay at or below a bound.
+    pub constraints: Vec<Constraint>,
+    /// `[problem] reference_point` (several objectives only).
+    pub reference_point: Option<Vec<f64>>,
 }
 
-/// One named objective, or a weighted sum of named objectives.
+/// One named objective, a weighted sum of named objectives, or several objectives minimised
+/// together (`objectives = [...]`, for NSGA-II).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum Objective {
     Single(String),
     Weighted(BTreeMap<String, f64>),
+    Several(Vec<String>),
+}
+
+/// `objective <= max`, for every design the run may return as feasible.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Constraint {
+    pub objective: String,
+    pub max: f64,
 }
 
 impl ProblemSpec {
@@ -43,13 +64,43 @@ impl ProblemSpec {
     pub fn objective_label(&self) -> String {
         match self {
             ProblemSpec::Standard { function, .. } => function.name().to_string(),
+            ProblemSpec::MultiStandard { function, .. } => function.name().to_string(),
             ProblemSpec::Driveline(spec) => match &spec.objective {
                 Objective::Single(name) => name.clone(),
                 Objective::Weighted(terms) => format!(
                     "weighted sum of {}",
                     terms.keys().cloned().collect::<Vec<_>>().join(", ")
                 ),
+                Objective::Several(names) => names.join(" and "),
             },
+        }
+    }
+
+    /// The names of the objectives minimised together, when there are several (else `None`: one
+    /// fitness).
+    pub fn objective_names(&self) -> Option<Vec<String>> {
+        match self {
+            ProblemSpec::MultiStandard { function, .. } => Some(
+                (1..=function.objectives())
+                    .map(|i| format!("f{i}"))
+                    .collect(),
+            ),
+            ProblemSpec::Driveline(DrivelineProblemSpec {
+                objective: Objective::Several(names),
+                ..
+            }) => Some(names.clone()),
+            _ => None,
+        }
+    }
+
+    /// `[problem] reference_point`, if given.
+    pub fn reference_point(&self) -> Option<&[f64]> {
+        match self {
+            ProblemSpec::MultiStandard {
+                reference_point, ..
+            } => reference_point.as_deref(),
+            ProblemSpec::Driveline(spec) => spec.reference_point.as_deref(),
+            ProblemSpec::Standard { .. } => None,
         }
     }
 
@@ -59,6 +110,7 @@ impl ProblemSpec {
         let t = table(doc, "problem", &empty)?;
         let mut f = Fields::new("problem", t);
         let mut kinds: Vec<&str> = Function::ALL.iter().map(|k| k.name()).collect();
+        kinds.extend(MultiFunction::ALL.iter().map(|k| k.name()));
         kinds.push("driveline");
         let kind = match f.opt_str("kind")? {
             Some(k) => k,
@@ -87,22 +139,142 @@ impl ProblemSpec {
                 dimension: dimension as usize,
             });
         }
+        if let Some(function) = MultiFunction::ALL.into_iter().find(|m| m.name() == kind) {
+            let reference_point = reference_point(&mut f, function.objectives())?;
+            f.finish()?;
+            return Ok(ProblemSpec::MultiStandard {
+                function,
+                reference_point,
+            });
+        }
         if kind != "driveline" {
             return Err(f.error("kind", format!("one of {}", quoted(&kinds))));
         }
         let objective = driveline_objective(&mut f)?;
         let variables = driveline_variables(&mut f)?;
+        let constraints = constraints(&mut f)?;
+        let reference_point = match &objective {
+            Objective::Several(names) => reference_point(&mut f, names.len())?,
+            _ if f.raw("reference_point").is_some() => {
+                return Err(f.error(
+                    "reference_point",
+                    "only with several objectives (`objectives = [...]`): one objective has no hypervolume",
+                ))
+            }
+            _ => None,
+        };
+        if !constraints.is_empty() && !matches!(objective, Objective::Several(_)) {
+            return Err(f.error(
+                "constraint",
+                "only with several objectives (`objectives = [...]`, [ga] algorithm = \"nsga2\"), which handle constraints by constrained domination",
+            ));
+        }
         f.finish()?;
         Ok(ProblemSpec::Driveline(DrivelineProblemSpec {
             objective,
             variables,
+            constraints,
+            reference_point,
         }))
     }
+}
+
+/// `reference_point = [...]`: one finite number per objective.
+fn reference_point(f: &mut Fields, objectives: usize) -> Result<Option<Vec<f64>>, FieldError> {
+    let Some(value) = f.raw("reference_point") else {
+        return Ok(None);
+    };
+    let allowed = format!(
+        "an array of {objectives} finite numbers, one per objective (each worse than every design of interest)"
+    );
+    let point: Option<Vec<f64>> = value.as_array().and_then(|items| {
+        items
+            .iter()
+            .map(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+            .collect()
+    });
+    match point {
+        Some(p) if p.len() == objectives && p.iter().all(|x| x.is_finite()) => Ok(Some(p)),
+        _ => Err(f.error("reference_point", allowed)),
+    }
+}
+
+/// `[[problem.constraint]]` entries: `objective` and `max`.
+fn constraints(f: &mut Fields) -> Result<Vec<Constraint>, FieldError> {
+    let items = match f.raw("constraint") {
+        None => return Ok(Vec::new()),
+        Some(toml::Value::Array(items)) => items,
+        Some(_) => {
+            return Err(f.error(
+                "constraint",
+                "[[problem.constraint]] entries with objective and max",
+            ))
+        }
+    };
+    let mut out = Vec::with_capacity(items.len());
+    for (i, item) in items.iter().enumerate() {
+        let place = format!("problem.constraint #{}", i + 1);
+        let Some(t) = item.as_table() else {
+            return Err(FieldError {
+                table: place,
+                field: "(entry)".into(),
+                value: item.to_string(),
+                allowed: "a table with objective and max".into(),
+            });
+        };
+        let mut cf = Fields::new(place, t);
+        let objective = cf
+            .opt_str("objective")?
+            .filter(|o| !o.trim().is_empty())
+            .ok_or_else(|| {
+                cf.error(
+                    "objective",
+                    "required: the objective to bound, e.g. \"lash_torque_peak\"",
+                )
+            })?
+            .to_string();
+        let max = cf.opt_f64("max", -1e300, 1e300)?.ok_or_else(|| {
+            cf.error(
+                "max",
+                "required: the largest value allowed, a finite number",
+            )
+        })?;
+        cf.finish()?;
+        out.push(Constraint { objective, max });
+    }
+    Ok(out)
 }
 
 fn driveline_objective(f: &mut Fields) -> Result<Objective, FieldError> {
     let single = f.opt_str("objective")?;
     let weights = f.raw("weights");
+    if let Some(several) = f.raw("objectives") {
+        if single.is_some() || weights.is_some() {
+            return Err(f.error(
+                "objectives",
+                "give one of `objective`, a [problem.weights] table or `objectives`, not two: `objectives` minimises each of them, a weighted sum one",
+            ));
+        }
+        let names: Option<Vec<String>> = several.as_array().and_then(|items| {
+            items
+                .iter()
+                .map(|v| v.as_str().map(str::to_string))
+                .collect()
+        });
+        return match names {
+            Some(names)
+                if names.len() >= 2
+                    && names.iter().all(|n| !n.trim().is_empty())
+                    && (1..names.len()).all(|i| !names[..i].contains(&names[i])) =>
+            {
+                Ok(Objective::Several(names))
+            }
+            _ => Err(f.error(
+                "objectives",
+                "an array of two or more different objective names, e.g. [\"gearbox_out_speed_first_peak\", \"gearbox_out_accel_peak\"]",
+            )),
+        };
+    }
     match (single, weights) {
         (Some(name), None) if !name.trim().is_empty() => Ok(Objective::Single(name.to_string())),
         (None, Some(toml::Value::Table(w))) => {

@@ -1,6 +1,8 @@
 //! The driveline problem: the GA's genes are model parameters named by path
 //! (`flywheel.inertia`, `clutch.stiffness`, `lash.gap`, any numeric field of any component or of
-//! `[input]`), and the fitness is one named objective of the simulated trace or a weighted sum.
+//! `[input]`), and the fitness is one named objective of the simulated trace or a weighted sum;
+//! or, for NSGA-II, several objectives and constraints from the same simulation
+//! ([`MultiProblem`]).
 //!
 //! The model is read once: each evaluation sets the genes straight into a copy of the parsed
 //! specification, checks its ranges with the same code (and so the same messages) as reading a
@@ -12,7 +14,8 @@
 
 use std::sync::Arc;
 
-use super::config::{DrivelineProblemSpec, Objective};
+use super::config::{Constraint, DrivelineProblemSpec, Objective};
+use super::multi::{Evaluation, MultiProblem};
 use super::{Problem, ProblemError, Variable};
 use dlga_model::objectives::{self, Term};
 use dlga_model::spec::{ComponentKind, DrivelineSpec as ModelSpec, Solver, MODEL_TABLES};
@@ -26,8 +29,13 @@ pub struct DrivelineProblem {
     spec: Result<ModelSpec, ModelError>,
     /// Where each gene goes in `spec`; None: only through the document.
     fields: Vec<Option<Field>>,
-    /// The objective resolved against the chain's outputs (or why it cannot be).
+    /// The objective resolved against the chain's outputs (or why it cannot be): the terms of
+    /// the objectives, then those of the constraints.
     terms: Result<Vec<Term>, ModelError>,
+    /// How many terms are objectives (several only for [`Objective::Several`]).
+    objectives: usize,
+    /// The bound of each constraint, in the order of its term.
+    limits: Vec<f64>,
 }
 
 /// A plain number of the parsed specification.
@@ -169,6 +177,16 @@ impl Field {
 impl DrivelineProblem {
     /// A problem over `variables` (model paths with bounds) of the model tables of `doc`.
     pub fn new(doc: &toml::Table, variables: Vec<Variable>, objective: Objective) -> Self {
+        Self::constrained(doc, variables, objective, &[])
+    }
+
+    /// [`new`](Self::new) with constraints (for several objectives).
+    pub fn constrained(
+        doc: &toml::Table,
+        variables: Vec<Variable>,
+        objective: Objective,
+        constraints: &[Constraint],
+    ) -> Self {
         let model: toml::Table = doc
             .iter()
             .filter(|(key, _)| MODEL_TABLES.contains(&key.as_str()))
@@ -183,10 +201,16 @@ impl DrivelineProblem {
                 Field::find(spec, &v.name)
             })
             .collect();
-        let weights: Vec<(String, f64)> = match &objective {
+        let mut weights: Vec<(String, f64)> = match &objective {
             Objective::Single(name) => vec![(name.clone(), 1.0)],
             Objective::Weighted(map) => map.iter().map(|(k, v)| (k.clone(), *v)).collect(),
+            Objective::Several(names) => names.iter().map(|n| (n.clone(), 1.0)).collect(),
         };
+        let objectives = match &objective {
+            Objective::Several(names) => names.len(),
+            _ => 1,
+        };
+        weights.extend(constraints.iter().map(|c| (c.objective.clone(), 1.0)));
         let terms = spec
             .clone()
             .and_then(Driveline::from_spec)
@@ -197,10 +221,13 @@ impl DrivelineProblem {
             spec,
             fields,
             terms,
+            objectives,
+            limits: constraints.iter().map(|c| c.max).collect(),
         }
     }
 
-    /// The objective value of the model with the genes set, or an error saying why not.
+    /// The objective value of the model with the genes set (the weighted sum of the terms), or
+    /// an error saying why not.
     pub fn objective_of(&self, genes: &[f64]) -> Result<f64, ModelError> {
         let driveline = self.driveline_with(genes)?;
         let terms = self.terms.as_ref().map_err(Clone::clone)?;
@@ -210,6 +237,23 @@ impl DrivelineProblem {
                 let trace = simulate(&driveline, &SimOptions::default())?;
                 let drop = driveline.spec.objectives.first_peak_drop;
                 Ok(objectives::of_trace(&trace, terms, drop))
+            }
+        }
+    }
+
+    /// Every term's value (objectives, then constrained objectives) from one simulation.
+    pub fn values_of(&self, genes: &[f64]) -> Result<Vec<f64>, ModelError> {
+        let driveline = self.driveline_with(genes)?;
+        let terms = self.terms.as_ref().map_err(Clone::clone)?;
+        match driveline.spec.simulation.solver {
+            Solver::Fast => fast::evaluate_each(&driveline, terms),
+            Solver::Reference => {
+                let trace = simulate(&driveline, &SimOptions::default())?;
+                let drop = driveline.spec.objectives.first_peak_drop;
+                Ok(terms
+                    .iter()
+                    .map(|t| objectives::term_of_trace(&trace, t, drop))
+                    .collect())
             }
         }
     }
@@ -249,13 +293,66 @@ impl Problem for DrivelineProblem {
     }
 }
 
+impl MultiProblem for DrivelineProblem {
+    fn variables(&self) -> &[Variable] {
+        &self.variables
+    }
+
+    fn objectives(&self) -> usize {
+        self.objectives
+    }
+
+    /// The objectives, and as violation the sum of the amounts by which the constrained
+    /// objectives exceed their bounds; NaN objectives when the evaluation failed.
+    fn evaluate(&self, genes: &[f64]) -> Evaluation {
+        match self.values_of(genes) {
+            Ok(values) if values.iter().all(|v| v.is_finite()) => {
+                let (objectives, constrained) = values.split_at(self.objectives);
+                let violation = constrained
+                    .iter()
+                    .zip(&self.limits)
+                    .map(|(v, max)| (v - max).max(0.0))
+                    .sum();
+                Evaluation {
+                    objectives: objectives.to_vec(),
+                    violation,
+                }
+            }
+            _ => Evaluation {
+                objectives: vec![f64::NAN; self.objectives],
+                violation: f64::NAN,
+            },
+        }
+    }
+}
+
 /// Builds the driveline problem, checking that every variable names a numeric model field that
 /// the model accepts at both bounds, and that the objective exists.
 pub fn build(
     doc: &toml::Table,
     spec: &DrivelineProblemSpec,
 ) -> Result<Arc<dyn Problem>, ProblemError> {
-    let problem = DrivelineProblem::new(doc, spec.variables.clone(), spec.objective.clone());
+    Ok(Arc::new(checked(doc, spec)?))
+}
+
+/// [`build`] for a problem of several objectives and its constraints.
+pub fn build_multi(
+    doc: &toml::Table,
+    spec: &DrivelineProblemSpec,
+) -> Result<Arc<dyn MultiProblem>, ProblemError> {
+    Ok(Arc::new(checked(doc, spec)?))
+}
+
+fn checked(
+    doc: &toml::Table,
+    spec: &DrivelineProblemSpec,
+) -> Result<DrivelineProblem, ProblemError> {
+    let problem = DrivelineProblem::constrained(
+        doc,
+        spec.variables.clone(),
+        spec.objective.clone(),
+        &spec.constraints,
+    );
     Driveline::from_table(&problem.model)
         .map_err(|e| ProblemError::Build(format!("the model is not valid: {e}")))?;
     for variable in &problem.variables {
@@ -284,7 +381,7 @@ pub fn build(
         .map(|v| 0.5 * (v.lower + v.upper))
         .collect();
     problem
-        .objective_of(&middle)
+        .values_of(&middle)
         .map_err(|e| ProblemError::Build(format!("objective: {e}")))?;
-    Ok(Arc::new(problem))
+    Ok(problem)
 }

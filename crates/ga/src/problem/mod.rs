@@ -69,13 +69,53 @@ pub enum ProblemError {
     Build(String),
 }
 
-/// Builds the problem that `[problem]` describes.
+/// Builds the problem that `[problem]` describes, for the single-objective GA.
 pub fn build(doc: &toml::Table) -> Result<Arc<dyn Problem>, ProblemError> {
-    match ProblemSpec::from_document(doc)? {
+    let spec = ProblemSpec::from_document(doc)?;
+    if let Some(names) = spec.objective_names() {
+        return Err(several_objectives(&names));
+    }
+    match spec {
         ProblemSpec::Standard {
             function,
             dimension,
         } => Ok(Arc::new(StandardFunction::new(function, dimension))),
         ProblemSpec::Driveline(spec) => driveline::build(doc, &spec),
+        ProblemSpec::MultiStandard { .. } => unreachable!("objective_names is Some"),
     }
+}
+
+/// Builds the problem of several objectives that `[problem]` describes, for NSGA-II.
+pub fn build_multi(doc: &toml::Table) -> Result<Arc<dyn MultiProblem>, ProblemError> {
+    match ProblemSpec::from_document(doc)? {
+        ProblemSpec::MultiStandard { function, .. } => {
+            Ok(Arc::new(MultiFunctionProblem::new(function)))
+        }
+        ProblemSpec::Driveline(
+            spec @ DrivelineProblemSpec {
+                objective: Objective::Several(_),
+                ..
+            },
+        ) => driveline::build_multi(doc, &spec),
+        _ => Err(ProblemError::Field(FieldError {
+            table: "ga".into(),
+            field: "algorithm".into(),
+            value: "\"nsga2\"".into(),
+            allowed: "\"nsga2\" needs two or more objectives: `[problem] objectives = [\"a\", \"b\"]` for the driveline, or kind = \"zdt1\", \"zdt2\", \"zdt3\" or \"dtlz2\"; for one objective use algorithm = \"generational\"".into(),
+        })),
+    }
+}
+
+/// A problem of several objectives given to the single-objective GA.
+fn several_objectives(names: &[String]) -> ProblemError {
+    ProblemError::Field(FieldError {
+        table: "ga".into(),
+        field: "algorithm".into(),
+        value: "\"generational\"".into(),
+        allowed: format!(
+            "\"nsga2\" for a problem of {} objectives ({}); the generational GA minimises one (or a [problem.weights] sum)",
+            names.len(),
+            names.join(", ")
+        ),
+    })
 }

@@ -100,6 +100,16 @@ pub fn simulate(driveline: &Driveline, options: &SimOptions) -> Result<Trace, Mo
 /// simulated driveline at its own settings, computed while stepping: bit-identical to the same
 /// objectives computed from the trace of [`simulate`].
 pub fn evaluate(driveline: &Driveline, terms: &[Term]) -> Result<f64, ModelError> {
+    let values = evaluate_each(driveline, terms)?;
+    let mut values = values.into_iter();
+    Ok(objectives::sum_terms(terms, |_| {
+        values.next().unwrap_or(f64::NAN)
+    }))
+}
+
+/// Each of the objectives `terms` (unweighted, in their order) of the simulated driveline from
+/// one simulation, as [`evaluate`] computes their sum: for a problem of several objectives.
+pub fn evaluate_each(driveline: &Driveline, terms: &[Term]) -> Result<Vec<f64>, ModelError> {
     let options = SimOptions::default();
     let (window, step) = window_and_step(driveline, &options, auto_step)?;
     let steps = (window / step).round() as usize;
@@ -107,12 +117,14 @@ pub fn evaluate(driveline: &Driveline, terms: &[Term]) -> Result<f64, ModelError
     let mut stepper = Stepper::new(driveline, step);
     let mut sink = ObjectiveSink::new(&stepper, terms, drop);
     match run(&mut stepper, steps, &mut sink) {
-        Ok(()) => Ok(sink.finish(terms)),
-        Err(_) => Ok(objectives::of_trace(
-            &simulate_reference(driveline, &options)?,
-            terms,
-            drop,
-        )),
+        Ok(()) => Ok(sink.finish_each(terms)),
+        Err(_) => {
+            let trace = simulate_reference(driveline, &options)?;
+            Ok(terms
+                .iter()
+                .map(|t| objectives::term_of_trace(&trace, t, drop))
+                .collect())
+        }
     }
 }
 

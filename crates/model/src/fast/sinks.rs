@@ -4,7 +4,7 @@
 
 use super::super::chain::{CouplingKind, Driveline};
 use super::super::lash;
-use super::super::objectives::{sum_terms, Running, Signal, Term};
+use super::super::objectives::{Running, Signal, Term};
 use super::super::simulate::{fill_massless_accelerations, Trace};
 use super::stepper::{State, StateView, Stepper, View};
 
@@ -232,8 +232,8 @@ impl ObjectiveSink {
         }
     }
 
-    /// The weighted sum of the terms.
-    pub fn finish(mut self, terms: &[Term]) -> f64 {
+    /// Each term's value (unweighted), in the order of `terms`.
+    pub fn finish_each(mut self, terms: &[Term]) -> Vec<f64> {
         let h = self.step;
         for tracker in &mut self.trackers {
             if let Tracker::Differenced {
@@ -250,8 +250,7 @@ impl ObjectiveSink {
                 }
             }
         }
-        let values: Vec<f64> = self
-            .trackers
+        self.trackers
             .iter()
             .zip(terms)
             .map(|(tracker, term)| match tracker {
@@ -261,12 +260,7 @@ impl ObjectiveSink {
                 | Tracker::Differenced { running: r, .. } => r.value(term.statistic),
                 Tracker::Impacts { count, .. } => f64::from(*count),
             })
-            .collect();
-        let mut index = 0;
-        sum_terms(terms, |_| {
-            index += 1;
-            values[index - 1]
-        })
+            .collect()
     }
 }
 
