@@ -22,7 +22,7 @@ use crate::bus::{
     SessionOptions, ZenohEvaluator,
 };
 use crate::ga::migration::{MigrantExchange, NoExchange};
-use crate::ga::{Archipelago, GaConfig, GenerationRecord, RunResult};
+use crate::ga::{Algorithm, Archipelago, GaConfig, GenerationRecord, RunResult};
 use crate::plot::{self, Figure, Panel, Series};
 use crate::problem::Problem;
 use crate::project::Project;
@@ -164,7 +164,15 @@ struct Plan {
 
 /// Runs the optimisation to the end.
 pub async fn run(args: Args) -> Result<()> {
-    let plan = plan(&args)?;
+    let (config_path, out, project) = load(&args)?;
+    if GaConfig::from_document(&project.doc, None).is_ok_and(|c| c.algorithm == Algorithm::Nsga2) {
+        return tokio::task::spawn_blocking(move || {
+            super::pareto::run(&args, &config_path, out.as_deref(), &project)
+        })
+        .await
+        .context("the optimisation thread panicked")?;
+    }
+    let plan = plan(&args, config_path, out, project)?;
     let options = SessionOptions {
         listen: args.listen.clone(),
         connect: args.connect.clone(),
@@ -243,9 +251,9 @@ pub async fn run(args: Args) -> Result<()> {
     Ok(())
 }
 
-/// Reads the project (or, on resume, the run directory's copy and its checkpoint), applies the
-/// command line, builds the problem and the archipelago, and writes the run's spec.
-fn plan(args: &Args) -> Result<Plan> {
+/// Reads the project (on resume, the run directory's copy) and applies the command line: the
+/// document, where it came from, and the run directory.
+pub(super) fn load(args: &Args) -> Result<(PathBuf, Option<PathBuf>, Project)> {
     // A resumed run takes its document from the run directory, so that it continues exactly
     // what was started, whatever the config file says now.
     let (config_path, out) = match &args.resume {
@@ -270,6 +278,12 @@ fn plan(args: &Args) -> Result<Plan> {
         set(doc, "ga", "generations", args.generations)?;
         set(doc, "ga", "seed", args.seed)?;
     }
+    Ok((config_path, out, project))
+}
+
+/// Builds the problem and the archipelago of the project `load` read (and, on resume, its
+/// checkpoint), and writes the run's spec.
+fn plan(args: &Args, config_path: PathBuf, out: Option<PathBuf>, project: Project) -> Result<Plan> {
     let doc = &project.doc;
     // The spec evaluators build from is the document with the overrides applied, so that its
     // hash names exactly what is optimised.
@@ -433,12 +447,12 @@ fn write_checkpoint(dir: &Path, archipelago: &Archipelago) -> Result<()> {
 const DASHBOARD_SETTLE: std::time::Duration = std::time::Duration::from_secs(2);
 
 /// In a run directory: the exact document the run optimises, and its last checkpoint.
-const RUN_SPEC: &str = "run-spec.toml";
-const CHECKPOINT: &str = "checkpoint.bin";
+pub(super) const RUN_SPEC: &str = "run-spec.toml";
+pub(super) const CHECKPOINT: &str = "checkpoint.bin";
 
 /// Writes a file so that a reader (or a resumed run after a crash) sees the old or the new
 /// contents, never a mix: write a temporary file beside it, flush it to disk, rename.
-fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+pub(super) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     use std::io::Write;
     let tmp = path.with_extension("tmp");
     let mut file =

@@ -9,6 +9,7 @@ pub mod figures;
 pub mod ga_quality;
 pub mod logging;
 pub mod output;
+pub mod pareto;
 pub mod report;
 pub mod router;
 pub mod run_status;

@@ -284,8 +284,17 @@ fn router(endpoint: &str) -> Proc {
     router
 }
 
-/// A problem that is wrong for 1 % of genomes (chosen by their bits), as a buggy evaluator is.
-struct OnePercentWrong(std::sync::Arc<dyn dlga::problem::Problem>);
+/// A problem that is wrong for 1 % of genomes (chosen by their bits), as a buggy evaluator is,
+/// once it has computed [`HONEST_FIRST`] of them: so that the generations before it is caught
+/// used its values and the run must be replayed without them (caught in generation 0, before
+/// any of its values were used, it would need no replay, and the test would not see one).
+struct OnePercentWrong(
+    std::sync::Arc<dyn dlga::problem::Problem>,
+    std::sync::atomic::AtomicU64,
+);
+
+/// More than one generation of the test's problem (400 members).
+const HONEST_FIRST: u64 = 500;
 
 impl dlga::problem::Problem for OnePercentWrong {
     fn variables(&self) -> &[dlga::problem::Variable] {
@@ -294,10 +303,11 @@ impl dlga::problem::Problem for OnePercentWrong {
 
     fn evaluate(&self, genes: &[f64]) -> f64 {
         let fitness = self.0.evaluate(genes);
+        let done = self.1.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let hash = genes.iter().fold(0xcbf2_9ce4_8422_2325_u64, |h, g| {
             (h ^ g.to_bits()).wrapping_mul(0x0000_0100_0000_01b3)
         });
-        if hash % 100 == 0 {
+        if done >= HONEST_FIRST && hash % 100 == 0 {
             fitness + 1.0
         } else {
             fitness
@@ -406,7 +416,7 @@ fn an_evaluator_wrong_for_one_percent_of_its_items_is_caught_and_the_history_is_
     let liar = runtime.block_on(async {
         let honest = dlga::cli::evaluator::project_builder();
         let lying: dlga::bus::ProblemBuilder = std::sync::Arc::new(move |text: &str| {
-            Ok(std::sync::Arc::new(OnePercentWrong(honest(text)?)) as _)
+            Ok(std::sync::Arc::new(OnePercentWrong(honest(text)?, Default::default())) as _)
         });
         let mut options = dlga::bus::EvaluatorOptions::new("v1", 2);
         options.prefetch_per_thread = 8;

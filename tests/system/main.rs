@@ -12,6 +12,7 @@ mod bus_process;
 mod cli_driveline;
 mod coordinator_input;
 mod coordinator_islands;
+mod coordinator_pareto;
 mod coordinator_resume;
 mod dashboard;
 mod processes;

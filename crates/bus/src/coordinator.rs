@@ -840,7 +840,13 @@ async fn reply_loop(key: String, mut rx: mpsc::UnboundedReceiver<Reply<Query>>) 
 async fn status_loop(session: Session, keys: [String; 2], mut rx: mpsc::UnboundedReceiver<String>) {
     while let Some(json) = rx.recv().await {
         for key in &keys {
-            if let Err(e) = session.put(key.as_str(), json.clone()).await {
+            // Blocking rather than Zenoh's default of dropping under congestion: a status may be
+            // the only one for a long time (a run waiting for evaluators, the last generation),
+            // and this task has nothing else to do.
+            let put = session
+                .put(key.as_str(), json.clone())
+                .congestion_control(zenoh::qos::CongestionControl::Block);
+            if let Err(e) = put.await {
                 tracing::debug!(error = %e, "could not publish status");
             }
         }

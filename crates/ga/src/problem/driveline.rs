@@ -311,8 +311,7 @@ impl MultiProblem for DrivelineProblem {
                 let violation = constrained
                     .iter()
                     .zip(&self.limits)
-                    .map(|(v, max)| (v - max).max(0.0))
-                    .sum();
+                    .fold(0.0, |sum, (v, max)| sum + (v - max).max(0.0));
                 Evaluation {
                     objectives: objectives.to_vec(),
                     violation,

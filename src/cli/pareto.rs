@@ -1,0 +1,342 @@
+//! The `coordinator` command for a problem of several objectives (`[ga] algorithm = "nsga2"`):
+//! NSGA-II islands ([`crate::ga::ParetoArchipelago`]) evaluated on this machine's threads, a
+//! progress bar with the front's size and hypervolume, a checkpoint after every generation and
+//! exact `--resume`, and the outputs: result.json (the front, the reference point), pareto.csv
+//! (genes by name and objectives of every design of the front), history.csv (per generation and
+//! island: front size, hypervolume, diversity, evaluations) and pareto.png (the 2-D front, or
+//! every pair of objectives, with the original design marked for the driveline).
+//!
+//! Multi-objective runs do not go over the bus yet: the flags that need it are refused with a
+//! message saying so.
+
+use std::path::Path;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+use super::coordinator::{write_atomically, Args, CHECKPOINT, RUN_SPEC};
+use crate::bus::wire::spec_hash;
+use crate::ga::pareto::Solution;
+use crate::ga::{
+    GaConfig, IslandsConfig, ParetoArchipelago, ParetoCheckpoint, ParetoResult, ThreadPoolEvaluator,
+};
+use crate::plot::{self, Figure, Panel, Series};
+use crate::problem::{self, MultiProblem, ProblemSpec};
+use crate::project::Project;
+
+/// Runs the multi-objective optimisation of `project` (read by the coordinator command from
+/// `config`) to the end, writing into `out`.
+pub fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Project) -> Result<()> {
+    refuse_bus_flags(args)?;
+    let doc = &project.doc;
+    let spec = ProblemSpec::from_document(doc).context("invalid [problem]")?;
+    let names = spec.objective_names().unwrap_or_default();
+    let problem = problem::build_multi(doc).context("cannot build the problem")?;
+    let ga = GaConfig::from_document(doc, None).context("invalid [ga]")?;
+    let islands = IslandsConfig::from_document(doc, ga.population).context("invalid [islands]")?;
+    let mut archipelago = ParetoArchipelago::new(
+        &ga,
+        &islands,
+        problem.variables(),
+        problem.objectives(),
+        spec.reference_point().map(<[f64]>::to_vec),
+    )
+    .context("invalid [ga], [islands] or [problem]")?;
+    if let Some(dir) = &args.resume {
+        let checkpoint = read_checkpoint(&dir.join(CHECKPOINT))?;
+        archipelago = archipelago
+            .resume(checkpoint)
+            .map_err(|e| anyhow::anyhow!("cannot resume from {}: {e}", dir.display()))?;
+    }
+    let text = toml::to_string(doc).context("cannot re-encode the config")?;
+    if let Some(dir) = out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        write_atomically(&dir.join(RUN_SPEC), text.as_bytes())?;
+    }
+    let threads = args
+        .local_evaluators
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    if threads == 0 {
+        bail!("--local-evaluators 0: a run of several objectives is evaluated on this machine's threads (not over the bus yet), so it needs at least one");
+    }
+    let mut pool = ThreadPoolEvaluator::multi(problem.clone(), threads);
+    let bar = progress(ga.termination.generations, &names, args.quiet);
+    let started = Instant::now();
+    while archipelago.stop_reason().is_none() {
+        let record = archipelago
+            .step(&mut pool)
+            .map_err(|e| anyhow::anyhow!("generation failed: {e}"))?;
+        bar.set_position(record.generation + 1);
+        bar.set_message(format!(
+            "front {} designs, hypervolume {:.6e}",
+            record.front, record.hypervolume
+        ));
+        if let Some(dir) = out {
+            let checkpoint = archipelago
+                .checkpoint()
+                .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
+            let bytes = bincode::serde::encode_to_vec(&checkpoint, bincode::config::standard())
+                .context("cannot encode the checkpoint")?;
+            write_atomically(&dir.join(CHECKPOINT), &bytes)?;
+        }
+    }
+    bar.finish();
+    let wall = started.elapsed().as_secs_f64();
+    let result = archipelago.result();
+    println!(
+        "front of {} designs, hypervolume {} (reference point {:?}{})",
+        result.front.len(),
+        result.history.last().map_or(0.0, |g| g.hypervolume),
+        result.reference_point.as_deref().unwrap_or_default(),
+        if result.reference_derived {
+            ", derived from generation 0"
+        } else {
+            ""
+        }
+    );
+    if let Some(dir) = out {
+        let original = original_design(doc, &*problem);
+        write_out(dir, config, project, &text, &names, &result, wall)?;
+        write_front_figure(dir, &names, &result.front, original.as_ref())?;
+    }
+    Ok(())
+}
+
+/// What a run of several objectives cannot do yet.
+fn refuse_bus_flags(args: &Args) -> Result<()> {
+    let given = [
+        ("--listen", !args.listen.is_empty()),
+        ("--connect", !args.connect.is_empty()),
+        ("--zenoh-config", args.zenoh_config.is_some()),
+        ("--host-islands", args.host_islands.is_some()),
+        ("--verify", args.verify > 0.0),
+        ("--dashboard", args.dashboard.is_some()),
+    ];
+    if let Some((flag, _)) = given.iter().find(|(_, set)| *set) {
+        bail!(
+            "{flag}: a run of several objectives ([ga] algorithm = \"nsga2\") is evaluated on this machine's threads and does not go over the bus yet; leave {flag} out (--local-evaluators sets the threads)"
+        );
+    }
+    Ok(())
+}
+
+fn read_checkpoint(path: &Path) -> Result<ParetoCheckpoint> {
+    let bytes = std::fs::read(path)
+        .with_context(|| format!("cannot read the checkpoint {}", path.display()))?;
+    let (checkpoint, _) = bincode::serde::decode_from_slice(&bytes, bincode::config::standard())
+        .with_context(|| {
+            format!(
+                "{} is damaged, is not a run of several objectives or was written by another dlga version; the run cannot continue from it (start it again without --resume)",
+                path.display()
+            )
+        })?;
+    Ok(checkpoint)
+}
+
+fn progress(generations: u64, names: &[String], quiet: bool) -> ProgressBar {
+    let bar = ProgressBar::with_draw_target(
+        Some(generations),
+        if quiet {
+            ProgressDrawTarget::hidden()
+        } else {
+            ProgressDrawTarget::stderr()
+        },
+    );
+    let style =
+        ProgressStyle::with_template("{prefix} {bar:30} gen {pos}/{len} ETA {eta:>4} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar());
+    bar.set_style(style);
+    bar.set_prefix(format!("nsga2 ({})", names.join(", ")));
+    bar
+}
+
+/// The design of the file itself (each variable at its value in the model), evaluated, for a
+/// driveline problem; `None` for a test function or a value the file does not hold.
+fn original_design(doc: &toml::Table, problem: &dyn MultiProblem) -> Option<Solution> {
+    let genes = problem
+        .variables()
+        .iter()
+        .map(|v| crate::model::document::get_number(doc, &v.name))
+        .collect::<Option<Vec<f64>>>()?;
+    let evaluation = problem.evaluate(&genes);
+    (!evaluation.has_failed()).then(|| Solution {
+        member: crate::ga::island::Member {
+            genes,
+            bits: Vec::new(),
+            fitness: f64::NAN,
+        },
+        evaluation,
+    })
+}
+
+fn write_out(
+    dir: &Path,
+    config: &Path,
+    project: &Project,
+    spec: &str,
+    names: &[String],
+    result: &ParetoResult,
+    wall: f64,
+) -> Result<()> {
+    let design = |s: &Solution| {
+        let genes: serde_json::Map<String, serde_json::Value> = result
+            .variables
+            .iter()
+            .zip(&s.member.genes)
+            .map(|(n, v)| (n.clone(), serde_json::json!(v)))
+            .collect();
+        let objectives: serde_json::Map<String, serde_json::Value> = names
+            .iter()
+            .zip(&s.evaluation.objectives)
+            .map(|(n, v)| (n.clone(), serde_json::json!(v)))
+            .collect();
+        serde_json::json!({
+            "genes": genes,
+            "objectives": objectives,
+            "violation": s.evaluation.violation,
+        })
+    };
+    let json = serde_json::json!({
+        "algorithm": "nsga2",
+        "objectives": names,
+        "front": result.front.iter().map(design).collect::<Vec<_>>(),
+        "reference_point": result.reference_point,
+        "reference_point_derived": result.reference_derived,
+        "hypervolume": result.history.last().map(|g| g.hypervolume),
+        "evaluations": result.evaluations,
+        "cache_hits": result.cache_hits,
+        "failures": result.failures,
+        "generations": result.generations,
+        "stop": result.stop,
+        "seed": result.seed,
+        "config_hash": format!("{:016x}", spec_hash(spec)),
+        "wall_time_s": wall,
+    });
+    super::output::write_json(&dir.join("result.json"), &json)?;
+
+    let path = dir.join("pareto.csv");
+    let mut csv = csv::Writer::from_path(&path)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    let header: Vec<&str> = result
+        .variables
+        .iter()
+        .chain(names)
+        .map(String::as_str)
+        .chain(["violation"])
+        .collect();
+    csv.write_record(&header)?;
+    for s in &result.front {
+        let row: Vec<String> = s
+            .member
+            .genes
+            .iter()
+            .chain(&s.evaluation.objectives)
+            .chain([&s.evaluation.violation])
+            .map(|v| v.to_string())
+            .collect();
+        csv.write_record(&row)?;
+    }
+    csv.flush()?;
+
+    let path = dir.join("history.csv");
+    let mut csv = csv::Writer::from_path(&path)
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    csv.write_record([
+        "generation",
+        "island",
+        "front",
+        "hypervolume",
+        "diversity",
+        "evaluations",
+        "cache_hits",
+        "failures",
+        "immigrants",
+        "run_front",
+        "run_hypervolume",
+    ])?;
+    for g in &result.history {
+        for i in &g.islands {
+            csv.write_record([
+                g.generation.to_string(),
+                i.island.to_string(),
+                i.front.to_string(),
+                i.hypervolume.to_string(),
+                i.diversity.to_string(),
+                i.evaluations.to_string(),
+                i.cache_hits.to_string(),
+                i.failures.to_string(),
+                i.immigrants.to_string(),
+                g.front.to_string(),
+                g.hypervolume.to_string(),
+            ])?;
+        }
+    }
+    csv.flush()?;
+    let name = config
+        .file_name()
+        .map_or_else(|| "config.toml".into(), |n| n.to_os_string());
+    std::fs::write(dir.join(name), &project.text)
+        .with_context(|| format!("cannot write the config's copy into {}", dir.display()))?;
+    Ok(())
+}
+
+/// Points as dots: the plot crate draws an isolated point (between NaNs) as a dot.
+fn dots(label: &str, x: impl Iterator<Item = f64>, y: impl Iterator<Item = f64>) -> Series {
+    let (mut xs, mut ys) = (Vec::new(), Vec::new());
+    for (a, b) in x.zip(y) {
+        xs.extend([a, f64::NAN]);
+        ys.extend([b, f64::NAN]);
+    }
+    Series::new(label, xs, ys)
+}
+
+/// pareto.png: the feasible front, objective against objective (one panel for two objectives,
+/// every pair for more), the original design marked.
+fn write_front_figure(
+    dir: &Path,
+    names: &[String],
+    front: &[Solution],
+    original: Option<&Solution>,
+) -> Result<()> {
+    let feasible: Vec<&Solution> = front
+        .iter()
+        .filter(|s| s.evaluation.is_feasible())
+        .collect();
+    let mut panels = Vec::new();
+    for a in 0..names.len() {
+        for b in a + 1..names.len() {
+            let value = |k: usize| move |s: &&Solution| s.evaluation.objectives[k];
+            let mut series = vec![dots(
+                &format!("front ({} designs)", feasible.len()),
+                feasible.iter().map(value(a)),
+                feasible.iter().map(value(b)),
+            )];
+            if let Some(o) = original {
+                series.push(dots(
+                    "original design",
+                    [o.evaluation.objectives[a]].into_iter(),
+                    [o.evaluation.objectives[b]].into_iter(),
+                ));
+            }
+            panels.push(Panel {
+                title: format!("{} against {}", names[b], names[a]),
+                x_label: names[a].clone(),
+                y_label: names[b].clone(),
+                series,
+                log_x: false,
+                log_y: false,
+            });
+        }
+    }
+    plot::write_png(
+        &Figure {
+            title: "Pareto front".into(),
+            panels,
+            width: 1000,
+            height_per_panel: 450,
+        },
+        &dir.join("pareto.png"),
+    )?;
+    Ok(())
+}

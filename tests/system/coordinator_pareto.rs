@@ -1,0 +1,198 @@
+//! The coordinator command on a problem of several objectives (`[ga] algorithm = "nsga2"`):
+//! its outputs (result.json with the front, pareto.csv, history.csv, pareto.png) agree with each
+//! other, a run is the same bit for bit with one or two evaluator threads, a run killed with
+//! SIGKILL resumes to the uninterrupted result, and what it cannot do yet is refused by name.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const COORDINATOR: &str = env!("CARGO_BIN_EXE_coordinator");
+const ZDT1: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/zdt1.toml");
+
+fn zdt1(out: &Path, generations: &str, threads: &str) -> Command {
+    let mut c = Command::new(COORDINATOR);
+    c.args([
+        "--config",
+        ZDT1,
+        "--generations",
+        generations,
+        "--local-evaluators",
+        threads,
+        "--quiet",
+        "--out",
+    ])
+    .arg(out)
+    .stdout(Stdio::null())
+    .stderr(Stdio::piped());
+    c
+}
+
+fn succeed(mut c: Command) {
+    let out = c.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+fn result(dir: &Path) -> serde_json::Value {
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
+    v.as_object_mut().unwrap().remove("wall_time_s");
+    v
+}
+
+fn checkpoint_generation(dir: &Path) -> Option<u64> {
+    let bytes = std::fs::read(dir.join("checkpoint.bin")).ok()?;
+    let (checkpoint, _): (dlga::ga::ParetoCheckpoint, _) =
+        bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).ok()?;
+    Some(checkpoint.generation)
+}
+
+#[test]
+fn the_outputs_of_a_zdt1_run_agree_and_do_not_depend_on_the_threads() {
+    let root = tempfile::tempdir().unwrap();
+    let (one, two) = (root.path().join("one"), root.path().join("two"));
+    succeed(zdt1(&one, "30", "1"));
+    succeed(zdt1(&two, "30", "2"));
+    assert_eq!(result(&one), result(&two));
+    for file in ["pareto.csv", "history.csv"] {
+        assert_eq!(
+            std::fs::read(one.join(file)).unwrap(),
+            std::fs::read(two.join(file)).unwrap(),
+            "{file}"
+        );
+    }
+    let r = result(&one);
+    assert_eq!(r["objectives"], serde_json::json!(["f1", "f2"]));
+    assert_eq!(r["reference_point"], serde_json::json!([1.0, 1.0]));
+    assert_eq!(r["reference_point_derived"], false);
+    assert_eq!(r["generations"], 30);
+    let front = r["front"].as_array().unwrap();
+    assert!(!front.is_empty());
+    // pareto.csv: the genes by name, the objectives and the violation of every design of the
+    // front, in its order.
+    let mut csv = csv::Reader::from_path(one.join("pareto.csv")).unwrap();
+    let header: Vec<String> = csv.headers().unwrap().iter().map(str::to_string).collect();
+    assert_eq!(header.len(), 30 + 2 + 1);
+    assert_eq!(
+        (&header[0][..], &header[30][..], &header[32][..]),
+        ("x0", "f1", "violation")
+    );
+    let rows: Vec<csv::StringRecord> = csv.records().map(Result::unwrap).collect();
+    assert_eq!(rows.len(), front.len());
+    // serde_json reads floats to within an ulp (without its float_roundtrip feature); the CSV
+    // is read exactly.
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-15 * a.abs().max(1e-300);
+    for (row, design) in rows.iter().zip(front) {
+        let f1: f64 = row[30].parse().unwrap();
+        assert!(close(f1, design["objectives"]["f1"].as_f64().unwrap()));
+        let x0: f64 = row[0].parse().unwrap();
+        assert!(close(x0, design["genes"]["x0"].as_f64().unwrap()));
+        // ZDT1's f1 is its first variable.
+        assert_eq!(f1, x0);
+    }
+    // history.csv: a row per generation and island; the run's hypervolume is result.json's.
+    let mut csv = csv::Reader::from_path(one.join("history.csv")).unwrap();
+    let rows: Vec<csv::StringRecord> = csv.records().map(Result::unwrap).collect();
+    assert_eq!(rows.len(), 30 * 4);
+    let last: f64 = rows[rows.len() - 1][10].parse().unwrap();
+    assert!(close(last, r["hypervolume"].as_f64().unwrap()));
+    // After 30 generations the front is still well above ZDT1's (0.088 of 2/3, measured), and
+    // better than after the first.
+    let first: f64 = rows[3][10].parse().unwrap();
+    assert!(first < last && last < 2.0 / 3.0, "{first} {last}");
+    let png = std::fs::read(one.join("pareto.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+}
+
+#[test]
+#[ignore = "system test (process kills): .ci/run runs it with --ignored"]
+fn a_killed_multi_objective_run_resumes_to_the_uninterrupted_result() {
+    let root = tempfile::tempdir().unwrap();
+    let (whole, killed) = (root.path().join("whole"), root.path().join("killed"));
+    succeed(zdt1(&whole, "60", "2"));
+    let mut child = zdt1(&killed, "60", "2").spawn().unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let killed_at = loop {
+        if let Some(g) = checkpoint_generation(&killed).filter(|&g| g >= 5) {
+            child.kill().unwrap(); // SIGKILL
+            break g;
+        }
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before it could be killed"
+        );
+        assert!(Instant::now() < deadline, "no checkpoint past generation 5");
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    assert!(!child.wait().unwrap().success());
+    assert!(!killed.join("result.json").exists());
+    let mut resume = Command::new(COORDINATOR);
+    resume
+        .args(["--resume"])
+        .arg(&killed)
+        .args(["--quiet", "--local-evaluators", "1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    succeed(resume);
+    assert_eq!(
+        result(&whole),
+        result(&killed),
+        "resumed from generation {killed_at}"
+    );
+    assert_eq!(
+        std::fs::read(whole.join("pareto.csv")).unwrap(),
+        std::fs::read(killed.join("pareto.csv")).unwrap()
+    );
+}
+
+#[test]
+fn what_a_multi_objective_run_cannot_do_is_refused_by_name() {
+    let root = tempfile::tempdir().unwrap();
+    let mut c = zdt1(&root.path().join("x"), "3", "1");
+    c.args(["--listen", "tcp/127.0.0.1:0"]);
+    let out = c.output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("--listen") && err.contains("does not go over the bus yet"),
+        "{err}"
+    );
+    // NSGA-II on the paper's single objective.
+    let out = Command::new(COORDINATOR)
+        .args([
+            "--config",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper.toml"),
+            "--set",
+            "ga.algorithm=nsga2",
+            "--quiet",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("`algorithm`") && err.contains("two or more objectives"),
+        "{err}"
+    );
+    // Several objectives with the generational GA.
+    let out = Command::new(COORDINATOR)
+        .args([
+            "--config",
+            ZDT1,
+            "--set",
+            "ga.algorithm=generational",
+            "--quiet",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("\"nsga2\" for a problem of 2 objectives"),
+        "{err}"
+    );
+}
