@@ -166,11 +166,7 @@ struct Plan {
 pub async fn run(args: Args) -> Result<()> {
     let (config_path, out, project) = load(&args)?;
     if GaConfig::from_document(&project.doc, None).is_ok_and(|c| c.algorithm == Algorithm::Nsga2) {
-        return tokio::task::spawn_blocking(move || {
-            super::pareto::run(&args, &config_path, out.as_deref(), &project)
-        })
-        .await
-        .context("the optimisation thread panicked")?;
+        return super::pareto::run(&args, &config_path, out.as_deref(), &project).await;
     }
     let plan = plan(&args, config_path, out, project)?;
     let options = SessionOptions {

@@ -76,7 +76,9 @@ impl EvaluatorArgs {
 
 /// Builds the coordinator's spec with the one project loader, as the coordinator built it.
 pub fn project_builder() -> ProblemBuilder {
-    Arc::new(|text: &str| Ok(Project::from_text("the coordinator's spec", text, &[])?.problem()?))
+    Arc::new(|text: &str| {
+        Ok(Project::from_text("the coordinator's spec", text, &[])?.evaluated_problem()?)
+    })
 }
 
 /// Runs an evaluator until Ctrl-C (or SIGTERM), or until the coordinator refuses it for good

@@ -1,13 +1,15 @@
 //! The `coordinator` command for a problem of several objectives (`[ga] algorithm = "nsga2"`):
-//! NSGA-II islands ([`crate::ga::ParetoArchipelago`]) evaluated on this machine's threads, a
-//! progress bar with the front's size and hypervolume, a checkpoint after every generation and
-//! exact `--resume`, and the outputs: result.json (the front, the reference point), pareto.csv
+//! NSGA-II islands ([`crate::ga::ParetoArchipelago`]) evaluated over the bus like every run (by
+//! local evaluator threads and any `evaluator` processes that join, which compute the problem
+//! flattened and send every objective and the violation), a progress bar with the front's size
+//! and hypervolume, a checkpoint after every generation and exact `--resume`, and the outputs: result.json (the front, the reference point), pareto.csv
 //! (genes by name and objectives of every design of the front), history.csv (per generation and
 //! island: front size, hypervolume, diversity, evaluations) and pareto.png (the 2-D front, or
 //! every pair of objectives, with the original design marked for the driveline).
 //!
-//! Multi-objective runs do not go over the bus yet: the flags that need it are refused with a
-//! message saying so.
+//! Not yet for several objectives, and refused by name: `--host-islands` (the migrants of a split
+//! run carry one fitness), `--verify` (its replay is the single-objective loop's) and
+//! `--dashboard` (the page shows one fitness).
 
 use std::path::Path;
 use std::time::Instant;
@@ -16,18 +18,18 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use super::coordinator::{write_atomically, Args, CHECKPOINT, RUN_SPEC};
+use crate::bus::coordinator::MultiObjective;
 use crate::bus::wire::spec_hash;
+use crate::bus::{CoordinatorOptions, SessionOptions, ZenohEvaluator};
 use crate::ga::pareto::Solution;
-use crate::ga::{
-    GaConfig, IslandsConfig, ParetoArchipelago, ParetoCheckpoint, ParetoResult, ThreadPoolEvaluator,
-};
+use crate::ga::{GaConfig, IslandsConfig, ParetoArchipelago, ParetoCheckpoint, ParetoResult};
 use crate::plot::{self, Figure, Panel, Series};
 use crate::problem::{self, MultiProblem, ProblemSpec};
 use crate::project::Project;
 
 /// Runs the multi-objective optimisation of `project` (read by the coordinator command from
 /// `config`) to the end, writing into `out`.
-pub fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Project) -> Result<()> {
+pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Project) -> Result<()> {
     refuse_bus_flags(args)?;
     let doc = &project.doc;
     let spec = ProblemSpec::from_document(doc).context("invalid [problem]")?;
@@ -54,35 +56,53 @@ pub fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Project) ->
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         write_atomically(&dir.join(RUN_SPEC), text.as_bytes())?;
     }
-    let threads = args
+    let local = args
         .local_evaluators
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    if threads == 0 {
-        bail!("--local-evaluators 0: a run of several objectives is evaluated on this machine's threads (not over the bus yet), so it needs at least one");
+    let session = SessionOptions {
+        listen: args.listen.clone(),
+        connect: args.connect.clone(),
+        zenoh_config: args.zenoh_config.clone(),
+        multicast_scouting: args.zenoh_config.is_none().then_some(false),
     }
-    let mut pool = ThreadPoolEvaluator::multi(problem.clone(), threads);
+    .open()
+    .await?;
+    let mut options = CoordinatorOptions::new(&args.run_id, &text, problem.variables().len());
+    options.local_evaluators = local;
+    options.dispatcher.lease_timeout = std::time::Duration::from_secs_f64(args.lease_timeout);
+    let flattened = project
+        .evaluated_problem()
+        .context("cannot build the problem")?;
+    options.local_builder = Some(std::sync::Arc::new(move |_: &str| Ok(flattened.clone())));
+    let evaluator = ZenohEvaluator::start(session.clone(), options).await?;
+    if local == 0 && !args.quiet {
+        eprintln!(
+            "waiting for evaluators: evaluator --connect <{}> --run-id {}",
+            args.listen
+                .first()
+                .map_or("this coordinator's endpoint", String::as_str),
+            args.run_id
+        );
+    }
     let bar = progress(ga.termination.generations, &names, args.quiet);
     let started = Instant::now();
-    while archipelago.stop_reason().is_none() {
-        let record = archipelago
-            .step(&mut pool)
-            .map_err(|e| anyhow::anyhow!("generation failed: {e}"))?;
-        bar.set_position(record.generation + 1);
-        bar.set_message(format!(
-            "front {} designs, hypervolume {:.6e}",
-            record.front, record.hypervolume
-        ));
-        if let Some(dir) = out {
-            let checkpoint = archipelago
-                .checkpoint()
-                .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
-            let bytes = bincode::serde::encode_to_vec(&checkpoint, bincode::config::standard())
-                .context("cannot encode the checkpoint")?;
-            write_atomically(&dir.join(CHECKPOINT), &bytes)?;
-        }
-    }
-    bar.finish();
+    let objectives = problem.objectives();
+    let checkpoints = out.map(Path::to_path_buf);
+    let (archipelago, evaluator) = tokio::task::spawn_blocking(move || {
+        generations(
+            archipelago,
+            evaluator,
+            objectives,
+            checkpoints.as_deref(),
+            &bar,
+        )
+    })
+    .await
+    .context("the optimisation thread panicked")??;
     let wall = started.elapsed().as_secs_f64();
+    let bus = evaluator.bus_status();
+    evaluator.close().await;
+    let _ = session.close().await;
     let result = archipelago.result();
     println!(
         "front of {} designs, hypervolume {} (reference point {:?}{})",
@@ -98,24 +118,70 @@ pub fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Project) ->
     if let Some(dir) = out {
         let original = original_design(doc, &*problem);
         write_out(dir, config, project, &text, &names, &result, wall)?;
+        // Apart from result.json, which must not depend on how the work was spread.
+        super::output::write_json(&dir.join("bus.json"), &bus)?;
         write_front_figure(dir, &names, &result.front, original.as_ref())?;
     }
     Ok(())
 }
 
+/// The generation loop, on a thread of its own (the bus evaluator blocks while it waits):
+/// a checkpoint into `checkpoints` after every generation.
+fn generations(
+    mut archipelago: ParetoArchipelago,
+    mut evaluator: ZenohEvaluator,
+    objectives: usize,
+    checkpoints: Option<&Path>,
+    bar: &ProgressBar,
+) -> Result<(ParetoArchipelago, ZenohEvaluator)> {
+    while archipelago.stop_reason().is_none() {
+        let mut bus = MultiObjective {
+            evaluator: &mut evaluator,
+            objectives,
+        };
+        let record = archipelago
+            .step(&mut bus)
+            .map_err(|e| anyhow::anyhow!("generation failed: {e}"))?;
+        bar.set_position(record.generation + 1);
+        bar.set_message(format!(
+            "front {} designs, hypervolume {:.6e}",
+            record.front, record.hypervolume
+        ));
+        if let Some(dir) = checkpoints {
+            let checkpoint = archipelago
+                .checkpoint()
+                .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
+            let bytes = bincode::serde::encode_to_vec(&checkpoint, bincode::config::standard())
+                .context("cannot encode the checkpoint")?;
+            write_atomically(&dir.join(CHECKPOINT), &bytes)?;
+        }
+    }
+    bar.finish();
+    Ok((archipelago, evaluator))
+}
+
 /// What a run of several objectives cannot do yet.
 fn refuse_bus_flags(args: &Args) -> Result<()> {
     let given = [
-        ("--listen", !args.listen.is_empty()),
-        ("--connect", !args.connect.is_empty()),
-        ("--zenoh-config", args.zenoh_config.is_some()),
-        ("--host-islands", args.host_islands.is_some()),
-        ("--verify", args.verify > 0.0),
-        ("--dashboard", args.dashboard.is_some()),
+        (
+            "--host-islands",
+            args.host_islands.is_some(),
+            "the migrants of a split run carry one fitness",
+        ),
+        (
+            "--verify",
+            args.verify > 0.0,
+            "the replay after a catch is the single-objective run's",
+        ),
+        (
+            "--dashboard",
+            args.dashboard.is_some(),
+            "the page shows one fitness",
+        ),
     ];
-    if let Some((flag, _)) = given.iter().find(|(_, set)| *set) {
+    if let Some((flag, _, why)) = given.iter().find(|(_, set, _)| *set) {
         bail!(
-            "{flag}: a run of several objectives ([ga] algorithm = \"nsga2\") is evaluated on this machine's threads and does not go over the bus yet; leave {flag} out (--local-evaluators sets the threads)"
+            "{flag} is not available for a run of several objectives ([ga] algorithm = \"nsga2\") yet: {why}; leave it out"
         );
     }
     Ok(())

@@ -1,7 +1,8 @@
 //! The coordinator command on a problem of several objectives (`[ga] algorithm = "nsga2"`):
 //! its outputs (result.json with the front, pareto.csv, history.csv, pareto.png) agree with each
-//! other, a run is the same bit for bit with one or two evaluator threads, a run killed with
-//! SIGKILL resumes to the uninterrupted result, and what it cannot do yet is refused by name.
+//! other, a run is the same bit for bit with one or two evaluator threads and with two
+//! evaluator processes over the bus, a run killed with SIGKILL resumes to the uninterrupted
+//! result, and what it cannot do yet is refused by name.
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -108,6 +109,90 @@ fn the_outputs_of_a_zdt1_run_agree_and_do_not_depend_on_the_threads() {
     assert_eq!(&png[1..4], b"PNG");
 }
 
+/// Kills its child when dropped.
+struct Killed(std::process::Child);
+
+impl Drop for Killed {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+#[ignore = "system test (processes): .ci/run runs it with --ignored"]
+fn two_evaluator_processes_give_the_front_of_the_local_run_bit_for_bit() {
+    let root = tempfile::tempdir().unwrap();
+    let (local, remote) = (root.path().join("local"), root.path().join("remote"));
+    // A driveline problem: three objectives of one simulation each, over the bus.
+    let paper = |out: &Path, extra: &[&str]| {
+        let mut c = Command::new(COORDINATOR);
+        c.args([
+            "--config",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper-pareto.toml"),
+            "--generations",
+            "8",
+            "--set",
+            "ga.population=8",
+            "--set",
+            "simulation.duration=0.05",
+            "--quiet",
+            "--out",
+        ])
+        .arg(out)
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+        c
+    };
+    succeed(paper(&local, &["--local-evaluators", "2"]));
+    let endpoint = crate::bus_common::free_endpoint();
+    let coordinator = paper(
+        &remote,
+        &[
+            "--local-evaluators",
+            "0",
+            "--listen",
+            &endpoint,
+            "--run-id",
+            "pareto",
+        ],
+    );
+    let evaluators: Vec<Killed> = (0..2)
+        .map(|_| {
+            Killed(
+                Command::new(env!("CARGO_BIN_EXE_evaluator"))
+                    .args([
+                        "--connect",
+                        &endpoint,
+                        "--run-id",
+                        "pareto",
+                        "--threads",
+                        "1",
+                    ])
+                    .env("RUST_LOG", "warn")
+                    .stdout(Stdio::null())
+                    .spawn()
+                    .unwrap(),
+            )
+        })
+        .collect();
+    succeed(coordinator);
+    drop(evaluators);
+    assert_eq!(result(&local), result(&remote));
+    assert_eq!(
+        std::fs::read(local.join("pareto.csv")).unwrap(),
+        std::fs::read(remote.join("pareto.csv")).unwrap()
+    );
+    let bus: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(remote.join("bus.json")).unwrap()).unwrap();
+    assert!(bus["counters"]["results"].as_u64().unwrap() > 0, "{bus}");
+    assert!(
+        bus["local"].is_null() || bus["local"]["evaluated"] == 0,
+        "{bus}"
+    );
+}
+
 #[test]
 #[ignore = "system test (process kills): .ci/run runs it with --ignored"]
 fn a_killed_multi_objective_run_resumes_to_the_uninterrupted_result() {
@@ -153,12 +238,12 @@ fn a_killed_multi_objective_run_resumes_to_the_uninterrupted_result() {
 fn what_a_multi_objective_run_cannot_do_is_refused_by_name() {
     let root = tempfile::tempdir().unwrap();
     let mut c = zdt1(&root.path().join("x"), "3", "1");
-    c.args(["--listen", "tcp/127.0.0.1:0"]);
+    c.args(["--host-islands", "0-1"]);
     let out = c.output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(
-        err.contains("--listen") && err.contains("does not go over the bus yet"),
+        err.contains("--host-islands is not available for a run of several objectives"),
         "{err}"
     );
     // NSGA-II on the paper's single objective.

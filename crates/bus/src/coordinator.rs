@@ -27,7 +27,7 @@ use zenoh::sample::SampleKind;
 use zenoh::{Session, Wait};
 
 use super::dispatcher::{
-    session_of, Answer, BatchResults, Caught, Counters, Dispatcher, DispatcherConfig, Reply,
+    session_of, Answer, BatchResults, Caught, Counters, Dispatcher, DispatcherConfig, Reply, Value,
 };
 use super::evaluator::{EvaluatorOptions, EvaluatorStats, ProblemBuilder, StatsHandle};
 use super::keys::RunKeys;
@@ -37,7 +37,7 @@ use super::status::EvaluatorFigures;
 use super::wire::{self, spec_hash, Header, SpecReply};
 use super::BusError;
 use dlga_ga::evaluate::{BatchEvaluator, EvalRequest};
-use dlga_ga::problem::Problem;
+use dlga_ga::problem::{Evaluation, Problem};
 
 /// How the coordinator side runs.
 #[derive(Clone)]
@@ -229,8 +229,8 @@ pub struct ZenohEvaluator {
     _token: zenoh::liveliness::LivelinessToken,
 }
 
-/// Fitness values by genome (its genes' bits), with the evaluator that gave each.
-type Known = HashMap<Vec<u64>, (f64, Option<Arc<str>>)>;
+/// Values by genome (its genes' bits), with the evaluator that gave each.
+type Known = HashMap<Vec<u64>, (Value, Option<Arc<str>>)>;
 
 /// Evaluators caught by verification since the last [`ZenohEvaluator::take_caught`].
 #[derive(Debug, Clone, Default)]
@@ -390,6 +390,35 @@ impl Drop for ZenohEvaluator {
 
 impl BatchEvaluator for ZenohEvaluator {
     fn evaluate_batch(&mut self, requests: &[EvalRequest]) -> Vec<f64> {
+        self.evaluate_values(requests)
+            .into_iter()
+            .map(|v| v.fitness)
+            .collect()
+    }
+}
+
+/// For NSGA-II: the evaluators compute the problem flattened
+/// ([`dlga_ga::problem::multi::Flattened`]), and each value becomes an [`Evaluation`] of
+/// `objectives` objectives again.
+pub struct MultiObjective<'a> {
+    pub evaluator: &'a mut ZenohEvaluator,
+    pub objectives: usize,
+}
+
+impl BatchEvaluator<Evaluation> for MultiObjective<'_> {
+    fn evaluate_batch(&mut self, requests: &[EvalRequest]) -> Vec<Evaluation> {
+        self.evaluator
+            .evaluate_values(requests)
+            .into_iter()
+            .map(|v| Evaluation::from_values(self.objectives, v.fitness, &v.extra))
+            .collect()
+    }
+}
+
+impl ZenohEvaluator {
+    /// Every value of `requests`, in their order: from the run's memory (with verification on),
+    /// else from the bus.
+    pub fn evaluate_values(&mut self, requests: &[EvalRequest]) -> Vec<Value> {
         if requests.is_empty() {
             return Vec::new();
         }
@@ -398,12 +427,12 @@ impl BatchEvaluator for ZenohEvaluator {
             Some(_) => requests.iter().map(|r| bits(&r.genes)).collect(),
             None => Vec::new(),
         };
-        let mut fitness = vec![f64::NAN; requests.len()];
+        let mut values = vec![Value::single(f64::NAN); requests.len()];
         let mut asked = Vec::with_capacity(requests.len());
         let mut positions = Vec::with_capacity(requests.len());
         for (p, request) in requests.iter().enumerate() {
             match self.known.as_ref().and_then(|k| k.get(&genomes[p])) {
-                Some((f, _)) => fitness[p] = *f,
+                Some((v, _)) => values[p] = v.clone(),
                 None => {
                     asked.push(request.clone());
                     positions.push(p);
@@ -412,17 +441,17 @@ impl BatchEvaluator for ZenohEvaluator {
         }
         if !asked.is_empty() {
             let results = self.dispatch(&asked);
-            for ((p, f), by) in positions.iter().zip(results.fitness).zip(results.by) {
-                fitness[*p] = f;
+            for ((p, v), by) in positions.iter().zip(results.values).zip(results.by) {
                 if let Some(known) = &mut self.known {
-                    known.insert(genomes[*p].clone(), (f, by));
+                    known.insert(genomes[*p].clone(), (v.clone(), by));
                 }
+                values[*p] = v;
             }
         }
         lock(&self.shared.status).0 =
             requests.len() as f64 / begun.elapsed().as_secs_f64().max(1e-9);
         self.monitor.send_status();
-        fitness
+        values
     }
 }
 
@@ -436,7 +465,7 @@ impl ZenohEvaluator {
                 // Only reachable if a previous call was abandoned by a panic; answer failed.
                 tracing::error!(error = %e, "batch refused");
                 return BatchResults {
-                    fitness: vec![f64::NAN; requests.len()],
+                    values: vec![Value::single(f64::NAN); requests.len()],
                     by: vec![None; requests.len()],
                 };
             }
@@ -453,10 +482,11 @@ impl ZenohEvaluator {
             if let Some((problem, (key, genes))) = check {
                 drop(d);
                 // As an evaluator node computes it: a panic is a failed evaluation.
-                let fitness =
-                    catch_unwind(AssertUnwindSafe(|| problem.evaluate(&genes))).unwrap_or(f64::NAN);
+                let (fitness, extra) =
+                    catch_unwind(AssertUnwindSafe(|| problem.evaluate_values(&genes)))
+                        .unwrap_or((f64::NAN, Vec::new()));
                 d = self.shared.lock();
-                let replies = d.on_checked(key, fitness, Instant::now());
+                let replies = d.on_checked(key, Value { fitness, extra }, Instant::now());
                 self.send(replies);
                 continue;
             }

@@ -391,12 +391,15 @@ fn work(local: &Local, stats: &Stats, tx: &Outcomes) {
             }
         };
         // A problem that panics on some genome gives a failed evaluation, not a dead thread.
-        let fitness = catch_unwind(AssertUnwindSafe(|| job.problem.evaluate(&job.item.genes)))
-            .unwrap_or(f64::NAN);
+        let (fitness, extra) = catch_unwind(AssertUnwindSafe(|| {
+            job.problem.evaluate_values(&job.item.genes)
+        }))
+        .unwrap_or((f64::NAN, Vec::new()));
         bump(&stats.evaluated);
         let result = ResultItem {
             key: job.item.key,
             fitness,
+            extra,
         };
         if tx.send((job.lease, Outcome::Fitness(result))).is_err() {
             return;

@@ -15,8 +15,10 @@ use dlga_ga::evaluate::EvalRequest;
 
 /// Bumped whenever a message layout changes (2: refusals are [`Refusal`] messages, not text;
 /// 3: work replies carry the holder's ticket, results its MAC and the items given back, requests
-/// the evaluator's capacity and host, and refusals name a missing token or an untrusted evaluator).
-pub const PROTOCOL_VERSION: u16 = 3;
+/// the evaluator's capacity and host, and refusals name a missing token or an untrusted evaluator;
+/// 4: a result carries the further objectives and the constraint violation of a problem of several
+/// objectives).
+pub const PROTOCOL_VERSION: u16 = 4;
 
 /// Upper bound of one encoded message (a work batch of a few thousand genomes fits easily, and a
 /// project TOML is far smaller); anything larger is refused before it is decoded.
@@ -134,11 +136,14 @@ pub struct WorkBatch {
     pub items: Vec<WorkItem>,
 }
 
-/// One fitness; NaN or an infinity means the evaluation failed (the GA penalises it).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// One fitness; NaN or an infinity means the evaluation failed (the GA penalises it). For a
+/// problem of several objectives `fitness` is the first and `extra` the others, then the
+/// constraint violation ([`dlga_ga::problem::Problem::evaluate_values`]); empty otherwise.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ResultItem {
     pub key: ItemKey,
     pub fitness: f64,
+    pub extra: Vec<f64>,
 }
 
 /// Fitness values published by an evaluator on the results key.
@@ -192,6 +197,10 @@ pub fn results_mac(
     for r in results {
         key(&mut mac, &r.key);
         mac.write_u64(r.fitness.to_bits());
+        mac.write_usize(r.extra.len());
+        for x in &r.extra {
+            mac.write_u64(x.to_bits());
+        }
     }
     mac.write_usize(declined.len());
     for k in declined {
@@ -483,6 +492,7 @@ mod tests {
             results: vec![ResultItem {
                 key: batch().items[0].key,
                 fitness: 1.5,
+                extra: vec![2.0, 0.0],
             }],
             declined: Vec::new(),
             mac: 0,
@@ -492,6 +502,12 @@ mod tests {
         b.results[0].fitness = 1.5000000000000002;
         assert_ne!(mac, b.expected_mac(42), "another fitness");
         b.results[0].fitness = 1.5;
+        b.results[0].extra[1] = -0.0;
+        assert_ne!(mac, b.expected_mac(42), "another violation");
+        b.results[0].extra.pop();
+        assert_ne!(mac, b.expected_mac(42), "one value fewer");
+        b.results[0].extra.push(0.0);
+        assert_eq!(mac, b.expected_mac(42));
         b.evaluator = "f".into();
         assert_ne!(mac, b.expected_mac(42), "another evaluator");
         b.evaluator = "e".into();

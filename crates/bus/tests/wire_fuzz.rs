@@ -130,6 +130,7 @@ fn decoders() -> Vec<Decoder> {
             .map(|i| ResultItem {
                 key: key(i),
                 fitness: f64::from(i).sqrt(),
+                extra: Vec::new(),
             })
             .collect(),
         declined: (0..n / 2).map(key).collect(),

@@ -85,6 +85,22 @@ impl Project {
         crate::problem::build(&self.doc)
     }
 
+    /// The problem an evaluator computes for this document: [`problem`](Self::problem), or for
+    /// several objectives the problem [`Flattened`](crate::problem::multi::Flattened).
+    pub fn evaluated_problem(&self) -> Result<std::sync::Arc<dyn Problem>, ProblemError> {
+        let several = crate::problem::ProblemSpec::from_document(&self.doc)?
+            .objective_names()
+            .is_some();
+        if several {
+            let problem = crate::problem::build_multi(&self.doc)?;
+            Ok(std::sync::Arc::new(crate::problem::multi::Flattened(
+                problem,
+            )))
+        } else {
+            self.problem()
+        }
+    }
+
     /// Builds the driveline of the model tables, naming the file in any error.
     pub fn driveline(&self) -> Result<dlga_model::Driveline, ModelError> {
         dlga_model::Driveline::from_table(&self.doc).map_err(|e| in_source(&self.source, e))

@@ -152,12 +152,12 @@ enum State {
     },
     /// Kept from `by`, waiting for the coordinator's own evaluation.
     Checking {
-        fitness: f64,
+        value: Value,
         by: Arc<str>,
     },
     /// Final; `by` is `None` when the coordinator itself gave it (wrong dimension, verification).
     Done {
-        fitness: f64,
+        value: Value,
         by: Option<Arc<str>>,
     },
 }
@@ -189,10 +189,39 @@ pub enum Answer {
 /// A reply to send: the request's handle and what to answer.
 pub type Reply<T> = (T, Answer);
 
-/// The fitness of every item of a closed batch, in submission order, and which evaluator gave
+/// What an evaluation gave: the fitness and, for several objectives, the rest
+/// ([`ResultItem::extra`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Value {
+    pub fitness: f64,
+    pub extra: Vec<f64>,
+}
+
+impl Value {
+    /// A fitness and nothing else.
+    pub fn single(fitness: f64) -> Value {
+        Value {
+            fitness,
+            extra: Vec::new(),
+        }
+    }
+
+    /// The same bits (NaN equal to the same NaN): a pure function computed twice agrees so.
+    pub fn same_bits(&self, other: &Value) -> bool {
+        self.fitness.to_bits() == other.fitness.to_bits()
+            && self.extra.len() == other.extra.len()
+            && self
+                .extra
+                .iter()
+                .zip(&other.extra)
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+    }
+}
+
+/// The value of every item of a closed batch, in submission order, and which evaluator gave
 /// each (`None`: the coordinator itself).
 pub struct BatchResults {
-    pub fitness: Vec<f64>,
+    pub values: Vec<Value>,
     pub by: Vec<Option<Arc<str>>>,
 }
 
@@ -318,7 +347,7 @@ impl<T> Dispatcher<T> {
             } else {
                 self.counters.rejected_dimension += 1;
                 State::Done {
-                    fitness: f64::NAN,
+                    value: Value::single(f64::NAN),
                     by: None,
                 }
             };
@@ -342,7 +371,8 @@ impl<T> Dispatcher<T> {
 
     /// The fitness of every item of a complete batch, in submission order; closes the batch.
     pub fn take_results(&mut self) -> Option<Vec<f64>> {
-        self.take_results_with_sources().map(|r| r.fitness)
+        self.take_results_with_sources()
+            .map(|r| r.values.into_iter().map(|v| v.fitness).collect())
     }
 
     /// [`Self::take_results`] with the evaluator that gave each fitness.
@@ -350,12 +380,12 @@ impl<T> Dispatcher<T> {
         if !self.is_complete() {
             return None;
         }
-        let mut fitness = vec![f64::NAN; self.batch_len];
+        let mut values = vec![Value::single(f64::NAN); self.batch_len];
         let mut by = vec![None; self.batch_len];
         for entry in self.entries.values() {
-            if let State::Done { fitness: f, by: b } = &entry.state {
+            if let State::Done { value, by: b } = &entry.state {
                 for &p in &entry.positions {
-                    fitness[p] = *f;
+                    values[p] = value.clone();
                     by[p] = b.clone();
                 }
             }
@@ -364,7 +394,7 @@ impl<T> Dispatcher<T> {
         self.queue.clear();
         self.checks.clear();
         self.batch_len = 0;
-        Some(BatchResults { fitness, by })
+        Some(BatchResults { values, by })
     }
 
     /// An evaluator's liveliness token appeared.
@@ -533,7 +563,11 @@ impl<T> Dispatcher<T> {
             .filter(|e| batch.mac == batch.expected_mac(e.ticket))
             .and_then(|_| self.evaluators.key(sender));
         for result in &batch.results {
-            self.keep(result.key, result.fitness, sender, holder.as_ref(), now);
+            let value = Value {
+                fitness: result.fitness,
+                extra: result.extra.clone(),
+            };
+            self.keep(result.key, value, sender, holder.as_ref(), now);
         }
         if !batch.declined.is_empty() {
             self.take_back(&batch.declined, sender, holder.as_ref());
@@ -546,7 +580,7 @@ impl<T> Dispatcher<T> {
     fn keep(
         &mut self,
         key: ItemKey,
-        fitness: f64,
+        value: Value,
         sender: &str,
         holder: Option<&Arc<str>>,
         now: Instant,
@@ -585,9 +619,9 @@ impl<T> Dispatcher<T> {
             return;
         };
         match &entry.state {
-            State::Done { fitness: kept, .. } | State::Checking { fitness: kept, .. } => {
+            State::Done { value: kept, .. } | State::Checking { value: kept, .. } => {
                 self.counters.duplicates += 1;
-                if kept.to_bits() == fitness.to_bits() {
+                if kept.same_bits(&value) {
                     if let Some(e) = self.evaluators.get_mut(holder) {
                         e.agreed += 1;
                     }
@@ -603,23 +637,24 @@ impl<T> Dispatcher<T> {
             }
             State::Queued => {}
         }
+        let failed = !value.fitness.is_finite();
         let checked = self.config.verify_fraction > 0.0
             && self.sampler.random::<f64>() < self.config.verify_fraction;
         if checked {
             entry.state = State::Checking {
-                fitness,
+                value,
                 by: holder.clone(),
             };
             self.checks.push_back(key);
         } else {
             entry.state = State::Done {
-                fitness,
+                value,
                 by: Some(holder.clone()),
             };
             self.remaining -= 1;
         }
         self.counters.results += 1;
-        if !fitness.is_finite() {
+        if failed {
             self.counters.failed_fitness += 1;
         }
         // The holder is alive and working: its other leases (prefetched items) stay its own.
@@ -671,24 +706,24 @@ impl<T> Dispatcher<T> {
         None
     }
 
-    /// The coordinator's own fitness of an item taken with [`Self::next_check`]. Equal bits
+    /// The coordinator's own value of an item taken with [`Self::next_check`]. Equal bits
     /// make the kept result final; other bits catch its evaluator. Either way the coordinator's
     /// value is final, also for an item that went back to the queue meanwhile.
-    pub fn on_checked(&mut self, key: ItemKey, fitness: f64, now: Instant) -> Vec<Reply<T>> {
+    pub fn on_checked(&mut self, key: ItemKey, value: Value, now: Instant) -> Vec<Reply<T>> {
         let Some(entry) = self.entries.get_mut(&key) else {
             return Vec::new();
         };
-        let liar = match &entry.state {
+        let liar = match &mut entry.state {
             State::Done { .. } => return Vec::new(),
-            State::Checking { fitness: kept, by } if kept.to_bits() == fitness.to_bits() => {
+            State::Checking { value: kept, by } if kept.same_bits(&value) => {
                 self.counters.verified += 1;
-                let by = Some(by.clone());
-                entry.state = State::Done { fitness: *kept, by };
+                let (value, by) = (std::mem::take(kept), Some(by.clone()));
+                entry.state = State::Done { value, by };
                 self.remaining -= 1;
                 return Vec::new();
             }
-            State::Checking { fitness: kept, by } => {
-                tracing::warn!(evaluator = %by, ?key, kept, computed = fitness, "fitness differs from the coordinator's own evaluation");
+            State::Checking { value: kept, by } => {
+                tracing::warn!(evaluator = %by, ?key, kept = ?kept, computed = ?value, "fitness differs from the coordinator's own evaluation");
                 self.counters.verify_mismatches += 1;
                 // Its result is not the one kept.
                 self.counters.results -= 1;
@@ -702,7 +737,7 @@ impl<T> Dispatcher<T> {
             }
             State::Queued => None,
         };
-        entry.state = State::Done { fitness, by: None };
+        entry.state = State::Done { value, by: None };
         self.remaining -= 1;
         if let Some(liar) = liar {
             return self.untrust(&liar, now);

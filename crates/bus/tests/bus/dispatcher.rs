@@ -3,7 +3,7 @@
 use std::collections::HashSet;
 use std::time::{Duration, Instant};
 
-use dlga_bus::dispatcher::{Answer, Dispatcher, DispatcherConfig};
+use dlga_bus::dispatcher::{Answer, Dispatcher, DispatcherConfig, Value};
 use dlga_bus::wire::{
     self, spec_hash, Header, ItemKey, RefusalReason, ResultBatch, ResultItem, WorkBatch,
     WorkRequest,
@@ -86,6 +86,7 @@ fn true_results(work: &WorkBatch) -> Vec<ResultItem> {
         .map(|i| ResultItem {
             key: i.key,
             fitness: fitness(&i.genes),
+            extra: Vec::new(),
         })
         .collect()
 }
@@ -335,6 +336,7 @@ fn bad_messages_are_refused_and_counted() {
                 index: 0,
             },
             fitness: 0.0,
+            extra: Vec::new(),
         }],
         declined: Vec::new(),
         mac: 0,
@@ -398,6 +400,7 @@ fn results_for_islands_another_process_hosts_are_dropped_and_counted() {
             index,
         },
         fitness: 1.0,
+        extra: Vec::new(),
     };
     let batch_of = |run: &str, hash: u64, results: Vec<ResultItem>| {
         let mut b = ResultBatch {
@@ -458,7 +461,11 @@ fn results_are_kept_only_from_the_holder() {
     assert_eq!(held.items.len(), 2);
     let forged = |keys: &[ItemKey]| -> Vec<ResultItem> {
         keys.iter()
-            .map(|&key| ResultItem { key, fitness: -1e6 })
+            .map(|&key| ResultItem {
+                key,
+                fitness: -1e6,
+                extra: Vec::new(),
+            })
             .collect()
     };
     let all: Vec<ItemKey> = batch(8).iter().map(ItemKey::of).collect();
@@ -709,6 +716,7 @@ fn a_wrong_fitness_catches_its_evaluator_and_its_results_are_computed_again() {
             .map(|i| ResultItem {
                 key: i.key,
                 fitness: f64::from_bits(fitness(&i.genes).to_bits() ^ 1),
+                extra: Vec::new(),
             })
             .collect();
         d.on_results(&signed("liar", work.ticket, results), t0);
@@ -717,7 +725,7 @@ fn a_wrong_fitness_catches_its_evaluator_and_its_results_are_computed_again() {
     assert!(lied > 0 && d.counters().results == lied as u64);
     // The coordinator evaluates what was sampled; the first check catches the liar.
     let (key, genes) = d.next_check().expect("a result to verify");
-    d.on_checked(key, fitness(&genes), t0);
+    d.on_checked(key, Value::single(fitness(&genes)), t0);
     assert_eq!(d.counters().verify_mismatches, 1);
     let caught = d.take_caught();
     assert_eq!(caught.len(), 1);
@@ -736,6 +744,7 @@ fn a_wrong_fitness_catches_its_evaluator_and_its_results_are_computed_again() {
     let late = ResultItem {
         key: ItemKey::of(&batch(40)[0]),
         fitness: 0.0,
+        extra: Vec::new(),
     };
     d.on_results(&signed("liar", 0, vec![late]), t0);
     assert_eq!(d.counters().untrusted, 2, "its request and its late result");
@@ -753,7 +762,7 @@ fn a_wrong_fitness_catches_its_evaluator_and_its_results_are_computed_again() {
             }
             None => {
                 let (key, genes) = d.next_check().expect("results waiting for verification");
-                d.on_checked(key, fitness(&genes), t0);
+                d.on_checked(key, Value::single(fitness(&genes)), t0);
             }
         }
     }
@@ -803,4 +812,75 @@ fn a_slow_start_whose_batch_closed_before_its_late_answers_is_served_again() {
     assert_eq!(d.counters().stale, 2);
     d.submit(&batch(8), t1).unwrap();
     assert!(!take(&mut d, 99, "slow", 2, t1).items.is_empty());
+}
+
+/// The values of a problem of several objectives (the further objectives and the violation of a
+/// result) reach the GA with the fitness, and verification compares every one of their bits.
+#[test]
+fn every_value_of_a_multi_objective_result_is_kept_and_verified() {
+    let extra = |f: f64| vec![2.0 * f, 0.0];
+    // Every result verified; `differ` of them computed by the coordinator with the violation
+    // -0.0 instead of 0.0, the same number but other bits.
+    let run = |differ: usize| {
+        let t0 = Instant::now();
+        let mut d = Dispatcher::<u32>::new(
+            RUN,
+            spec_hash(SPEC),
+            2,
+            DispatcherConfig {
+                verify_fraction: 1.0,
+                ..config()
+            },
+        );
+        d.on_evaluator_joined("e");
+        let requests = batch(4);
+        d.submit(&requests, t0).unwrap();
+        for token in 1.. {
+            if d.counters().results == 4 {
+                break;
+            }
+            let work = take(&mut d, token, "e", 10, t0);
+            let results = work
+                .items
+                .iter()
+                .map(|i| ResultItem {
+                    key: i.key,
+                    fitness: fitness(&i.genes),
+                    extra: extra(fitness(&i.genes)),
+                })
+                .collect();
+            d.on_results(&signed("e", work.ticket, results), t0);
+            assert!(token < 10, "{:?}", d.counters());
+        }
+        for n in 0..4 {
+            let Some((key, genes)) = d.next_check() else {
+                break;
+            };
+            let f = fitness(&genes);
+            let mut mine = extra(f);
+            if n < differ {
+                mine[1] = -0.0;
+            }
+            let value = Value {
+                fitness: f,
+                extra: mine,
+            };
+            d.on_checked(key, value, t0);
+        }
+        (d, requests)
+    };
+    let (mut d, requests) = run(0);
+    assert_eq!(d.counters().verified, 4);
+    let results = d.take_results_with_sources().expect("complete");
+    for (r, v) in requests.iter().zip(&results.values) {
+        let f = fitness(&r.genes);
+        assert_eq!(v.fitness.to_bits(), f.to_bits());
+        assert_eq!(v.extra.len(), 2);
+        assert_eq!(v.extra[0].to_bits(), (2.0 * f).to_bits());
+    }
+    assert!(results.by.iter().all(|b| b.as_deref() == Some("e")));
+    // The violation's bits alone catch the evaluator.
+    let (mut d, _) = run(1);
+    assert_eq!(d.counters().verify_mismatches, 1);
+    assert_eq!(d.take_caught().len(), 1);
 }

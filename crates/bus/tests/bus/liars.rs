@@ -90,7 +90,13 @@ fn forged(run: &str, evaluator: &str, keys: impl Iterator<Item = ItemKey>) -> Ve
         header: Header::new(run),
         spec_hash: spec_hash(SPEC),
         evaluator: evaluator.into(),
-        results: keys.map(|key| ResultItem { key, fitness: -1e6 }).collect(),
+        results: keys
+            .map(|key| ResultItem {
+                key,
+                fitness: -1e6,
+                extra: Vec::new(),
+            })
+            .collect(),
         declined: Vec::new(),
         mac: 0x0bad_cafe,
     })

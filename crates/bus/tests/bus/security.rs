@@ -125,6 +125,7 @@ fn forged(run: &str, generation: u64, n: u32) -> Vec<u8> {
                     index,
                 },
                 fitness: -1e9,
+                extra: Vec::new(),
             })
             .collect(),
         declined: Vec::new(),

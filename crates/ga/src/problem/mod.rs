@@ -56,6 +56,13 @@ impl Variable {
 pub trait Problem: Send + Sync {
     fn variables(&self) -> &[Variable];
     fn evaluate(&self, genes: &[f64]) -> f64;
+
+    /// One evaluation as it travels between processes: the fitness and, for a problem of several
+    /// objectives ([`multi::Flattened`]), the further objectives then the constraint violation
+    /// (nothing for one objective).
+    fn evaluate_values(&self, genes: &[f64]) -> (f64, Vec<f64>) {
+        (self.evaluate(genes), Vec::new())
+    }
 }
 
 /// Why a problem cannot be built from the document.

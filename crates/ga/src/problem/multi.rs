@@ -45,6 +45,43 @@ impl Evaluation {
     pub fn is_feasible(&self) -> bool {
         self.violation == 0.0
     }
+
+    /// The evaluation of `objectives` objectives that [`Flattened`] sent as `fitness` and `rest`;
+    /// values of another shape (a failed or foreign evaluation) give [`Evaluation::failed`].
+    pub fn from_values(objectives: usize, fitness: f64, rest: &[f64]) -> Evaluation {
+        match rest.split_last() {
+            Some((&violation, further)) if further.len() + 1 == objectives => Evaluation {
+                objectives: std::iter::once(fitness)
+                    .chain(further.iter().copied())
+                    .collect(),
+                violation,
+            },
+            _ => Evaluation::failed(objectives),
+        }
+    }
+}
+
+/// A [`MultiProblem`] seen as a [`Problem`], so that the evaluators that compute fitness for the
+/// single-objective GA compute evaluations of several objectives with the same code: the fitness
+/// is the first objective, and [`Problem::evaluate_values`] gives the others and the violation
+/// ([`Evaluation::from_values`] is the inverse).
+pub struct Flattened(pub std::sync::Arc<dyn MultiProblem>);
+
+impl super::Problem for Flattened {
+    fn variables(&self) -> &[Variable] {
+        self.0.variables()
+    }
+
+    fn evaluate(&self, genes: &[f64]) -> f64 {
+        self.evaluate_values(genes).0
+    }
+
+    fn evaluate_values(&self, genes: &[f64]) -> (f64, Vec<f64>) {
+        let e = self.0.evaluate(genes);
+        let mut values = e.objectives.into_iter();
+        let fitness = values.next().unwrap_or(f64::NAN);
+        (fitness, values.chain([e.violation]).collect())
+    }
 }
 
 /// A multi-objective minimisation problem. `evaluate` is a pure function of the genes, as for
