@@ -2,8 +2,8 @@
 # Reproduces the paper's study from a fresh clone and writes report/ (or the --out directory):
 # derived shaft constants against the printed ones, frequency response and modes, the baseline
 # simulation, the sensitivity ranking, the GA with float and binary coding, the optimised design
-# against the original, and REPORT.md with the table "paper against measured" (written by the
-# `report` binary, src/cli/report.rs).
+# against the original, the Pareto front of shuffle against clonk (NSGA-II), and REPORT.md with
+# the table "paper against measured" (written by the `report` binary, src/cli/report.rs).
 #
 #   scripts/reproduce-paper.sh [--quick] [--out DIR] [--seeds N] [--seed-threads K]
 #
@@ -85,6 +85,8 @@ step "GA, float coding"
 "$bin_dir/coordinator" --config "$cfg" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "fga-$$" --out "fga" > "fga.txt"
 step "GA, binary coding"
 "$bin_dir/coordinator" --config "$bga" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "bga-$$" --out "bga" > "bga.txt"
+step "GA, several objectives (NSGA-II)"
+"$bin_dir/coordinator" --config "$here/configs/paper-pareto.toml" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "pareto-$$" --out "pareto" > "pareto.txt"
 # Each run's wall and CPU seconds go to time.txt beside its result: bash's `time` reports both.
 TIMEFORMAT='%R %U %S'
 for seed in $(seq 1 "$seeds"); do

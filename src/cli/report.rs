@@ -110,6 +110,24 @@ pub struct Inputs {
     pub fga_seeds: Vec<SeedRun>,
     /// The seed study's finished BGA runs (seeds/bga-*), by seed.
     pub bga_seeds: Vec<SeedRun>,
+    /// The NSGA-II run of configs/paper-pareto.toml (pareto/result.json), if the study has one.
+    pub pareto: Option<Front>,
+}
+
+/// The Pareto front of the trade-off study, with the designs it is compared with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Front {
+    pub objectives: Vec<String>,
+    /// Objective values of every design of the front.
+    pub designs: Vec<Vec<f64>>,
+    /// Genes of every design of the front, in [`PAPER_OPTIMUM`]'s order.
+    pub genes: Vec<Vec<f64>>,
+    pub hypervolume: f64,
+    pub reference_point: Vec<f64>,
+    pub evaluations: u64,
+    /// Each objective of the original design and of the FGA's optimum (fga/before_after.json).
+    pub original: Vec<f64>,
+    pub single: Vec<f64>,
 }
 
 /// Derived constants of one shaft.
@@ -308,6 +326,11 @@ impl Inputs {
         let original_speed_first_peak =
             before_after.number(&["gearbox_out_speed_first_peak", "original"])?;
         let bga = Document::read(dir, "bga/result.json")?;
+        let pareto = if dir.join("pareto/result.json").is_file() {
+            Some(read_front(dir, &before_after)?)
+        } else {
+            None
+        };
         Ok(Inputs {
             shafts,
             modes_hz,
@@ -319,8 +342,62 @@ impl Inputs {
             bga: bga.run_result()?,
             fga_seeds: read_seed_runs(dir, "fga")?,
             bga_seeds: read_seed_runs(dir, "bga")?,
+            pareto,
         })
     }
+}
+
+/// pareto/result.json, with every objective of the original design and of the FGA's optimum
+/// from `before_after`.
+fn read_front(dir: &Path, before_after: &Document) -> Result<Front> {
+    let r = Document::read(dir, "pareto/result.json")?;
+    let objectives: Vec<String> = r
+        .list(&["objectives"])?
+        .iter()
+        .map(|o| o.as_str().map(str::to_string))
+        .collect::<Option<_>>()
+        .ok_or_else(|| r.missing(&["objectives"], "a list of names"))?;
+    let mut designs = Vec::new();
+    let mut genes = Vec::new();
+    for (i, d) in r.list(&["front"])?.iter().enumerate() {
+        let number = |v: Option<&Value>, what: &str| {
+            v.and_then(Value::as_f64)
+                .ok_or_else(|| r.missing(&["front", &i.to_string(), what], "a number"))
+        };
+        designs.push(
+            objectives
+                .iter()
+                .map(|o| number(d.get("objectives").and_then(|x| x.get(o)), o))
+                .collect::<Result<Vec<f64>>>()?,
+        );
+        genes.push(
+            PAPER_OPTIMUM
+                .iter()
+                .map(|&(g, _, _)| number(d.get("genes").and_then(|x| x.get(g)), g))
+                .collect::<Result<Vec<f64>>>()?,
+        );
+    }
+    let of = |which: &str| {
+        objectives
+            .iter()
+            .map(|o| before_after.number(&[o, which]))
+            .collect::<Result<Vec<f64>>>()
+    };
+    Ok(Front {
+        hypervolume: r.number(&["hypervolume"])?,
+        reference_point: r
+            .list(&["reference_point"])?
+            .iter()
+            .map(Value::as_f64)
+            .collect::<Option<_>>()
+            .ok_or_else(|| r.missing(&["reference_point"], "a list of numbers"))?,
+        evaluations: r.count(&["evaluations"])?,
+        original: of("original")?,
+        single: of("optimised")?,
+        objectives,
+        designs,
+        genes,
+    })
 }
 
 fn read_shaft(constants: &Document, name: &str) -> Result<Shaft> {
@@ -745,6 +822,9 @@ pub fn render(inputs: &Inputs, machine: &Machine, quick: bool) -> String {
         ));
     }
     lines.extend(codings(inputs));
+    if let Some(front) = &inputs.pareto {
+        lines.extend(trade_off(front));
+    }
     lines.extend(
         [
             "",
@@ -753,12 +833,100 @@ pub fn render(inputs: &Inputs, machine: &Machine, quick: bool) -> String {
             "- before and after, speed and acceleration at gearbox and differential: `fga/before_after.png`",
             "- their spectra to 1.5 kHz: `fga/spectra_before_after.png`",
             "- convergence: `fga/convergence.png`, `bga/convergence.png`",
+            "- the Pareto front of shuffle against clonk, every pair of objectives, the original design marked: `pareto/pareto.png` (when the study has one)",
             "- sensitivity: `sensitivity/sensitivity.png`; frequency response: `model/frf.png`; baseline: `baseline/trace.png`",
             "",
         ]
         .map(String::from),
     );
     lines.join("\n")
+}
+
+/// The section on the trade-off: the front's range of each objective against the original design
+/// and the single-objective optimum, and the designs at the ends of the front.
+fn trade_off(front: &Front) -> Vec<String> {
+    let mut lines: Vec<String> = vec![
+        String::new(),
+        "## Shuffle against clonk: the Pareto front (NSGA-II)".into(),
+        String::new(),
+        format!(
+            "`configs/paper-pareto.toml`: the paper's three genes and budget (4 islands x 20, 100 \
+             generations, {} evaluations), minimising {} together. The front holds {} designs; \
+             its hypervolume is {} against the reference point ({}) derived from generation 0.",
+            front.evaluations,
+            front.objectives.join(", "),
+            front.designs.len(),
+            general(front.hypervolume, 6),
+            front
+                .reference_point
+                .iter()
+                .map(|x| general(*x, 6))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        String::new(),
+        "| objective | original | single-objective optimum (FGA) | front: lowest | front: highest |".into(),
+        "|---|---|---|---|---|".into(),
+    ];
+    let column = |k: usize| front.designs.iter().map(move |d| d[k]);
+    for (k, name) in front.objectives.iter().enumerate() {
+        let lo = column(k).fold(f64::INFINITY, f64::min);
+        let hi = column(k).fold(f64::NEG_INFINITY, f64::max);
+        lines.push(format!(
+            "| {name} | {} | {} | {} | {} |",
+            general(front.original[k], 6),
+            general(front.single[k], 6),
+            general(lo, 6),
+            general(hi, 6)
+        ));
+    }
+    lines.extend([
+        String::new(),
+        "The designs at the ends of the front (the lowest value of each objective):".into(),
+        String::new(),
+        format!(
+            "| lowest | {} | {} |",
+            PAPER_OPTIMUM.map(|(g, _, _)| g).join(" | "),
+            front.objectives.join(" | ")
+        ),
+        format!(
+            "|---|{}",
+            "---|".repeat(PAPER_OPTIMUM.len() + front.objectives.len())
+        ),
+    ]);
+    for (k, name) in front.objectives.iter().enumerate() {
+        let Some(i) = (0..front.designs.len())
+            .min_by(|&a, &b| front.designs[a][k].total_cmp(&front.designs[b][k]))
+        else {
+            continue;
+        };
+        let cells: Vec<String> = front.genes[i]
+            .iter()
+            .chain(&front.designs[i])
+            .map(|x| general(*x, 6))
+            .collect();
+        lines.push(format!("| {name} | {} |", cells.join(" | ")));
+    }
+    // Whether the single-objective optimum is on the front: no design of the front beats it on
+    // every objective.
+    let dominated = front
+        .designs
+        .iter()
+        .any(|d| d.iter().zip(&front.single).all(|(a, b)| a <= b) && *d != front.single);
+    lines.extend([
+        String::new(),
+        format!(
+            "The single-objective optimum is {} by a design of the front. Every design of the \
+             front beats the original on every objective; what a lower value of one objective \
+             costs in the others is read off the table above and `pareto/pareto.png`.",
+            if dominated {
+                "dominated"
+            } else {
+                "not dominated"
+            }
+        ),
+    ]);
+    lines
 }
 
 /// The section "Float against binary coding over seeds".
@@ -1070,7 +1238,35 @@ mod tests {
             },
             fga_seeds: vec![seed_run(1, 5.1, 10.0), seed_run(2, 5.1, 12.0)],
             bga_seeds: vec![seed_run(1, 5.1, 6.0), seed_run(2, 6.0, 8.0)],
+            pareto: None,
         }
+    }
+
+    #[test]
+    fn the_trade_off_section_shows_the_ends_of_the_front_and_the_single_optimum() {
+        let mut i = inputs();
+        let machine = Machine {
+            cpu: "a CPU".into(),
+            cores: 2,
+        };
+        assert!(!render(&i, &machine, false).contains("Pareto front (NSGA-II)"));
+        i.pareto = Some(Front {
+            objectives: vec!["speed".into(), "torque".into()],
+            designs: vec![vec![5.1, 131.0], vec![5.5, 128.0]],
+            genes: vec![vec![0.4, 400.0, 0.02], vec![0.3, 450.0, 0.03]],
+            hypervolume: 2.5,
+            reference_point: vec![9.0, 170.0],
+            evaluations: 8000,
+            original: vec![6.5, 145.0],
+            single: vec![5.1, 131.0],
+        });
+        let text = render(&i, &machine, false);
+        assert!(text.contains("| speed | 6.5 | 5.1 | 5.1 | 5.5 |"), "{text}");
+        assert!(
+            text.contains("| torque | 0.3 | 450 | 0.03 | 5.5 | 128 |"),
+            "{text}"
+        );
+        assert!(text.contains("is not dominated"), "{text}");
     }
 
     #[test]
