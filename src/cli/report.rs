@@ -913,19 +913,50 @@ fn trade_off(front: &Front) -> Vec<String> {
         .designs
         .iter()
         .any(|d| d.iter().zip(&front.single).all(|(a, b)| a <= b) && *d != front.single);
+    let all_better = front
+        .designs
+        .iter()
+        .all(|d| d.iter().zip(&front.original).all(|(a, b)| a < b));
     lines.extend([
         String::new(),
         format!(
-            "The single-objective optimum is {} by a design of the front. Every design of the \
-             front beats the original on every objective; what a lower value of one objective \
-             costs in the others is read off the table above and `pareto/pareto.png`.",
+            "The single-objective optimum is {} by a design of the front; {} design of the front \
+             beats the original on every objective.",
             if dominated {
                 "dominated"
             } else {
                 "not dominated"
-            }
+            },
+            if all_better { "every" } else { "not every" }
         ),
     ]);
+    // What moving along the front from the lowest first objective (the paper's) to the lowest
+    // of each other one gains and costs, in per cent of the first end's values.
+    let end = |k: usize| {
+        (0..front.designs.len())
+            .min_by(|&a, &b| front.designs[a][k].total_cmp(&front.designs[b][k]))
+    };
+    if let Some(first) = end(0) {
+        for k in 1..front.objectives.len() {
+            let Some(other) = end(k) else { continue };
+            let change: Vec<String> = front
+                .objectives
+                .iter()
+                .enumerate()
+                .map(|(j, name)| {
+                    let (from, to) = (front.designs[first][j], front.designs[other][j]);
+                    format!("{name} {}%", fixed_signed(100.0 * (to - from) / from, 1))
+                })
+                .collect();
+            lines.push(String::new());
+            lines.push(format!(
+                "From the design with the lowest {} to the one with the lowest {}: {}.",
+                front.objectives[0],
+                front.objectives[k],
+                change.join(", ")
+            ));
+        }
+    }
     lines
 }
 
@@ -1267,6 +1298,14 @@ mod tests {
             "{text}"
         );
         assert!(text.contains("is not dominated"), "{text}");
+        assert!(
+            text.contains("every design of the front beats the original"),
+            "{text}"
+        );
+        assert!(
+            text.contains("to the one with the lowest torque: speed +7.8%, torque -2.3%."),
+            "{text}"
+        );
     }
 
     #[test]
