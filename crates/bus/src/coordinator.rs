@@ -17,24 +17,28 @@
 
 use std::collections::{HashMap, HashSet};
 use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 use tokio::sync::mpsc;
 use tokio::task::JoinHandle;
+use zenoh::bytes::ZBytes;
+use zenoh::handlers::IntoHandler;
 use zenoh::query::Query;
 use zenoh::sample::SampleKind;
 use zenoh::{Session, Wait};
 
 use super::dispatcher::{
-    session_of, Answer, BatchResults, Caught, Counters, Dispatcher, DispatcherConfig, Reply,
+    session_of, Answer, BatchResults, Caught, Counters, Dispatcher, DispatcherConfig, KnownIds,
+    Reply,
 };
 use super::evaluator::{EvaluatorOptions, EvaluatorStats, ProblemBuilder, StatsHandle};
 use super::keys::RunKeys;
 use super::local::LocalEvaluators;
 use super::roster::Roster;
 use super::status::EvaluatorFigures;
-use super::wire::{self, spec_hash, Header, SpecReply};
+use super::wire::{self, spec_hash, Header, Refusal, SpecReply, WorkRequest};
 use super::BusError;
 use dlga_ga::evaluate::{BatchEvaluator, EvalRequest};
 use dlga_ga::problem::Problem;
@@ -82,6 +86,9 @@ struct Shared {
     /// Rate of the last batch (evaluations per second) and the GA's part of the status.
     status: Mutex<(f64, serde_json::Value)>,
     roster: Arc<Roster>,
+    /// Work requests without a token refused on Zenoh's thread ([`EarlyRefusal`]), which the
+    /// dispatcher never saw: added to its `no_token` in every figure.
+    refused_early: AtomicU64,
 }
 
 impl Shared {
@@ -99,7 +106,15 @@ impl Shared {
             done: Condvar::new(),
             status: Mutex::new((0.0, serde_json::Value::Null)),
             roster: Arc::new(Roster::new(zid, options.local_evaluators)),
+            refused_early: AtomicU64::new(0),
         }
+    }
+
+    /// The dispatcher's counters with the requests refused before they reached it.
+    fn counters(&self, d: &Dispatcher<Query>) -> Counters {
+        let mut counters = d.counters().clone();
+        counters.no_token += self.refused_early.load(Ordering::Relaxed);
+        counters
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, Dispatcher<Query>> {
@@ -142,7 +157,7 @@ pub struct BusMonitor {
 impl BusMonitor {
     /// The dispatcher's counters (rejected messages, duplicates, re-issues...).
     pub fn counters(&self) -> Counters {
-        self.shared.lock().counters().clone()
+        self.shared.counters(&self.shared.lock())
     }
 
     /// Evaluators currently connected (local node included).
@@ -176,7 +191,7 @@ impl BusMonitor {
             evaluations: d.counters().results,
             rate,
             elapsed_s: self.started.elapsed().as_secs_f64(),
-            counters: d.counters().clone(),
+            counters: self.shared.counters(&d),
             untrusted: d.untrusted(),
             local: self.local.as_ref().map(StatsHandle::get),
             roster: self.shared.roster.figures(Instant::now()),
@@ -534,9 +549,20 @@ struct Wiring<'a> {
 }
 
 impl Wiring<'_> {
-    /// Declares the work queryable and spawns [`serve_work`] on it.
+    /// Declares the work queryable and spawns [`serve_work`] on it. A request under an id
+    /// without a token is refused at once on Zenoh's thread ([`EarlyRefusal`]); the others go
+    /// through a FIFO channel, as they did, to the dispatcher.
     async fn work_queryable(&self) -> Result<JoinHandle<()>, BusError> {
-        let queryable = self.session.declare_queryable(self.keys.work());
+        let early = EarlyRefusal::new(self.keys.run_id(), self.shared)?;
+        let (to_dispatcher, fifo) = zenoh::handlers::FifoChannel::default().into_handler();
+        let queryable = self.session.declare_queryable(self.keys.work()).with((
+            move |query: Query| {
+                if !early.refused(&query) {
+                    to_dispatcher.call(query);
+                }
+            },
+            fifo,
+        ));
         let work = declare("work queryable", queryable).await?;
         Ok(tokio::spawn(serve_work(
             work,
@@ -571,11 +597,28 @@ impl Wiring<'_> {
         &self,
         park_timeout: Duration,
     ) -> Result<JoinHandle<()>, BusError> {
+        // A token is expected by the early refusal as soon as Zenoh hands it over: the requests
+        // its evaluator sends right behind it come on the same link, after it, and must not be
+        // refused while the token waits in the channel to the dispatcher.
+        let known = self.shared.lock().known_ids();
+        let keys = self.keys.clone();
+        let (to_dispatcher, fifo) = zenoh::handlers::FifoChannel::default().into_handler();
         let subscriber = self
             .session
             .liveliness()
             .declare_subscriber(super::keys::ALL_EVALUATORS)
-            .history(true);
+            .history(true)
+            .with((
+                move |sample: zenoh::sample::Sample| {
+                    if sample.kind() == SampleKind::Put {
+                        if let Some(id) = keys.evaluator_of(sample.key_expr().as_str()) {
+                            known.expect(id);
+                        }
+                    }
+                    to_dispatcher.call(sample);
+                },
+                fifo,
+            ));
         let liveliness = declare("liveliness subscriber", subscriber).await?;
         Ok(tokio::spawn(follow_evaluators(
             liveliness,
@@ -647,6 +690,54 @@ async fn start_local_evaluators(
     ))
 }
 
+/// Refuses a work request under an id that has no token (and was not caught) where Zenoh hands
+/// it over, before the dispatcher: no lock of the dispatcher taken, no queueing behind or ahead
+/// of honest requests, one pre-encoded reply for all. Ids made up by the thousand then cost the
+/// coordinator a decode, a look-up and Zenoh's own reply each, and leave nothing behind.
+/// Anything else (a known id, a request that does not decode or is of another run) goes on to
+/// the dispatcher, which checks the token again under its lock.
+struct EarlyRefusal {
+    run_id: String,
+    known: KnownIds,
+    refusal: ZBytes,
+    shared: Arc<Shared>,
+}
+
+impl EarlyRefusal {
+    fn new(run_id: &str, shared: &Arc<Shared>) -> Result<Self, BusError> {
+        Ok(Self {
+            run_id: run_id.to_string(),
+            known: shared.lock().known_ids(),
+            refusal: ZBytes::from(wire::encode(&Refusal::no_token(run_id))?),
+            shared: shared.clone(),
+        })
+    }
+
+    /// True if `query` was refused here.
+    fn refused(&self, query: &Query) -> bool {
+        let Some(payload) = query.payload() else {
+            return false;
+        };
+        let Ok(request) = wire::decode::<WorkRequest>(&payload.to_bytes()) else {
+            return false;
+        };
+        if request.header.check_run(&self.run_id).is_err()
+            || self.known.contains(&request.evaluator)
+        {
+            return false;
+        }
+        self.shared.refused_early.fetch_add(1, Ordering::Relaxed);
+        tracing::debug!(
+            evaluator = request.evaluator,
+            "work request without a liveliness token refused"
+        );
+        if let Err(e) = query.reply_err(self.refusal.clone()).wait() {
+            tracing::debug!(error = %e, "refusal not delivered");
+        }
+        true
+    }
+}
+
 /// Answers work queries: decoded and answered (or parked) by the dispatcher; a request of another
 /// protocol version gets a [`wire::Refusal`].
 async fn serve_work(
@@ -676,11 +767,15 @@ async fn serve_work(
             }
             continue;
         }
-        let replies = shared
-            .lock()
-            .on_work_request(query, &payload, Instant::now());
+        let mut d = shared.lock();
+        let replies = d.on_work_request(query, &payload, Instant::now());
+        let newcomers = d.take_newcomers();
+        drop(d);
         for r in replies {
             let _ = reply_tx.send(r);
+        }
+        for id in newcomers {
+            shared.roster.asked_for_work(&id);
         }
     }
 }

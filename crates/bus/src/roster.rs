@@ -5,10 +5,13 @@
 //! The roster is kept beside the dispatcher, not in it: it reads the same events (liveliness
 //! tokens, result batches, with the counters before and after the dispatcher took a batch) and
 //! adds what only a display needs, the host of each evaluator process, which the coordinator asks
-//! it for ([`ask_evaluators`]) on its info queryable ([`serve_info`]) when its token appears.
-//! Everything in it comes from the bus, so it is bounded: only evaluators whose liveliness token
-//! was seen get an entry, at most [`MAX_LIVE`] of them, and of those that left the last
-//! [`MAX_GONE`] are kept.
+//! it for ([`ask_evaluators`]) on its info queryable ([`serve_info`]) once it has asked for work
+//! under its token. Everything in it comes from the bus, so it is bounded: only evaluators whose
+//! liveliness token was seen get an entry, at most [`MAX_LIVE`] of them, and of those that left
+//! the last [`MAX_GONE`] are kept. The questions are bounded too: tokens that never ask for work
+//! get none (each question to a key nobody serves costs Zenoh a walk of its whole routing table:
+//! asking every token of a flood of 10,000 starved the run), at most [`MAX_ASKING`] evaluators
+//! are being asked at once, and at most [`MAX_WAITING`] wait their turn (more are not asked).
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
@@ -27,6 +30,10 @@ pub const MAX_LIVE: usize = 4096;
 pub const MAX_GONE: usize = 64;
 /// Entries in one status message: live ones first, then those that left most recently.
 pub const MAX_LISTED: usize = 256;
+/// Evaluators being asked for their info at once.
+pub const MAX_ASKING: usize = 8;
+/// Evaluators waiting to be asked for their info; more are not asked (their host stays unknown).
+pub const MAX_WAITING: usize = 64;
 /// Longest host name kept from an info message.
 const MAX_HOST: usize = 128;
 /// Largest info message read.
@@ -56,6 +63,8 @@ struct Entry {
     /// Results at the start of the current rate window.
     mark: (Instant, u64),
     rate: f64,
+    /// Put in line to be asked for its info since its token last appeared.
+    asked: bool,
 }
 
 #[derive(Debug)]
@@ -71,8 +80,8 @@ pub struct Roster {
     host: String,
     local_threads: u32,
     inner: Mutex<Inner>,
-    /// Where the ids of remote evaluators that joined go to be asked for their info.
-    to_ask: Mutex<Option<mpsc::UnboundedSender<String>>>,
+    /// Where the ids of remote evaluators that asked for work go to be asked for their info.
+    to_ask: Mutex<Option<mpsc::Sender<String>>>,
 }
 
 impl Roster {
@@ -106,11 +115,6 @@ impl Roster {
             return;
         }
         let local = id.starts_with(&self.local_prefix);
-        if !local {
-            if let Some(tx) = &*self.to_ask.lock().unwrap_or_else(|p| p.into_inner()) {
-                let _ = tx.send(id.to_string());
-            }
-        }
         inner.entries.insert(
             id.to_string(),
             Entry {
@@ -122,8 +126,26 @@ impl Roster {
                 refused: 0,
                 mark: (now, 0),
                 rate: 0.0,
+                asked: false,
             },
         );
+    }
+
+    /// Evaluator `id` asked for work under its token for the first time since it joined: a
+    /// remote one whose host is not known yet is put in line to be asked for its info (if the
+    /// line has room).
+    pub fn asked_for_work(&self, id: &str) {
+        let mut inner = self.lock();
+        let Some(entry) = inner.entries.get_mut(id) else {
+            return;
+        };
+        if entry.asked || !entry.live || entry.host.is_some() || id.starts_with(&self.local_prefix)
+        {
+            return;
+        }
+        if let Some(tx) = &*self.to_ask.lock().unwrap_or_else(|p| p.into_inner()) {
+            entry.asked = tx.try_send(id.to_string()).is_ok();
+        }
     }
 
     /// An evaluator's liveliness token vanished.
@@ -133,6 +155,7 @@ impl Roster {
             entry.live = false;
             entry.last_seen = now;
             entry.rate = 0.0;
+            entry.asked = false;
         }
         let mut gone: Vec<(Instant, String)> = inner
             .entries
@@ -240,17 +263,21 @@ pub fn host_name() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
-/// Asks every remote evaluator of `roster` that joins for its info, until `roster` is gone.
+/// Asks every remote evaluator of `roster` put in line ([`Roster::asked_for_work`]) for its
+/// info, [`MAX_ASKING`] at a time, until `roster` is gone.
 pub async fn ask_evaluators(session: Session, keys: RunKeys, roster: Arc<Roster>) {
-    let (tx, mut joined) = mpsc::unbounded_channel();
+    let (tx, mut line) = mpsc::channel(MAX_WAITING);
     *roster.to_ask.lock().unwrap_or_else(|p| p.into_inner()) = Some(tx);
-    while let Some(id) = joined.recv().await {
-        tokio::spawn(ask_info(
-            session.clone(),
-            keys.clone(),
-            id,
-            Arc::downgrade(&roster),
-        ));
+    let asking = Arc::new(tokio::sync::Semaphore::new(MAX_ASKING));
+    while let Some(id) = line.recv().await {
+        let Ok(permit) = asking.clone().acquire_owned().await else {
+            return;
+        };
+        let (session, keys, roster) = (session.clone(), keys.clone(), Arc::downgrade(&roster));
+        tokio::spawn(async move {
+            ask_info(session, keys, id, roster).await;
+            drop(permit);
+        });
     }
 }
 
@@ -340,6 +367,38 @@ mod tests {
         assert!((remote.items_per_s - 15.0).abs() < 1e-9, "{remote:?}");
         let local = figures.iter().find(|f| f.id == "z0-0").unwrap();
         assert!(local.local && local.threads == 2 && local.host.is_some());
+    }
+
+    #[test]
+    fn only_evaluators_that_asked_for_work_are_asked_for_their_info_and_the_line_is_bounded() {
+        let roster = Roster::new("z0", 1);
+        let (tx, mut line) = mpsc::channel(MAX_WAITING);
+        *roster.to_ask.lock().unwrap() = Some(tx);
+        let t0 = Instant::now();
+        // 10,000 tokens that never ask for work: no question.
+        for i in 0..10_000 {
+            roster.joined(&format!("phantom-{i}"), t0);
+        }
+        assert!(line.try_recv().is_err());
+        // The local node is never asked; a remote one once, however often it asks for work; an
+        // id without an entry not at all.
+        roster.joined("z0-0", t0);
+        roster.asked_for_work("z0-0");
+        roster.asked_for_work("no-token");
+        for _ in 0..3 {
+            roster.asked_for_work("phantom-0");
+        }
+        assert_eq!(line.try_recv().unwrap(), "phantom-0");
+        assert!(line.try_recv().is_err());
+        // At most MAX_WAITING wait in line.
+        for i in 1..1000 {
+            roster.asked_for_work(&format!("phantom-{i}"));
+        }
+        let mut waiting = 0;
+        while line.try_recv().is_ok() {
+            waiting += 1;
+        }
+        assert_eq!(waiting, MAX_WAITING);
     }
 
     #[test]

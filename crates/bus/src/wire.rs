@@ -292,6 +292,17 @@ impl Refusal {
             text: text.into(),
         }
     }
+
+    /// The refusal of a work request under an id without a liveliness token: the same bytes for
+    /// every such request (the requester knows its own id), so that the coordinator encodes it
+    /// once.
+    pub fn no_token(run_id: &str) -> Self {
+        Self::new(
+            run_id,
+            RefusalReason::NoToken,
+            "no liveliness token under this evaluator id: an evaluator declares one before it asks (ask again)",
+        )
+    }
 }
 
 /// One emigrant: its index in the source island, its chromosome and its fitness (immigrants are

@@ -7,11 +7,14 @@
 //! Evaluators that were caught returning a wrong fitness are kept apart (bounded the same way),
 //! so that their later requests are refused by name.
 
-use std::collections::HashMap;
-use std::sync::Arc;
+use std::collections::{HashMap, HashSet};
+use std::sync::{Arc, RwLock};
 use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
+
+/// Tokens on their way to the table that [`KnownIds`] holds beyond the table's own ids.
+const MAX_EXPECTED: usize = 1024;
 
 /// Longest host name kept from a work request (it is self-declared and only shown).
 const MAX_HOST_CHARS: usize = 64;
@@ -71,18 +74,79 @@ pub(super) enum Joined {
     Untrusted,
 }
 
+/// The ids of the table (live and caught), readable without the dispatcher: a copy kept beside
+/// it behind a lock of its own, so that the coordinator refuses a work request under any other
+/// id on Zenoh's thread, without the dispatcher's lock and without queueing it behind honest
+/// requests ([`super::Dispatcher::known_ids`]). Bounded: the table's ids, and at most
+/// [`MAX_EXPECTED`] tokens on their way to it.
+#[derive(Debug, Clone, Default)]
+pub struct KnownIds {
+    ids: Arc<RwLock<HashSet<Arc<str>>>>,
+    /// Most ids held: the table's two bounds, and room for tokens on their way to it.
+    bound: usize,
+}
+
+impl KnownIds {
+    /// A request under `id` must go to the dispatcher: it has a token, or was caught.
+    pub fn contains(&self, id: &str) -> bool {
+        self.ids
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .contains(id)
+    }
+
+    /// A token under `id` has just appeared and is on its way to the dispatcher, which takes it
+    /// or forgets it: requests under `id` go to the dispatcher from now on (a request may come
+    /// right behind its token, before the dispatcher has it). Ignored beyond the bound.
+    pub fn expect(&self, id: &str) {
+        let mut ids = self.ids.write().unwrap_or_else(|p| p.into_inner());
+        if ids.len() < self.bound && !ids.contains(id) {
+            ids.insert(Arc::from(id));
+        }
+    }
+
+    fn insert(&self, id: Arc<str>) {
+        self.ids
+            .write()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(id);
+    }
+
+    fn remove(&self, id: &str) {
+        self.ids
+            .write()
+            .unwrap_or_else(|p| p.into_inner())
+            .remove(id);
+    }
+
+    pub fn len(&self) -> usize {
+        self.ids.read().unwrap_or_else(|p| p.into_inner()).len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
 /// The live evaluators, and the ones caught lying.
 #[derive(Debug, Default)]
 pub(super) struct Evaluators {
     live: HashMap<Arc<str>, Evaluator>,
     untrusted: HashMap<Arc<str>, String>,
     max: usize,
+    /// The keys of `live` and `untrusted`, kept in step with them.
+    known: KnownIds,
 }
 
 impl Evaluators {
     pub fn new(max: usize) -> Self {
+        let max = max.max(1);
         Self {
-            max: max.max(1),
+            max,
+            known: KnownIds {
+                ids: Arc::default(),
+                bound: 2 * max + MAX_EXPECTED,
+            },
             ..Self::default()
         }
     }
@@ -95,10 +159,14 @@ impl Evaluators {
             return Joined::Known;
         }
         if self.live.len() >= self.max {
+            // It may have been expected (`KnownIds::expect`): it is not in the table after all.
+            self.known.remove(id);
             return Joined::Full;
         }
+        let id: Arc<str> = Arc::from(id);
+        self.known.insert(id.clone());
         self.live.insert(
-            Arc::from(id),
+            id,
             Evaluator {
                 threads: 0,
                 capacity: 1,
@@ -120,7 +188,16 @@ impl Evaluators {
     }
 
     pub fn remove(&mut self, id: &str) -> Option<Evaluator> {
-        self.live.remove(id)
+        let removed = self.live.remove(id)?;
+        if !self.untrusted.contains_key(id) {
+            self.known.remove(id);
+        }
+        Some(removed)
+    }
+
+    /// The ids of the table, shared (see [`KnownIds`]).
+    pub fn known(&self) -> KnownIds {
+        self.known.clone()
     }
 
     pub fn get(&self, id: &str) -> Option<&Evaluator> {
@@ -146,6 +223,8 @@ impl Evaluators {
         let (key, evaluator) = self.live.remove_entry(id)?;
         if self.untrusted.len() < self.max {
             self.untrusted.insert(key, evaluator.host.clone());
+        } else {
+            self.known.remove(id);
         }
         Some(Caught {
             evaluator: id.to_string(),
@@ -167,6 +246,10 @@ impl Evaluators {
 
     pub fn len(&self) -> usize {
         self.live.len()
+    }
+
+    pub fn untrusted_len(&self) -> usize {
+        self.untrusted.len()
     }
 
     pub fn threads(&self) -> u64 {

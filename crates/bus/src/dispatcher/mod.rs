@@ -50,7 +50,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
-pub use evaluators::{session_of, Caught};
+pub use evaluators::{session_of, Caught, KnownIds};
 use evaluators::{Evaluators, Joined};
 
 use super::wire::{
@@ -131,6 +131,24 @@ pub struct Counters {
     pub verify_mismatches: u64,
     pub rejected: u64,
     pub rejected_dimension: u64,
+}
+
+/// How many entries each of the dispatcher's tables holds, for tests that check what a flood
+/// leaves behind (see [`Dispatcher::sizes`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TableSizes {
+    /// Evaluators with a token.
+    pub evaluators: usize,
+    /// Evaluators caught by verification.
+    pub untrusted: usize,
+    /// Items of the open batch.
+    pub entries: usize,
+    /// Keys waiting to be handed out (some may be stale).
+    pub queue: usize,
+    /// Parked work requests.
+    pub parked: usize,
+    /// Results waiting for the coordinator's own evaluation.
+    pub checks: usize,
 }
 
 /// The GA submitted a batch while another one is still open.
@@ -217,6 +235,9 @@ pub struct Dispatcher<T> {
     newly_caught: Vec<Caught>,
     /// The islands whose results are this dispatcher's (`None`: all); see [`Self::hosting`].
     hosted_islands: Option<Vec<u32>>,
+    /// Evaluators whose first work request under their token came since the last
+    /// [`Self::take_newcomers`] (at most `max_evaluators`).
+    newcomers: Vec<Arc<str>>,
     counters: Counters,
 }
 
@@ -236,6 +257,7 @@ impl<T> Dispatcher<T> {
             sampler: ChaCha8Rng::seed_from_u64(config.verify_seed.unwrap_or_else(rand::random)),
             newly_caught: Vec::new(),
             hosted_islands: None,
+            newcomers: Vec::new(),
             counters: Counters::default(),
             config,
         }
@@ -251,6 +273,26 @@ impl<T> Dispatcher<T> {
 
     pub fn counters(&self) -> &Counters {
         &self.counters
+    }
+
+    /// The ids a work request may come from to be more than refused for want of a token (live
+    /// and caught evaluators), shared and kept up to date: whoever holds it can refuse every
+    /// other request ([`RefusalReason::NoToken`], [`Refusal::no_token`]) without this dispatcher
+    /// (and counts those refusals itself: they are not in [`Counters::no_token`]).
+    pub fn known_ids(&self) -> KnownIds {
+        self.evaluators.known()
+    }
+
+    /// The size of every table the dispatcher keeps.
+    pub fn sizes(&self) -> TableSizes {
+        TableSizes {
+            evaluators: self.evaluators.len(),
+            untrusted: self.evaluators.untrusted_len(),
+            entries: self.entries.len(),
+            queue: self.queue.len(),
+            parked: self.parked.len(),
+            checks: self.checks.len(),
+        }
     }
 
     /// Evaluators currently known to be alive (liveliness token seen).
@@ -450,6 +492,13 @@ impl<T> Dispatcher<T> {
             return vec![(token, self.refusal(RefusalReason::NoToken, id))];
         };
         self.counters.requests += 1;
+        let first = self
+            .evaluators
+            .get(id)
+            .is_some_and(|e| e.last_request.is_none());
+        if first && self.newcomers.len() < self.config.max_evaluators {
+            self.newcomers.push(evaluator.clone());
+        }
         self.evaluators
             .declare(id, request.threads, request.capacity, &request.host, now);
         let max_items = request.max_items.max(1) as usize;
@@ -482,6 +531,13 @@ impl<T> Dispatcher<T> {
                 Vec::new()
             }
         }
+    }
+
+    /// The evaluators (with a token) whose first work request came since the last call: the
+    /// coordinator asks only these for their host, so that tokens that never ask cost no
+    /// question.
+    pub fn take_newcomers(&mut self) -> Vec<Arc<str>> {
+        std::mem::take(&mut self.newcomers)
     }
 
     /// The evaluator that sent result batch `payload`, if the batch carries the MAC of that
@@ -967,9 +1023,7 @@ impl<T> Dispatcher<T> {
 
     fn refusal(&self, reason: RefusalReason, evaluator: &str) -> Answer {
         let text = match reason {
-            RefusalReason::NoToken => format!(
-                "no liveliness token under evaluator id {evaluator:?}: an evaluator declares one before it asks (ask again)"
-            ),
+            RefusalReason::NoToken => return Answer::Refused(Refusal::no_token(&self.run_id)),
             RefusalReason::Untrusted => format!(
                 "evaluator {evaluator:?} returned a fitness that differs from the coordinator's own evaluation: it gets no more work in this run"
             ),

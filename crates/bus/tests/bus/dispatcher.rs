@@ -542,6 +542,79 @@ fn requests_without_a_token_get_no_lease_and_leave_nothing_behind() {
 }
 
 #[test]
+fn ten_thousand_tokenless_ids_leave_every_table_as_it_was_and_tokens_stop_at_the_bound() {
+    let t0 = Instant::now();
+    let mut d = Dispatcher::<u32>::new(
+        RUN,
+        spec_hash(SPEC),
+        2,
+        DispatcherConfig {
+            max_evaluators: 4096,
+            ..config()
+        },
+    );
+    d.on_evaluator_joined("honest");
+    d.submit(&batch(40), t0).unwrap();
+    // The honest evaluator holds a lease: the tables hold a batch, a queue and a holder.
+    let first = take(&mut d, 1, "honest", 4, t0);
+    let mut x: u64 = 0x2545_f491_4f6c_dd1d;
+    let mut made_up = || {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        format!("{x:016x}-0")
+    };
+    let before = d.sizes();
+    assert!(before.entries == 40 && before.queue > 0, "{before:?}");
+    // 10,000 requests under made-up ids over 0.9 s of the fake clock (within the park timeout,
+    // so that nothing of the honest evaluator's changes meanwhile), the clock ticking each 100.
+    for token in 0..10_000u32 {
+        let now = t0 + Duration::from_micros(90 * u64::from(token));
+        let replies = d.on_work_request(100 + token, &request(&made_up(), u32::MAX), now);
+        assert!(
+            matches!(&replies[..], [(t, Answer::Refused(r))] if *t == 100 + token && r.reason == RefusalReason::NoToken),
+            "{replies:?}"
+        );
+        if token.is_multiple_of(100) {
+            assert!(d.on_tick(now).is_empty());
+        }
+    }
+    assert_eq!(d.sizes(), before, "nothing of 10,000 made-up ids is kept");
+    assert_eq!(d.counters().no_token, 10_000);
+
+    // 10,000 tokens under made-up ids: the table stops at its bound, the rest are counted...
+    let phantoms: Vec<String> = (0..10_000).map(|_| made_up()).collect();
+    for id in &phantoms {
+        d.on_evaluator_joined(id);
+    }
+    assert_eq!(d.sizes().evaluators, 4096);
+    assert_eq!(d.counters().table_full, 10_000 - 4095);
+    // ...none of them is served, as none asks, and the honest share is whole...
+    let second = take(&mut d, 2, "honest", 4, t0);
+    assert_eq!(second.items.len(), 4);
+    // ...and when they go, every table is as it was.
+    for id in &phantoms {
+        assert!(d.on_evaluator_lost(id, t0).is_empty());
+    }
+    let after = d.sizes();
+    assert_eq!(
+        (
+            after.evaluators,
+            after.untrusted,
+            after.parked,
+            after.checks
+        ),
+        (1, 0, 0, 0),
+        "{after:?}"
+    );
+    d.on_results(&results_of("honest", &first), t0);
+    d.on_results(&results_of("honest", &second), t0);
+    finish(&mut d, "honest", t0);
+    assert_eq!(d.take_results().unwrap(), expected(40));
+    assert_eq!(d.sizes().entries, 0);
+}
+
+#[test]
 fn an_evaluator_whose_session_is_gone_is_lost_despite_a_token_under_its_id() {
     let t0 = Instant::now();
     let mut d = dispatcher();

@@ -212,6 +212,44 @@ async fn ten_thousand_made_up_ids_get_nothing_and_leave_nothing() {
     node.stop().await;
 }
 
+#[tokio::test(flavor = "multi_thread")]
+async fn ten_thousand_made_up_tokens_stop_at_the_bound_and_go_with_their_session() {
+    let (endpoint, ev, m, node) =
+        one_evaluator(CoordinatorOptions::new("tokens", SPEC, 3), 2, 200).await;
+    // Tokens under 10,000 made-up ids of the flooder's own session, so that the coordinator's
+    // session check keeps them: only the table's bound holds them back.
+    let flooder = client_session(&endpoint).await;
+    let mut x = 0x9e37_79b9_7f4a_7c15u64;
+    let mut tokens = Vec::new();
+    for _ in 0..10_000 {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        let key = format!("dlga/tokens/evaluators/{}-{x:016x}", flooder.zid());
+        tokens.push(flooder.liveliness().declare_token(key).await.unwrap());
+    }
+    wait_until("every token seen", T, || {
+        m.evaluators() as u64 + m.counters().table_full == 10_001
+    })
+    .await;
+    let c = m.counters();
+    assert_eq!(
+        (m.evaluators(), c.table_full),
+        (4096, 10_000 - 4095),
+        "{c:?}"
+    );
+    // Tokens that never ask take nothing from the honest evaluator, which serves on exactly.
+    three_batches(&ev, 0, 400).await;
+    // The flooder's session closes: its tokens go, and the table is as it was.
+    flooder.close().await.unwrap();
+    wait_until("the made-up tokens to go", T, || m.evaluators() == 1).await;
+    assert_eq!(m.evaluator_ids(), vec![node.id().to_string()]);
+    three_batches(&ev, 3, 400).await;
+    assert_eq!(m.counters().results, 2400);
+    drop(tokens);
+    node.stop().await;
+}
+
 /// Three batches of `n` items for generations `first..first + 3`, exact; their wall time.
 async fn three_batches(ev: &Arc<Mutex<ZenohEvaluator>>, first: u64, n: u32) -> Duration {
     let begun = Instant::now();
