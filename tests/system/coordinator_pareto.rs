@@ -84,14 +84,11 @@ fn the_outputs_of_a_zdt1_run_agree_and_do_not_depend_on_the_threads() {
     );
     let rows: Vec<csv::StringRecord> = csv.records().map(Result::unwrap).collect();
     assert_eq!(rows.len(), front.len());
-    // serde_json reads floats to within an ulp (without its float_roundtrip feature); the CSV
-    // is read exactly.
-    let close = |a: f64, b: f64| (a - b).abs() <= 1e-15 * a.abs().max(1e-300);
     for (row, design) in rows.iter().zip(front) {
         let f1: f64 = row[30].parse().unwrap();
-        assert!(close(f1, design["objectives"]["f1"].as_f64().unwrap()));
+        assert_eq!(f1, design["objectives"]["f1"].as_f64().unwrap());
         let x0: f64 = row[0].parse().unwrap();
-        assert!(close(x0, design["genes"]["x0"].as_f64().unwrap()));
+        assert_eq!(x0, design["genes"]["x0"].as_f64().unwrap());
         // ZDT1's f1 is its first variable.
         assert_eq!(f1, x0);
     }
@@ -100,7 +97,7 @@ fn the_outputs_of_a_zdt1_run_agree_and_do_not_depend_on_the_threads() {
     let rows: Vec<csv::StringRecord> = csv.records().map(Result::unwrap).collect();
     assert_eq!(rows.len(), 30 * 4);
     let last: f64 = rows[rows.len() - 1][10].parse().unwrap();
-    assert!(close(last, r["hypervolume"].as_f64().unwrap()));
+    assert_eq!(last, r["hypervolume"].as_f64().unwrap());
     // After 30 generations the front is still well above ZDT1's (0.088 of 2/3, measured), and
     // better than after the first.
     let first: f64 = rows[3][10].parse().unwrap();
