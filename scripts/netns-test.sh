@@ -4,6 +4,9 @@
 # is cut (`ip link set ... down`) for longer than Zenoh's transport lease, then restored. The run
 # must finish within a bound with result.json (but for the wall time) and history.csv identical
 # to a reference run of the same config on one local evaluator: no individual lost or doubled.
+# Then the routed case: router A beside the coordinator (its client), router B in another
+# namespace linked to A, and one evaluator as B's client in a third namespace whose only link is
+# to B's, so that all work crosses both routers; the same identical result is required.
 #
 #   sudo scripts/netns-test.sh            # as root; run by .ci/run after cargo test
 #   BIN_DIR=target/release scripts/netns-test.sh
@@ -11,7 +14,8 @@
 #
 # Prints "SKIP: ..." and exits 0 where network namespaces cannot be made (not root, a container
 # without CAP_SYS_ADMIN). Binaries come from target/debug (cargo test or cargo build --bins builds
-# them) or BIN_DIR. Needs iproute2 (ip) and coreutils timeout. Takes about a minute on 2 cores.
+# them) or BIN_DIR. Needs iproute2 (ip, ss) and coreutils timeout. Takes about a minute and a half
+# on 2 cores.
 set -euo pipefail
 
 cd "$(dirname "$0")/.."
@@ -21,6 +25,7 @@ config=configs/paper.toml
 # in the debug build), short enough for CI.
 problem=(--config "$config" --set ga.population=16 --islands 2 --generations 90)
 port=7447
+router_port=7448 # the routed case's routers (both), so that nothing meets the peer case's port
 # Zenoh's default transport lease is 10 s: a shorter cut would only delay packets (TCP
 # retransmits them) and the session would never drop.
 outage_min_s=13
@@ -33,7 +38,7 @@ skip() {
 }
 [[ $(id -u) == 0 ]] || skip "needs root to create network namespaces (run it with sudo)"
 command -v ip >/dev/null || skip "the ip command (iproute2) is not installed"
-for b in coordinator evaluator; do
+for b in coordinator evaluator router; do
   if [[ ! -x $bin_dir/$b ]]; then
     echo "error: $bin_dir/$b not found; run 'cargo build --bins' or set BIN_DIR" >&2
     exit 1
@@ -48,6 +53,7 @@ ns_a=dlga-$tag-eva
 ns_b=dlga-$tag-evb
 veth_ca=dl${tag}ca veth_ac=dl${tag}ac
 veth_cb=dl${tag}cb veth_bc=dl${tag}bc
+veth_ab=dl${tag}ab veth_ba=dl${tag}ba
 
 if ! ip netns add "$ns_c" 2>/dev/null; then
   skip "'ip netns add' is not allowed here (no CAP_SYS_ADMIN, or a container without netns)"
@@ -80,6 +86,16 @@ fail() {
   done
   exit 1
 }
+
+# Identical result.json (but for the wall time) and history.csv: $1 is the run's --out.
+same_as_reference() {
+  grep -v '"wall_time_s"' "$1/result.json" >"$1/result.json.cmp"
+  cmp -s "$work/reference/result.json.cmp" "$1/result.json.cmp" ||
+    fail "$1/result.json differs from the reference: $(diff "$work/reference/result.json.cmp" "$1/result.json.cmp" | head -20)"
+  cmp -s "$work/reference/history.csv" "$1/history.csv" ||
+    fail "$1/history.csv differs from the reference: $(diff "$work/reference/history.csv" "$1/history.csv" | head -20)"
+}
+
 now() { date +%s.%N; }
 secs() { awk -v a="$1" -v b="$2" 'BEGIN { printf "%.1f", b - a }'; }
 
@@ -200,13 +216,8 @@ wait "$coordinator" || status=$?
 ((status == 0)) || fail "the coordinator exited with status $status"
 
 # Identical result: everything in result.json but the wall time, and the whole history.
-for f in "$work/reference/result.json" "$out/result.json"; do
-  grep -v '"wall_time_s"' "$f" >"$f.cmp"
-done
-cmp -s "$work/reference/result.json.cmp" "$out/result.json.cmp" ||
-  fail "result.json differs from the reference: $(diff "$work/reference/result.json.cmp" "$out/result.json.cmp" | head -20)"
-cmp -s "$work/reference/history.csv" "$out/history.csv" ||
-  fail "history.csv differs from the reference: $(diff "$work/reference/history.csv" "$out/history.csv" | head -20)"
+grep -v '"wall_time_s"' "$work/reference/result.json" >"$work/reference/result.json.cmp"
+same_as_reference "$out"
 running "$evaluator_b" || fail "the reconnected evaluator exited"
 # Zenoh itself re-opened the session: a peer retries its configured connect endpoints when a
 # session to one of them closes (lease expiry included), so no dlga code is involved.
@@ -225,9 +236,74 @@ counters=$(awk '
     printf "%d submitted, %d results, re-issued %d (evaluator gone) + %d (lease expired), %d late copies dropped\n",
       c["submitted"], c["results"], c["reissued_lost"], c["reissued_expired"], c["duplicates"] + c["stale"]
   }' "$out/bus.json") || fail "cannot read the counters in $out/bus.json"
+
+# The routed case: coordinator (client) -> router A, both in $ns_c; router B in $ns_a, linked to
+# A over the veth pair of $ns_a; one evaluator in $ns_b as B's client. $ns_b's link to $ns_c goes
+# and a link to $ns_a comes instead, so the evaluator cannot reach A: every item crosses both
+# routers. Evaluator B of the peer case stops first (SIGINT, a clean stop).
+echo "netns-test: routed run (coordinator and router A in $ns_c, router B in $ns_a, evaluator in $ns_b)"
+kill -INT "$evaluator_b"
+evaluator_b_done() { ! running "$evaluator_b"; }
+wait_for "$bound_s" "evaluator B of the peer case to stop" evaluator_b_done
+wait "$evaluator_b" 2>/dev/null || true
+ip -n "$ns_c" link del "$veth_cb" # and with it its peer in $ns_b
+ip link add "$veth_ab" netns "$ns_a" type veth peer name "$veth_ba" netns "$ns_b"
+ip -n "$ns_a" addr add 10.231.3.1/24 dev "$veth_ab"
+ip -n "$ns_b" addr add 10.231.3.2/24 dev "$veth_ba"
+ip -n "$ns_a" link set "$veth_ab" up
+ip -n "$ns_b" link set "$veth_ba" up
+ip -n "$ns_b" route get 10.231.3.1 >/dev/null || fail "no route from $ns_b to router B"
+for address in 10.231.1.1 10.231.2.1; do
+  if ip -n "$ns_b" route get "$address" >/dev/null 2>&1; then
+    fail "$ns_b still has a route to router A's namespace ($address)"
+  fi
+done
+
+listening() { ip netns exec "$1" ss -ltn | grep -q ":$router_port "; }
+routed_id=netns-routed-$tag
+routed_out=$work/routed
+t_routed=$(now)
+ip netns exec "$ns_c" "$bin_dir/router" --listen "tcp/0.0.0.0:$router_port" >"$work/router-a.log" 2>&1 &
+router_a=$!
+pids+=("$router_a")
+wait_for "$bound_s" "router A to listen" listening "$ns_c"
+ip netns exec "$ns_c" "$bin_dir/coordinator" "${problem[@]}" --local-evaluators 0 --quiet \
+  --zenoh-config configs/zenoh-router-client.json5 --connect "tcp/127.0.0.1:$router_port" \
+  --run-id "$routed_id" --out "$routed_out" >"$work/routed-coordinator.log" 2>&1 &
+routed_coordinator=$!
+pids+=("$routed_coordinator")
+RUST_LOG=$evaluator_log ip netns exec "$ns_a" "$bin_dir/router" --listen "tcp/0.0.0.0:$router_port" \
+  --connect "tcp/10.231.1.1:$router_port" >"$work/router-b.log" 2>&1 &
+router_b=$!
+pids+=("$router_b")
+wait_for "$bound_s" "router B to listen" listening "$ns_a"
+ip netns exec "$ns_b" "$bin_dir/evaluator" --zenoh-config configs/zenoh-router-client.json5 \
+  --connect "tcp/10.231.3.1:$router_port" --run-id "$routed_id" --threads 1 \
+  >"$work/routed-evaluator.log" 2>&1 &
+routed_evaluator=$!
+pids+=("$routed_evaluator")
+routed_joined() {
+  running "$routed_coordinator" || fail "the routed coordinator ended early"
+  grep -q 'evaluator joined' "$work/routed-coordinator.log"
+}
+wait_for "$bound_s" "the evaluator behind router B to join" routed_joined
+t_routed_joined=$(now)
+routed_done() { ! running "$routed_coordinator"; }
+wait_for "$reference_bound_s" "the routed run to complete" routed_done
+t_routed_end=$(now)
+status=0
+wait "$routed_coordinator" || status=$?
+((status == 0)) || fail "the routed coordinator exited with status $status"
+same_as_reference "$routed_out"
+for p in "$router_a" "$router_b" "$routed_evaluator"; do
+  running "$p" || fail "a router or the routed evaluator exited during the run"
+done
+grep -q "Successfully connected to configured peer tcp/10.231.1.1:$router_port" "$work/router-b.log" ||
+  fail "router B's log does not show its link to router A"
+
 ok=1
 cat <<EOF
-PASS: netns-test: identical result.json (but for the wall time) and history.csv
+PASS: netns-test: identical result.json (but for the wall time) and history.csv, peer to peer and routed
   reference run (1 local evaluator):           ${reference_s} s
   distributed run, start to end:               $(secs "$t_start" "$t_end") s
   evaluator A killed at:                       $(secs "$t_start" "$t_kill") s
@@ -237,4 +313,6 @@ PASS: netns-test: identical result.json (but for the wall time) and history.csv
   B rejoined after the link came back:         $(secs "$t_up" "$t_rejoined") s
   run completed after the link came back:      $(secs "$t_up" "$t_end") s
   bus counters (bus.json):                     ${counters}
+  routed run (2 routers), start to end:        $(secs "$t_routed" "$t_routed_end") s
+  evaluator behind router B joined after:      $(secs "$t_routed" "$t_routed_joined") s
 EOF
