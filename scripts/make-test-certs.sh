@@ -3,6 +3,8 @@
 #   ca.pem, ca.key                  the test CA (give ca.pem to every process)
 #   coordinator.pem, coordinator.key   server certificate, SAN DNS:localhost, IP:127.0.0.1
 #                                   (and any names given with --san)
+#   router.pem, router.key          the same for a router (CN "dlga router"; the coordinator's
+#                                   certificate is then its client certificate)
 #   evaluator.pem, evaluator.key    client certificate signed by the test CA (CN "dlga evaluator")
 #   observer.pem, observer.key      another one (CN "dlga observer": the ACL example lets it
 #                                   read the status only)
@@ -16,7 +18,7 @@
 set -euo pipefail
 
 usage() {
-  sed -n '2,14p' "$0" >&2
+  sed -n '2,16p' "$0" >&2
   exit 2
 }
 [[ $# -ge 1 ]] || usage
@@ -68,19 +70,20 @@ ca ca "dlga test CA"
 # Zenoh peers may both accept and open links, so each certificate serves both purposes; the
 # names matter only for the side that is connected to (verify_name_on_connect).
 leaf coordinator ca "dlga coordinator" serverAuth,clientAuth "DNS:localhost,IP:127.0.0.1$extra_san"
+leaf router ca "dlga router" serverAuth,clientAuth "DNS:localhost,IP:127.0.0.1$extra_san"
 leaf evaluator ca "dlga evaluator" clientAuth,serverAuth "DNS:evaluator"
 leaf observer ca "dlga observer" clientAuth,serverAuth "DNS:observer"
 ca rogue-ca "rogue CA"
 leaf rogue rogue-ca "rogue evaluator" clientAuth,serverAuth "DNS:evaluator"
 chmod 600 ./*.key
 
-openssl verify -CAfile ca.pem coordinator.pem evaluator.pem observer.pem >/dev/null
+openssl verify -CAfile ca.pem coordinator.pem router.pem evaluator.pem observer.pem >/dev/null
 if openssl verify -CAfile ca.pem rogue.pem >/dev/null 2>&1; then
   echo "error: the rogue certificate verifies against the test CA; this should never happen" >&2
   exit 1
 fi
 echo "made in $(pwd) (valid $days days):"
-for f in ca coordinator evaluator observer rogue-ca rogue; do
+for f in ca coordinator router evaluator observer rogue-ca rogue; do
   printf '  %-16s %s\n' "$f.pem" "$(openssl x509 -in "$f.pem" -noout -subject -ext subjectAltName 2>/dev/null |
     tr '\n' ' ' | sed 's/  */ /g')"
 done

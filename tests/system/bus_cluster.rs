@@ -13,7 +13,7 @@ use crate::bus_common::{checkpoint_generation, client_session, free_endpoint};
 use crate::processes::{poll_until, signal};
 
 /// A child process killed if the test ends early.
-struct Proc(Child);
+pub(crate) struct Proc(pub(crate) Child);
 
 impl Drop for Proc {
     fn drop(&mut self) {
@@ -26,7 +26,7 @@ fn evaluator(endpoint: &str, run_id: &str) -> Proc {
     evaluator_with(endpoint, run_id, &[], Stdio::inherit())
 }
 
-fn evaluator_with(endpoint: &str, run_id: &str, extra: &[&str], stderr: Stdio) -> Proc {
+pub(crate) fn evaluator_with(endpoint: &str, run_id: &str, extra: &[&str], stderr: Stdio) -> Proc {
     Proc(
         Command::new(env!("CARGO_BIN_EXE_evaluator"))
             .args(["--connect", endpoint, "--run-id", run_id, "--threads", "1"])
@@ -50,7 +50,7 @@ fn coordinator_for(out: &Path, bus: &[&str], run_id: &str, local: usize, generat
 }
 
 /// The same with `extra` arguments and the coordinator's stderr going to `stderr`.
-fn coordinator_with(
+pub(crate) fn coordinator_with(
     out: &Path,
     bus: &[&str],
     run_id: &str,
@@ -77,7 +77,7 @@ fn coordinator_with(
 }
 
 /// result.json without the wall time, and history.csv.
-fn outcome(dir: &Path) -> (serde_json::Value, String) {
+pub(crate) fn outcome(dir: &Path) -> (serde_json::Value, String) {
     let mut json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
     json.as_object_mut().unwrap().remove("wall_time_s");
@@ -88,7 +88,7 @@ fn outcome(dir: &Path) -> (serde_json::Value, String) {
 }
 
 /// Waits for a coordinator to end (a hung run fails the test instead of hanging it).
-fn finish(mut p: Proc) {
+pub(crate) fn finish(mut p: Proc) {
     let mut status = None;
     poll_until("the coordinator to end", Duration::from_secs(300), || {
         status = p.0.try_wait().unwrap();
@@ -269,15 +269,21 @@ const ROUTER_CLIENT: &str = concat!(
 
 /// A `router` process listening on `endpoint`, once it accepts connections.
 fn router(endpoint: &str) -> Proc {
+    router_with(&["--listen", endpoint], endpoint)
+}
+
+/// A `router` process with `args`, once its TCP port of `endpoint` (`tcp/` or `tls/`) accepts
+/// connections.
+pub(crate) fn router_with(args: &[&str], endpoint: &str) -> Proc {
     let router = Proc(
         Command::new(env!("CARGO_BIN_EXE_router"))
-            .args(["--listen", endpoint])
+            .args(args)
             .env("RUST_LOG", "warn")
             .stdout(Stdio::null())
             .spawn()
             .expect("start the router binary"),
     );
-    let address = endpoint.trim_start_matches("tcp/");
+    let (_, address) = endpoint.split_once('/').expect("proto/address");
     poll_until("the router to listen", Duration::from_secs(60), || {
         std::net::TcpStream::connect(address).is_ok()
     });
