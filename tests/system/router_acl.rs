@@ -89,6 +89,7 @@ fn spawn_forger(
                                     index,
                                 },
                                 fitness: -1e9,
+                                extra: Vec::new(),
                             })
                         })
                         .collect(),
