@@ -2,8 +2,11 @@
 //! `configs/rastrigin.toml`) for a range of seeds on local worker threads and prints each seed's
 //! best fitness and the median; with `--suite` it runs the same configuration on every built-in
 //! standard function in several dimensions and prints one table against the peers' medians
-//! ([`suite`]). `--set table.field=value` changes a setting, as in the other front ends.
+//! ([`suite`]); with `--multi` it runs NSGA-II islands (by default `configs/zdt1.toml`) on the
+//! multi-objective test problems and prints the median hypervolumes against the peers' ([`multi`]).
+//! `--set table.field=value` changes a setting, as in the other front ends.
 
+mod multi;
 mod suite;
 
 use std::ops::ControlFlow;
@@ -21,12 +24,13 @@ use crate::project::Project;
     name = "ga-quality",
     about = "Median best fitness of a GA configuration over several seeds",
     after_help = "Examples:\n  ga-quality configs/rastrigin.toml --seeds 10\n  \
-        ga-quality --suite --peers PEERS-DIR   (PEERS-DIR from scripts/peers/run_peers.py --out)"
+        ga-quality --suite --peers PEERS-DIR   (PEERS-DIR from scripts/peers/run_peers.py --out)\n  \
+        ga-quality --multi --peers PEERS-DIR   (PEERS-DIR from scripts/peers/run_multi_peers.py --out)"
 )]
 pub struct Cli {
-    /// The project file with [problem], [ga] and [islands] tables.
-    #[arg(default_value = "configs/rastrigin.toml")]
-    pub config: PathBuf,
+    /// The project file with [problem], [ga] and [islands] tables (default:
+    /// configs/rastrigin.toml, with --multi configs/zdt1.toml).
+    pub config: Option<PathBuf>,
     /// Number of seeds.
     #[arg(long, default_value_t = 10)]
     pub seeds: u64,
@@ -41,10 +45,15 @@ pub struct Cli {
     pub overrides: Vec<Override>,
     /// Run the configuration's [ga] and [islands] on every built-in standard function (its
     /// [problem] is replaced) and print one table of medians.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "multi")]
     pub suite: bool,
-    /// With --suite: the functions, comma-separated (default: all).
-    #[arg(long, value_delimiter = ',', requires = "suite")]
+    /// Run the configuration's [ga] and [islands] (NSGA-II) on the multi-objective test problems
+    /// zdt1, zdt2, zdt3 and dtlz2 (its [problem] is replaced; reference point 1.1 in every
+    /// objective) and print the median hypervolumes.
+    #[arg(long)]
+    pub multi: bool,
+    /// With --suite: the functions, with --multi the problems, comma-separated (default: all).
+    #[arg(long, value_delimiter = ',')]
     pub functions: Vec<String>,
     /// With --suite: the dimensions, comma-separated.
     #[arg(
@@ -55,16 +64,28 @@ pub struct Cli {
     )]
     pub dimensions: Vec<usize>,
     /// With --suite: the directory holding peers.csv (written by scripts/peers/run_peers.py),
-    /// whose medians are set beside ours.
-    #[arg(long, value_name = "DIR", requires = "suite")]
+    /// whose medians are set beside ours; with --multi: the one holding multi_peers.csv (written
+    /// by scripts/peers/run_multi_peers.py), whose fronts are measured as ours are.
+    #[arg(long, value_name = "DIR")]
     pub peers: Option<PathBuf>,
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
+    if cli.multi {
+        return multi::run(&cli);
+    }
     if cli.suite {
         return suite::run(&cli);
     }
-    let project = Project::load(Some(&cli.config), &cli.overrides)?;
+    for (flag, given) in [
+        ("--functions", !cli.functions.is_empty()),
+        ("--peers", cli.peers.is_some()),
+    ] {
+        if given {
+            anyhow::bail!("{flag} is for --suite or --multi");
+        }
+    }
+    let project = Project::load(Some(&cli.config()), &cli.overrides)?;
     let bests = bests(&project, &cli, true)?;
     if let (Some(min), Some(max)) = (bests.first(), bests.last()) {
         println!(
@@ -74,6 +95,15 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+impl Cli {
+    /// The project file of a single-objective run (--suite or one configuration).
+    fn config(&self) -> PathBuf {
+        self.config
+            .clone()
+            .unwrap_or_else(|| "configs/rastrigin.toml".into())
+    }
 }
 
 /// The best fitness of every seed's run of `project`, in increasing order; with `verbose` each

@@ -58,7 +58,7 @@ pub(super) fn run(cli: &Cli) -> anyhow::Result<()> {
                 path: "problem.dimension".into(),
                 value: toml::Value::Integer(dimension.try_into()?),
             });
-            let project = Project::load(Some(&cli.config), &overrides)?;
+            let project = Project::load(Some(&cli.config()), &overrides)?;
             let bests = bests(&project, cli, false)?;
             let cell = Cell {
                 function,
