@@ -9,15 +9,17 @@
 //!   from TOML and validated, derived shaft constants, time-domain simulation, frequency response,
 //!   natural frequencies, spectra and objectives.
 //! - `dlga-ga` ([`ga`], with [`problem`], [`project`] and [`sensitivity`]): the genetic algorithm
-//!   without I/O, what it minimises (the standard functions, the driveline problem), the one
+//!   without I/O (generational islands, and NSGA-II islands for several objectives), what it
+//!   minimises (the standard and multi-objective test functions, the driveline problem), the one
 //!   project-file loader, and sensitivity screening. It hands out batches of genomes and takes
 //!   back their fitness.
 //! - `dlga-bus` ([`bus`]): Zenoh: key expressions, wire messages, the coordinator's dispatcher,
 //!   the evaluator node, migrants between coordinator processes.
 //! - `dlga-plot` ([`plot`]): PNG figures with an embedded font.
 //! - this crate: [`cli`], the commands' code (arguments, files written, progress, tables on
-//!   stdout), one file per command; `bin/` holds the thin binaries (`driveline`, `coordinator`,
-//!   `evaluator`, `ga-quality`).
+//!   stdout), one file per command (`pareto` is the coordinator's run of several objectives);
+//!   `bin/` holds the thin binaries (`driveline`, `coordinator`, `evaluator`, `router`,
+//!   `dashboard`, `report`, `ga-quality`).
 //!
 //! Cargo enforces the picture: the model and GA crates have neither zenoh nor tokio in their
 //! dependency tree. This crate re-exports the layers under short names for the commands and the
