@@ -288,7 +288,9 @@ fn plan(args: &Args, config_path: PathBuf, out: Option<PathBuf>, project: Projec
     let mut archipelago = Archipelago::from_document(doc, problem.variables(), None)
         .context("invalid [ga] or [islands]")?;
     let checkpoint = match &args.resume {
-        Some(dir) => Some(read_checkpoint(&dir.join(CHECKPOINT))?),
+        Some(dir) => Some(read_checkpoint::<crate::ga::Checkpoint>(
+            &dir.join(CHECKPOINT),
+        )?),
         None => None,
     };
     let n = archipelago.islands().len();
@@ -364,13 +366,7 @@ async fn start_bus(
     options.local_builder = Some(Arc::new(move |_: &str| Ok(local_problem.clone())));
     let evaluator = ZenohEvaluator::start(session.clone(), options).await?;
     if local == 0 && !args.quiet {
-        eprintln!(
-            "waiting for evaluators: evaluator --connect <{}> --run-id {}",
-            args.listen
-                .first()
-                .map_or("this coordinator's endpoint", String::as_str),
-            args.run_id
-        );
+        say_waiting(args);
     }
     Ok((evaluator, exchange))
 }
@@ -433,9 +429,25 @@ fn write_checkpoint(dir: &Path, archipelago: &Archipelago) -> Result<()> {
     let checkpoint = archipelago
         .checkpoint()
         .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
-    let bytes = bincode::serde::encode_to_vec(&checkpoint, bincode::config::standard())
+    store_checkpoint(dir, &checkpoint)
+}
+
+/// Writes `checkpoint` (bincode, which keeps non-finite floats) as the run directory's.
+pub(super) fn store_checkpoint(dir: &Path, checkpoint: &impl serde::Serialize) -> Result<()> {
+    let bytes = bincode::serde::encode_to_vec(checkpoint, bincode::config::standard())
         .context("cannot encode the checkpoint")?;
     write_atomically(&dir.join(CHECKPOINT), &bytes)
+}
+
+/// What a coordinator without local evaluators tells its user.
+pub(super) fn say_waiting(args: &Args) {
+    eprintln!(
+        "waiting for evaluators: evaluator --connect <{}> --run-id {}",
+        args.listen
+            .first()
+            .map_or("this coordinator's endpoint", String::as_str),
+        args.run_id
+    );
 }
 
 /// How long a coordinator that serves its own dashboard waits, at the end, for its pages to be
@@ -459,13 +471,14 @@ pub(super) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
     std::fs::rename(&tmp, path).with_context(|| format!("cannot replace {}", path.display()))
 }
 
-fn read_checkpoint(path: &Path) -> Result<crate::ga::Checkpoint> {
+/// The run directory's checkpoint (of one objective, or of several).
+pub(super) fn read_checkpoint<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
     let bytes = std::fs::read(path)
         .with_context(|| format!("cannot read the checkpoint {}", path.display()))?;
     let (checkpoint, _) = bincode::serde::decode_from_slice(&bytes, bincode::config::standard())
         .with_context(|| {
             format!(
-                "{} is damaged or was written by another dlga version; the run cannot continue from it (start it again without --resume)",
+                "{} is damaged, is a run of another kind (one objective or several) or was written by another dlga version; the run cannot continue from it (start it again without --resume)",
                 path.display()
             )
         })?;

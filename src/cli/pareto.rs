@@ -17,7 +17,9 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use super::coordinator::{write_atomically, Args, CHECKPOINT, RUN_SPEC};
+use super::coordinator::{
+    read_checkpoint, say_waiting, store_checkpoint, write_atomically, Args, CHECKPOINT, RUN_SPEC,
+};
 use crate::bus::coordinator::MultiObjective;
 use crate::bus::wire::spec_hash;
 use crate::bus::{CoordinatorOptions, SessionOptions, ZenohEvaluator};
@@ -46,7 +48,7 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
     )
     .context("invalid [ga], [islands] or [problem]")?;
     if let Some(dir) = &args.resume {
-        let checkpoint = read_checkpoint(&dir.join(CHECKPOINT))?;
+        let checkpoint: ParetoCheckpoint = read_checkpoint(&dir.join(CHECKPOINT))?;
         archipelago = archipelago
             .resume(checkpoint)
             .map_err(|e| anyhow::anyhow!("cannot resume from {}: {e}", dir.display()))?;
@@ -76,13 +78,7 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
     options.local_builder = Some(std::sync::Arc::new(move |_: &str| Ok(flattened.clone())));
     let evaluator = ZenohEvaluator::start(session.clone(), options).await?;
     if local == 0 && !args.quiet {
-        eprintln!(
-            "waiting for evaluators: evaluator --connect <{}> --run-id {}",
-            args.listen
-                .first()
-                .map_or("this coordinator's endpoint", String::as_str),
-            args.run_id
-        );
+        say_waiting(args);
     }
     let bar = progress(ga.termination.generations, &names, args.quiet);
     let started = Instant::now();
@@ -151,9 +147,7 @@ fn generations(
             let checkpoint = archipelago
                 .checkpoint()
                 .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
-            let bytes = bincode::serde::encode_to_vec(&checkpoint, bincode::config::standard())
-                .context("cannot encode the checkpoint")?;
-            write_atomically(&dir.join(CHECKPOINT), &bytes)?;
+            store_checkpoint(dir, &checkpoint)?;
         }
     }
     bar.finish();
@@ -185,19 +179,6 @@ fn refuse_bus_flags(args: &Args) -> Result<()> {
         );
     }
     Ok(())
-}
-
-fn read_checkpoint(path: &Path) -> Result<ParetoCheckpoint> {
-    let bytes = std::fs::read(path)
-        .with_context(|| format!("cannot read the checkpoint {}", path.display()))?;
-    let (checkpoint, _) = bincode::serde::decode_from_slice(&bytes, bincode::config::standard())
-        .with_context(|| {
-            format!(
-                "{} is damaged, is not a run of several objectives or was written by another dlga version; the run cannot continue from it (start it again without --resume)",
-                path.display()
-            )
-        })?;
-    Ok(checkpoint)
 }
 
 fn progress(generations: u64, names: &[String], quiet: bool) -> ProgressBar {

@@ -33,7 +33,7 @@ use crate::problem::fields::FieldError;
 use crate::problem::Variable;
 use serde::{Deserialize, Serialize};
 use std::ops::ControlFlow;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 /// A call out of order, or a batch answered with the wrong number of results.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -770,12 +770,8 @@ impl Archipelago {
         self.cache_hits = checkpoint.cache_hits;
         self.failures = checkpoint.failures;
         self.without_improvement = checkpoint.generations_without_improvement;
-        let elapsed = Duration::try_from_secs_f64(checkpoint.elapsed_seconds).unwrap_or_default();
-        self.started = (checkpoint.generation > 0).then(|| {
-            Instant::now()
-                .checked_sub(elapsed)
-                .unwrap_or_else(Instant::now)
-        });
+        self.started =
+            super::termination::resumed_start(checkpoint.generation, checkpoint.elapsed_seconds);
         self.stop = checkpoint.stop;
         self.history = checkpoint.history;
         Ok(self)

@@ -32,7 +32,7 @@ use crate::termination::{Progress, StopReason, Termination};
 use crate::topology::Topology;
 use serde::{Deserialize, Serialize};
 use std::num::NonZeroUsize;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 /// A call out of order, a batch answered with the wrong number or shape of evaluations, or a
 /// checkpoint of another run.
@@ -579,12 +579,8 @@ impl ParetoArchipelago {
         self.evaluations = checkpoint.evaluations;
         self.cache_hits = checkpoint.cache_hits;
         self.failures = checkpoint.failures;
-        let elapsed = Duration::try_from_secs_f64(checkpoint.elapsed_seconds).unwrap_or_default();
-        self.started = (checkpoint.generation > 0).then(|| {
-            Instant::now()
-                .checked_sub(elapsed)
-                .unwrap_or_else(Instant::now)
-        });
+        self.started =
+            crate::termination::resumed_start(checkpoint.generation, checkpoint.elapsed_seconds);
         self.stop = checkpoint.stop;
         self.history = checkpoint.history;
         Ok(self)

@@ -226,19 +226,15 @@ impl DrivelineProblem {
         }
     }
 
-    /// The objective value of the model with the genes set (the weighted sum of the terms), or
-    /// an error saying why not.
+    /// The objective value of the model with the genes set (the weighted sum of the terms, added
+    /// in their order as the solver's own sum is), or an error saying why not.
     pub fn objective_of(&self, genes: &[f64]) -> Result<f64, ModelError> {
-        let driveline = self.driveline_with(genes)?;
+        let values = self.values_of(genes)?;
         let terms = self.terms.as_ref().map_err(Clone::clone)?;
-        match driveline.spec.simulation.solver {
-            Solver::Fast => fast::evaluate(&driveline, terms),
-            Solver::Reference => {
-                let trace = simulate(&driveline, &SimOptions::default())?;
-                let drop = driveline.spec.objectives.first_peak_drop;
-                Ok(objectives::of_trace(&trace, terms, drop))
-            }
-        }
+        let mut values = values.into_iter();
+        Ok(objectives::sum_terms(terms, |_| {
+            values.next().unwrap_or(f64::NAN)
+        }))
     }
 
     /// Every term's value (objectives, then constrained objectives) from one simulation.
