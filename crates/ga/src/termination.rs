@@ -78,6 +78,17 @@ impl Termination {
     }
 }
 
+/// When a run resumed at `generation` after `elapsed_seconds` began, as this process's clock
+/// tells it (for `time_limit`); `None` before the first generation.
+pub(crate) fn resumed_start(generation: u64, elapsed_seconds: f64) -> Option<std::time::Instant> {
+    let elapsed = std::time::Duration::try_from_secs_f64(elapsed_seconds).unwrap_or_default();
+    (generation > 0).then(|| {
+        std::time::Instant::now()
+            .checked_sub(elapsed)
+            .unwrap_or_else(std::time::Instant::now)
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -135,15 +146,4 @@ mod tests {
             Some(StopReason::TimeLimit)
         );
     }
-}
-
-/// When a run resumed at `generation` after `elapsed_seconds` began, as this process's clock
-/// tells it (for `time_limit`); `None` before the first generation.
-pub(crate) fn resumed_start(generation: u64, elapsed_seconds: f64) -> Option<std::time::Instant> {
-    let elapsed = std::time::Duration::try_from_secs_f64(elapsed_seconds).unwrap_or_default();
-    (generation > 0).then(|| {
-        std::time::Instant::now()
-            .checked_sub(elapsed)
-            .unwrap_or_else(std::time::Instant::now)
-    })
 }
