@@ -9,6 +9,10 @@
 # keeps its log; prints the number of rounds and the time they took.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# A target directory of its own: the system tests start the evaluator and coordinator binaries of
+# the target directory they were built in, so a build in target/ while the soak runs would have
+# them meet binaries of another version (a soak once hung so, on protocol 4 meeting protocol 3).
+export CARGO_TARGET_DIR=${SOAK_TARGET_DIR:-target/soak}
 rounds=${1:?usage: scripts/soak.sh N PACKAGE:TARGET[:FILTER]...}
 shift
 [[ $# -gt 0 ]] || { sed -n '2,10p' "$0"; exit 2; }
@@ -22,7 +26,7 @@ for spec in "$@"; do
     grep -F '"kind":["test"]' | grep -F "\"name\":\"$target\"" |
     sed -n 's/.*"executable":"\([^"]*\)".*/\1/p' | tail -n 1)
   [[ -n $bin ]] || { echo "soak: no test binary for $spec" >&2; exit 2; }
-  # A copy, so that building while the soak runs does not swap the binary under it.
+  # A copy, so that another soak's build does not swap the binary under it.
   copy="$work/$(basename "$bin")"
   cp "$bin" "$copy"
   bins+=("$copy")

@@ -87,11 +87,11 @@ async fn coordinator_with(
 /// Four batches of 20,000 on a blocking thread, with the results direct evaluation gives.
 fn spawn_run(
     ev: &Arc<Mutex<ZenohEvaluator>>,
-) -> (Vec<Vec<f64>>, tokio::task::JoinHandle<Vec<Vec<f64>>>) {
+) -> (Vec<Vec<f64>>, tokio::sync::oneshot::Receiver<Vec<Vec<f64>>>) {
     let batches: Vec<Vec<EvalRequest>> = (0..4).map(|g| batch(g, 20_000)).collect();
     let expected: Vec<Vec<f64>> = batches.iter().map(|b| direct(b)).collect();
     let ev = ev.clone();
-    let run = tokio::task::spawn_blocking(move || {
+    let run = crate::bus_common::on_a_thread(move || {
         batches
             .iter()
             .map(|b| ev.lock().unwrap().evaluate_batch(b))
@@ -105,7 +105,7 @@ fn spawn_run(
 async fn start_run(
     ev: &Arc<Mutex<ZenohEvaluator>>,
     monitor: &dlga_bus::BusMonitor,
-) -> (Vec<Vec<f64>>, tokio::task::JoinHandle<Vec<Vec<f64>>>) {
+) -> (Vec<Vec<f64>>, tokio::sync::oneshot::Receiver<Vec<Vec<f64>>>) {
     let started = spawn_run(ev);
     wait_until("the run to be under way", T, || {
         monitor.counters().results >= 25_000
@@ -219,7 +219,7 @@ async fn evaluator_process_stops_cleanly_on_ctrl_c() {
     let got = within(
         "a batch",
         T,
-        tokio::task::spawn_blocking({
+        crate::bus_common::on_a_thread({
             let ev = ev.clone();
             let requests = requests.clone();
             move || ev.lock().unwrap().evaluate_batch(&requests)

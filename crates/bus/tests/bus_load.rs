@@ -95,7 +95,7 @@ async fn load() {
     })
     .await;
 
-    let run = tokio::task::spawn_blocking({
+    let run = bus_common::on_a_thread({
         let ev = ev.clone();
         move || {
             let mut ev = ev.lock().unwrap();

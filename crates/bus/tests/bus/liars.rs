@@ -44,7 +44,7 @@ async fn run_on(ev: Arc<Mutex<ZenohEvaluator>>, mut run: Archipelago) -> Archipe
     within(
         "the run to end",
         T,
-        tokio::task::spawn_blocking(move || {
+        crate::bus_common::on_a_thread(move || {
             let mut ev = ev.lock().unwrap();
             while run.stop_reason().is_none() {
                 run.step(&mut *ev).unwrap();

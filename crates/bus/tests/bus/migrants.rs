@@ -35,7 +35,7 @@ async fn exchange(
     outgoing: Vec<Emigrants>,
     needed: Vec<u32>,
 ) -> (MigrantBus, Result<Vec<Emigrants>, ExchangeError>) {
-    tokio::task::spawn_blocking(move || {
+    crate::bus_common::on_a_thread(move || {
         let r = bus.exchange(generation, &outgoing, &needed);
         (bus, r)
     })

@@ -91,7 +91,7 @@ impl Coordinator {
         within(
             "the batch to complete",
             T,
-            tokio::task::spawn_blocking(move || ev.lock().unwrap().evaluate_batch(&requests)),
+            crate::bus_common::on_a_thread(move || ev.lock().unwrap().evaluate_batch(&requests)),
         )
         .await
         .expect("evaluate_batch panicked")

@@ -152,10 +152,25 @@ pub async fn evaluate(ev: Arc<Mutex<ZenohEvaluator>>, requests: Vec<EvalRequest>
     within(
         "the batch to complete",
         Duration::from_secs(120),
-        tokio::task::spawn_blocking(move || ev.lock().unwrap().evaluate_batch(&requests)),
+        on_a_thread(move || ev.lock().unwrap().evaluate_batch(&requests)),
     )
     .await
     .expect("evaluate_batch panicked")
+}
+
+/// Runs `f` on a thread of its own and returns its result when it ends (an error if it
+/// panicked). Not tokio's blocking pool: a test runtime waits for its blocking tasks when it is
+/// dropped, so a test whose blocking call never returns would hang after its deadline instead of
+/// failing with the deadline's message (seen when a soak's test binary met evaluator binaries of
+/// another protocol version).
+pub fn on_a_thread<T: Send + 'static>(
+    f: impl FnOnce() -> T + Send + 'static,
+) -> tokio::sync::oneshot::Receiver<T> {
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(f());
+    });
+    rx
 }
 
 /// The generation of the last checkpoint a coordinator wrote into `dir`, if any yet.
