@@ -211,7 +211,13 @@ async fn ten_thousand_made_up_ids_get_nothing_and_leave_nothing() {
         within("the flood to end", T, f).await.unwrap();
     }
     let c = m.counters();
-    assert_eq!(c.no_token, 10_000, "{c:?}");
+    // Every made-up id is refused and counted; beyond them, only the honest evaluator's own
+    // queries that overtook its token (refused as not permanent, and retried) can be counted.
+    let retried = node.stats().transient_errors;
+    assert!(
+        c.no_token >= 10_000 && c.no_token - 10_000 <= retried,
+        "{c:?}, the honest evaluator retried {retried}"
+    );
     assert_eq!(m.evaluators(), 1, "no made-up id is kept");
     assert_eq!(c.results, 2400);
     eprintln!("3 batches: {undisturbed:?} undisturbed, {disturbed:?} under 10,000 made-up ids");
