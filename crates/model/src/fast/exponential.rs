@@ -168,6 +168,11 @@ impl Layout {
             return self.frame.state(f, self.offset + c);
         }
         let (instant, j) = ((c - nx) / nu, self.columns[(c - nx) % nu]);
+        // The constant is 1 at every instant: one place serves all three, so that its three
+        // columns are added into one.
+        if j == 0 {
+            return self.frame.input(0, 0);
+        }
         match instant {
             0 => self.frame.input(f, j),
             1 => self.frame.middle(j),
@@ -181,6 +186,8 @@ impl Layout {
         let nx = self.states();
         if c < nx {
             self.frame.state(1 - f, self.offset + c)
+        } else if self.columns[c - nx] == 0 {
+            self.frame.input(0, 0)
         } else {
             self.frame.input(1 - f, self.columns[c - nx])
         }
@@ -403,7 +410,7 @@ pub(super) struct Sparse {
 
 impl Sparse {
     /// The columns `c < cols` of the dense `rows` x `cols` matrix `at(r, c)` that are not zero,
-    /// each to multiply z[place(c)].
+    /// each to multiply z[place(c)]; columns of one place are added into one.
     fn new(
         rows: usize,
         cols: usize,
@@ -416,9 +423,22 @@ impl Sparse {
             columns: Vec::new(),
         };
         for c in 0..cols {
-            if (0..rows).any(|r| at(r, c) != 0.0) {
-                sparse.places.push(place(c));
-                sparse.columns.extend((0..rows).map(|r| at(r, c)));
+            if (0..rows).all(|r| at(r, c) == 0.0) {
+                continue;
+            }
+            let p = place(c);
+            match sparse.places.iter().position(|&q| q == p) {
+                Some(k) => {
+                    let column = &mut sparse.columns[k * rows..(k + 1) * rows];
+                    column
+                        .iter_mut()
+                        .enumerate()
+                        .for_each(|(r, m)| *m += at(r, c));
+                }
+                None => {
+                    sparse.places.push(p);
+                    sparse.columns.extend((0..rows).map(|r| at(r, c)));
+                }
             }
         }
         sparse

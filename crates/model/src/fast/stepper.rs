@@ -91,6 +91,15 @@ impl Ring {
     }
 }
 
+/// Where a shaft's values sit in z in one frame: the pair of waves arriving at its (right, left)
+/// ends, and the speeds of the nodes at its ends.
+#[derive(Clone, Copy)]
+struct Port {
+    arriving: usize,
+    speed_left: usize,
+    speed_right: usize,
+}
+
 /// Everything that changes over time, at one instant.
 #[derive(Clone)]
 pub(super) struct State {
@@ -180,6 +189,10 @@ pub(super) struct Stepper<'d> {
     /// Stencils of the reads one delay before a whole step and before the middle of a step:
     /// first sample offset and weights.
     stencils: Vec<[(isize, [f64; 6]); 2]>,
+    /// Per frame, every line's places in z; and the place of its pair of waves arriving at the
+    /// middle of a step.
+    ports: [Vec<Port>; 2],
+    middles: Vec<usize>,
     layouts: Vec<Layout>,
     /// Exact steps per block, by lash-mode key.
     exact: Vec<Vec<(usize, Discrete)>>,
@@ -274,8 +287,22 @@ impl<'d> Stepper<'d> {
             }
             at
         });
+        let ports = [0, 1].map(|f| {
+            (net.lines.iter().enumerate())
+                .map(|(s, line)| Port {
+                    arriving: frame.input(f, 2 + 2 * s),
+                    speed_left: speed_at[f][line.left],
+                    speed_right: speed_at[f][line.right],
+                })
+                .collect()
+        });
+        let middles = (0..net.lines.len())
+            .map(|s| frame.middle(2 + 2 * s))
+            .collect();
         Stepper {
             driveline,
+            ports,
+            middles,
             rhs: vec![0.0; net.unknowns + 1],
             exact: layouts.iter().map(|_| Vec::new()).collect(),
             program_ready: false,
@@ -389,13 +416,12 @@ impl<'d> Stepper<'d> {
 
     /// Writes the waves leaving every shaft end at whole step `n` (the current one).
     pub fn emit(&mut self, n: usize) {
-        let (f, frame) = (self.current, self.frame);
-        let speed_at = &self.speed_at[f];
-        for (s, (line, ring)) in self.net.lines.iter().zip(&mut self.rings).enumerate() {
-            let at_right = self.z[frame.input(f, 2 + 2 * s)];
-            let at_left = self.z[frame.input(f, 3 + 2 * s)];
-            let w_left = line.left_ratio * self.z[speed_at[line.left]];
-            let w_right = line.right_ratio * self.z[speed_at[line.right]];
+        let z = &self.z;
+        let ports = &self.ports[self.current];
+        for ((line, ring), port) in self.net.lines.iter().zip(&mut self.rings).zip(ports) {
+            let (at_right, at_left) = (z[port.arriving], z[port.arriving + 1]);
+            let w_left = line.left_ratio * z[port.speed_left];
+            let w_right = line.right_ratio * z[port.speed_right];
             ring.push(
                 n,
                 [
@@ -430,13 +456,16 @@ impl<'d> Stepper<'d> {
         z[frame.middle(1)] = input.torque_at(t0 + 0.5 * h);
         z[frame.input(to, 1)] = input.torque_at(t0 + h - inside);
         let end = whole + 1.0;
-        for (s, ([whole_read, half_read], ring)) in
-            self.stencils.iter().zip(&self.rings).enumerate()
+        // A whole step's position is a whole number.
+        let n = whole as isize;
+        let lines = self.stencils.iter().zip(&self.rings);
+        for (([whole_read, half_read], ring), (port, &middle)) in
+            lines.zip(self.ports[to].iter().zip(&self.middles))
         {
-            let [at_right, at_left] = ring.read(end as isize + whole_read.0, &whole_read.1);
-            (z[frame.input(to, 2 + 2 * s)], z[frame.input(to, 3 + 2 * s)]) = (at_right, at_left);
-            let [half_right, half_left] = ring.read(whole as isize + half_read.0, &half_read.1);
-            (z[frame.middle(2 + 2 * s)], z[frame.middle(3 + 2 * s)]) = (half_right, half_left);
+            let arriving = ring.read(n + 1 + whole_read.0, &whole_read.1);
+            z[port.arriving..port.arriving + 2].copy_from_slice(&arriving);
+            let half = ring.read(n + half_read.0, &half_read.1);
+            z[middle..middle + 2].copy_from_slice(&half);
         }
         self.program.step[from].apply(z, frame.state(to, 0));
         self.program.output[from].apply(z, frame.algebraic(to, 0));
@@ -458,6 +487,10 @@ impl<'d> Stepper<'d> {
 
     /// A corner of the input torque inside the step from whole step `whole`.
     fn corner_inside(&self, whole: f64) -> Option<f64> {
+        // Most steps lie wholly after the input's end or before its start (the corners ascend).
+        if self.corners[3] <= whole + 1e-9 || self.corners[0] >= whole + 1.0 - 1e-9 {
+            return None;
+        }
         self.corners
             .iter()
             .copied()

@@ -4,11 +4,14 @@
 //! the frequency response and natural frequencies of the same chain.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use dlga::model::spec::Solver;
-use dlga::model::{fast, frf, modes, objectives, simulate, Driveline, SimOptions};
+use dlga_model::spec::Solver;
+use dlga_model::{fast, frf, modes, objectives, simulate, Driveline, SimOptions};
+
+/// The paper's project file, whose chain is the paper preset.
+const PAPER: &str = include_str!("../../../configs/paper.toml");
 
 fn paper() -> Driveline {
-    Driveline::from_toml(dlga::project::PAPER_PRESET, &[]).expect("paper preset is valid")
+    Driveline::from_toml(PAPER, &[]).expect("paper preset is valid")
 }
 
 fn bench(c: &mut Criterion) {
