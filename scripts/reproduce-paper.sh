@@ -87,6 +87,11 @@ step "GA, binary coding"
 "$bin_dir/coordinator" --config "$bga" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "bga-$$" --out "bga" > "bga.txt"
 step "GA, several objectives (NSGA-II)"
 "$bin_dir/coordinator" --config "$here/configs/paper-pareto.toml" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "pareto-$$" --out "pareto" > "pareto.txt"
+step "the paper's optimum on the trade-off's model"
+"$bin_dir/driveline" simulate --config "$here/configs/paper-pareto.toml" ${model_sets[@]+"${model_sets[@]}"} \
+    --set flywheel.inertia=0.4 --set clutch.stiffness=400 --set lash.gap=0.04 --out "pareto/paper-optimum" > "pareto/paper-optimum.txt"
+step "GA, several objectives over a wider design space (NSGA-II)"
+"$bin_dir/coordinator" --config "$here/configs/paper-pareto-wide.toml" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "pareto-wide-$$" --out "pareto-wide" > "pareto-wide.txt"
 # Each run's wall and CPU seconds go to time.txt beside its result: bash's `time` reports both.
 TIMEFORMAT='%R %U %S'
 for seed in $(seq 1 "$seeds"); do

@@ -1,5 +1,6 @@
-//! The driveline figures that several commands draw: speed and acceleration histories and
-//! acceleration spectra at the nodes the paper plots, one series per labelled trace.
+//! The figures that several commands draw: speed and acceleration histories and acceleration
+//! spectra at the nodes the paper plots, one series per labelled trace; and a Pareto front with
+//! marked designs.
 
 use crate::model::spectrum::{amplitude_spectrum, Window};
 use crate::model::Trace;
@@ -112,5 +113,53 @@ pub fn spectrum_figure(nodes: &[String], traces: &[(&str, &Trace)], fmax: f64) -
         panels,
         width: 1200,
         height_per_panel: 320,
+    }
+}
+
+/// Points as dots: the plot crate draws an isolated point (between NaNs) as a dot.
+fn dots(label: &str, x: impl Iterator<Item = f64>, y: impl Iterator<Item = f64>) -> Series {
+    let (mut xs, mut ys) = (Vec::new(), Vec::new());
+    for (a, b) in x.zip(y) {
+        xs.extend([a, f64::NAN]);
+        ys.extend([b, f64::NAN]);
+    }
+    Series::new(label, xs, ys)
+}
+
+/// A front's points (objective values in the order of `names`), objective against objective (one
+/// panel for two objectives, every pair for more), with each of `marks` (label, objective values)
+/// as a point of its own.
+pub fn front_figure(
+    title: &str,
+    names: &[String],
+    points: &[Vec<f64>],
+    marks: &[(String, Vec<f64>)],
+) -> Figure {
+    let mut panels = Vec::new();
+    for a in 0..names.len() {
+        for b in a + 1..names.len() {
+            let mut series = vec![dots(
+                &format!("front ({} designs)", points.len()),
+                points.iter().map(|p| p[a]),
+                points.iter().map(|p| p[b]),
+            )];
+            for (label, mark) in marks {
+                series.push(dots(label, [mark[a]].into_iter(), [mark[b]].into_iter()));
+            }
+            panels.push(Panel {
+                title: format!("{} against {}", names[b], names[a]),
+                x_label: names[a].clone(),
+                y_label: names[b].clone(),
+                series,
+                log_x: false,
+                log_y: false,
+            });
+        }
+    }
+    Figure {
+        title: title.into(),
+        panels,
+        width: 1000,
+        height_per_panel: 450,
     }
 }

@@ -20,12 +20,13 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use super::coordinator::{
     read_checkpoint, say_waiting, store_checkpoint, write_atomically, Args, CHECKPOINT, RUN_SPEC,
 };
+use super::figures::front_figure;
 use crate::bus::coordinator::MultiObjective;
 use crate::bus::wire::spec_hash;
 use crate::bus::{CoordinatorOptions, SessionOptions, ZenohEvaluator};
 use crate::ga::pareto::Solution;
 use crate::ga::{GaConfig, IslandsConfig, ParetoArchipelago, ParetoCheckpoint, ParetoResult};
-use crate::plot::{self, Figure, Panel, Series};
+use crate::plot;
 use crate::problem::{self, MultiProblem, ProblemSpec};
 use crate::project::Project;
 
@@ -328,16 +329,6 @@ fn write_out(
     Ok(())
 }
 
-/// Points as dots: the plot crate draws an isolated point (between NaNs) as a dot.
-fn dots(label: &str, x: impl Iterator<Item = f64>, y: impl Iterator<Item = f64>) -> Series {
-    let (mut xs, mut ys) = (Vec::new(), Vec::new());
-    for (a, b) in x.zip(y) {
-        xs.extend([a, f64::NAN]);
-        ys.extend([b, f64::NAN]);
-    }
-    Series::new(label, xs, ys)
-}
-
 /// pareto.png: the feasible front, objective against objective (one panel for two objectives,
 /// every pair for more), the original design marked.
 fn write_front_figure(
@@ -346,43 +337,22 @@ fn write_front_figure(
     front: &[Solution],
     original: Option<&Solution>,
 ) -> Result<()> {
-    let feasible: Vec<&Solution> = front
+    let feasible: Vec<Vec<f64>> = front
         .iter()
         .filter(|s| s.evaluation.is_feasible())
+        .map(|s| s.evaluation.objectives.clone())
         .collect();
-    let mut panels = Vec::new();
-    for a in 0..names.len() {
-        for b in a + 1..names.len() {
-            let value = |k: usize| move |s: &&Solution| s.evaluation.objectives[k];
-            let mut series = vec![dots(
-                &format!("front ({} designs)", feasible.len()),
-                feasible.iter().map(value(a)),
-                feasible.iter().map(value(b)),
-            )];
-            if let Some(o) = original {
-                series.push(dots(
-                    "original design",
-                    [o.evaluation.objectives[a]].into_iter(),
-                    [o.evaluation.objectives[b]].into_iter(),
-                ));
-            }
-            panels.push(Panel {
-                title: format!("{} against {}", names[b], names[a]),
-                x_label: names[a].clone(),
-                y_label: names[b].clone(),
-                series,
-                log_x: false,
-                log_y: false,
-            });
-        }
-    }
+    let marks: Vec<(String, Vec<f64>)> = original
+        .map(|o| {
+            (
+                "original design".to_string(),
+                o.evaluation.objectives.clone(),
+            )
+        })
+        .into_iter()
+        .collect();
     plot::write_png(
-        &Figure {
-            title: "Pareto front".into(),
-            panels,
-            width: 1000,
-            height_per_panel: 450,
-        },
+        &front_figure("Pareto front", names, &feasible, &marks),
         &dir.join("pareto.png"),
     )?;
     Ok(())

@@ -37,6 +37,7 @@ pub struct Cli {
 /// Reads the directory and writes `DIR/REPORT.md`, naming this machine in it.
 pub fn run(cli: Cli) -> Result<()> {
     let inputs = Inputs::read(&cli.dir)?;
+    write_marked_fronts(&cli.dir, &inputs.pareto)?;
     let text = render(&inputs, &Machine::this_one(), cli.quick);
     let path = cli.dir.join("REPORT.md");
     std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))
@@ -110,24 +111,49 @@ pub struct Inputs {
     pub fga_seeds: Vec<SeedRun>,
     /// The seed study's finished BGA runs (seeds/bga-*), by seed.
     pub bga_seeds: Vec<SeedRun>,
-    /// The NSGA-II run of configs/paper-pareto.toml (pareto/result.json), if the study has one.
-    pub pareto: Option<Front>,
+    /// The NSGA-II runs of [`STUDIES`] that the study has (DIR/result.json), in that order.
+    pub pareto: Vec<Front>,
 }
+
+/// The trade-off studies: output directory, project file, heading of the section.
+pub const STUDIES: [(&str, &str, &str); 2] = [
+    (
+        "pareto",
+        "configs/paper-pareto.toml",
+        "## Shuffle against clonk: the Pareto front (NSGA-II)",
+    ),
+    (
+        "pareto-wide",
+        "configs/paper-pareto-wide.toml",
+        "## A wider design space: the paper's genes and the next design parameters of the sensitivity ranking",
+    ),
+];
+
+/// Where the study writes the objectives of the paper's optimum design (a `driveline simulate`
+/// of it), which the trade-off sections mark.
+pub const PAPER_OPTIMUM_SUMMARY: &str = "pareto/paper-optimum/summary.json";
 
 /// The Pareto front of the trade-off study, with the designs it is compared with.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Front {
+    /// Which of [`STUDIES`] it is.
+    pub study: usize,
     pub objectives: Vec<String>,
     /// Objective values of every design of the front.
     pub designs: Vec<Vec<f64>>,
-    /// Genes of every design of the front, in [`PAPER_OPTIMUM`]'s order.
+    /// The genes' names, and the genes of every design of the front in that order.
+    pub gene_names: Vec<String>,
     pub genes: Vec<Vec<f64>>,
+    /// Each gene's (lower, upper) bound (DIR/run-spec.toml), `None` where the spec is missing.
+    pub bounds: Vec<Option<(f64, f64)>>,
     pub hypervolume: f64,
     pub reference_point: Vec<f64>,
     pub evaluations: u64,
     /// Each objective of the original design and of the FGA's optimum (fga/before_after.json).
     pub original: Vec<f64>,
     pub single: Vec<f64>,
+    /// Each objective of the paper's optimum design ([`PAPER_OPTIMUM_SUMMARY`]), if simulated.
+    pub paper: Option<Vec<f64>>,
 }
 
 /// Derived constants of one shaft.
@@ -326,11 +352,15 @@ impl Inputs {
         let original_speed_first_peak =
             before_after.number(&["gearbox_out_speed_first_peak", "original"])?;
         let bga = Document::read(dir, "bga/result.json")?;
-        let pareto = if dir.join("pareto/result.json").is_file() {
-            Some(read_front(dir, &before_after)?)
+        let paper = if dir.join(PAPER_OPTIMUM_SUMMARY).is_file() {
+            Some(Document::read(dir, PAPER_OPTIMUM_SUMMARY)?)
         } else {
             None
         };
+        let pareto = (0..STUDIES.len())
+            .filter(|&k| dir.join(STUDIES[k].0).join("result.json").is_file())
+            .map(|k| read_front(dir, k, &before_after, paper.as_ref()))
+            .collect::<Result<_>>()?;
         Ok(Inputs {
             shafts,
             modes_hz,
@@ -347,10 +377,15 @@ impl Inputs {
     }
 }
 
-/// pareto/result.json, with every objective of the original design and of the FGA's optimum
-/// from `before_after`.
-fn read_front(dir: &Path, before_after: &Document) -> Result<Front> {
-    let r = Document::read(dir, "pareto/result.json")?;
+/// DIR/result.json of study `study`, with every objective of the original design and of the
+/// FGA's optimum from `before_after`, and of the paper's optimum from `paper` (a summary.json).
+fn read_front(
+    dir: &Path,
+    study: usize,
+    before_after: &Document,
+    paper: Option<&Document>,
+) -> Result<Front> {
+    let r = Document::read(dir, &format!("{}/result.json", STUDIES[study].0))?;
     let objectives: Vec<String> = r
         .list(&["objectives"])?
         .iter()
@@ -359,6 +394,14 @@ fn read_front(dir: &Path, before_after: &Document) -> Result<Front> {
         .ok_or_else(|| r.missing(&["objectives"], "a list of names"))?;
     let mut designs = Vec::new();
     let mut genes = Vec::new();
+    // The genes' names as the first design gives them (every design has the same).
+    let gene_names: Vec<String> = r
+        .list(&["front"])?
+        .first()
+        .and_then(|d| d.get("genes"))
+        .and_then(Value::as_object)
+        .map(|g| g.keys().cloned().collect())
+        .unwrap_or_default();
     for (i, d) in r.list(&["front"])?.iter().enumerate() {
         let number = |v: Option<&Value>, what: &str| {
             v.and_then(Value::as_f64)
@@ -371,12 +414,33 @@ fn read_front(dir: &Path, before_after: &Document) -> Result<Front> {
                 .collect::<Result<Vec<f64>>>()?,
         );
         genes.push(
-            PAPER_OPTIMUM
+            gene_names
                 .iter()
-                .map(|&(g, _, _)| number(d.get("genes").and_then(|x| x.get(g)), g))
+                .map(|g| number(d.get("genes").and_then(|x| x.get(g)), g))
                 .collect::<Result<Vec<f64>>>()?,
         );
     }
+    let spec_path = dir.join(STUDIES[study].0).join("run-spec.toml");
+    let spec: toml::Table = std::fs::read_to_string(&spec_path)
+        .ok()
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_default();
+    let variables = spec
+        .get("problem")
+        .and_then(|p| p.get("variable"))
+        .and_then(toml::Value::as_array)
+        .cloned()
+        .unwrap_or_default();
+    let bounds = gene_names
+        .iter()
+        .map(|g| {
+            let v = variables
+                .iter()
+                .find(|v| v.get("path").and_then(toml::Value::as_str) == Some(g))?;
+            let number = |k: &str| v.get(k).and_then(toml::Value::as_float);
+            Some((number("lower")?, number("upper")?))
+        })
+        .collect();
     let of = |which: &str| {
         objectives
             .iter()
@@ -394,9 +458,20 @@ fn read_front(dir: &Path, before_after: &Document) -> Result<Front> {
         evaluations: r.count(&["evaluations"])?,
         original: of("original")?,
         single: of("optimised")?,
+        paper: paper
+            .map(|p| {
+                objectives
+                    .iter()
+                    .map(|o| p.number(&["objectives", o]))
+                    .collect::<Result<Vec<f64>>>()
+            })
+            .transpose()?,
+        study,
         objectives,
         designs,
+        gene_names,
         genes,
+        bounds,
     })
 }
 
@@ -822,8 +897,8 @@ pub fn render(inputs: &Inputs, machine: &Machine, quick: bool) -> String {
         ));
     }
     lines.extend(codings(inputs));
-    if let Some(front) = &inputs.pareto {
-        lines.extend(trade_off(front));
+    for front in &inputs.pareto {
+        lines.extend(trade_off(front, &inputs.pareto));
     }
     lines.extend(
         [
@@ -833,7 +908,7 @@ pub fn render(inputs: &Inputs, machine: &Machine, quick: bool) -> String {
             "- before and after, speed and acceleration at gearbox and differential: `fga/before_after.png`",
             "- their spectra to 1.5 kHz: `fga/spectra_before_after.png`",
             "- convergence: `fga/convergence.png`, `bga/convergence.png`",
-            "- the Pareto front of shuffle against clonk, every pair of objectives, the original design marked: `pareto/pareto.png` (when the study has one)",
+            "- the Pareto front of shuffle against clonk, every pair of objectives, the original design marked: `pareto/pareto.png`; with the FGA's and the paper's optima marked too: `pareto/pareto_marked.png`; the wider design space's: `pareto-wide/pareto_marked.png` (when the study has them)",
             "- sensitivity: `sensitivity/sensitivity.png`; frequency response: `model/frf.png`; baseline: `baseline/trace.png`",
             "",
         ]
@@ -842,17 +917,20 @@ pub fn render(inputs: &Inputs, machine: &Machine, quick: bool) -> String {
     lines.join("\n")
 }
 
-/// The section on the trade-off: the front's range of each objective against the original design
-/// and the single-objective optimum, and the designs at the ends of the front.
-fn trade_off(front: &Front) -> Vec<String> {
+/// The section on one trade-off study: the front's range of each objective against the original
+/// design, the single-objective optimum and the paper's optimum, the designs at the ends of the
+/// front, and (for a later study) its hypervolume against the first study's reference point.
+fn trade_off(front: &Front, all: &[Front]) -> Vec<String> {
+    let (_, config, heading) = STUDIES[front.study];
     let mut lines: Vec<String> = vec![
         String::new(),
-        "## Shuffle against clonk: the Pareto front (NSGA-II)".into(),
+        heading.into(),
         String::new(),
         format!(
-            "`configs/paper-pareto.toml`: the paper's three genes and budget (4 islands x 20, 100 \
-             generations, {} evaluations), minimising {} together. The front holds {} designs; \
-             its hypervolume is {} against the reference point ({}) derived from generation 0.",
+            "`{config}`: genes {}; {} evaluations, minimising {} together. The front holds {} \
+             designs; its hypervolume is {} against the reference point ({}) derived from \
+             generation 0.",
+            front.gene_names.join(", "),
             front.evaluations,
             front.objectives.join(", "),
             front.designs.len(),
@@ -864,16 +942,42 @@ fn trade_off(front: &Front) -> Vec<String> {
                 .collect::<Vec<_>>()
                 .join(", ")
         ),
-        String::new(),
-        "| objective | original | single-objective optimum (FGA) | front: lowest | front: highest |".into(),
-        "|---|---|---|---|---|".into(),
     ];
+    if let Some(first) = all.first().filter(|f| f.study < front.study) {
+        let against = |f: &Front| {
+            crate::ga::pareto::hypervolume::clipped_hypervolume(&f.designs, &first.reference_point)
+                .map_or(f64::NAN, |v| v)
+        };
+        lines.extend([
+            String::new(),
+            format!(
+                "Against the first study's reference point, this front's hypervolume is {} and the \
+                 first study's {} ({}%).",
+                general(against(front), 6),
+                general(against(first), 6),
+                fixed_signed(100.0 * (against(front) - against(first)) / against(first), 1)
+            ),
+        ]);
+    }
+    let paper_column = front.paper.is_some();
+    lines.extend([
+        String::new(),
+        format!(
+            "| objective | original | single-objective optimum (FGA) |{} front: lowest | front: highest |",
+            if paper_column { " the paper's optimum |" } else { "" }
+        ),
+        format!("|---|---|---|{}---|---|", if paper_column { "---|" } else { "" }),
+    ]);
     let column = |k: usize| front.designs.iter().map(move |d| d[k]);
     for (k, name) in front.objectives.iter().enumerate() {
         let lo = column(k).fold(f64::INFINITY, f64::min);
         let hi = column(k).fold(f64::NEG_INFINITY, f64::max);
+        let paper = front
+            .paper
+            .as_ref()
+            .map_or(String::new(), |p| format!(" {} |", general(p[k], 6)));
         lines.push(format!(
-            "| {name} | {} | {} | {} | {} |",
+            "| {name} | {} | {} |{paper} {} | {} |",
             general(front.original[k], 6),
             general(front.single[k], 6),
             general(lo, 6),
@@ -886,12 +990,12 @@ fn trade_off(front: &Front) -> Vec<String> {
         String::new(),
         format!(
             "| lowest | {} | {} |",
-            PAPER_OPTIMUM.map(|(g, _, _)| g).join(" | "),
+            front.gene_names.join(" | "),
             front.objectives.join(" | ")
         ),
         format!(
             "|---|{}",
-            "---|".repeat(PAPER_OPTIMUM.len() + front.objectives.len())
+            "---|".repeat(front.gene_names.len() + front.objectives.len())
         ),
     ]);
     for (k, name) in front.objectives.iter().enumerate() {
@@ -907,12 +1011,21 @@ fn trade_off(front: &Front) -> Vec<String> {
             .collect();
         lines.push(format!("| {name} | {} |", cells.join(" | ")));
     }
-    // Whether the single-objective optimum is on the front: no design of the front beats it on
-    // every objective.
-    let dominated = front
-        .designs
-        .iter()
-        .any(|d| d.iter().zip(&front.single).all(|(a, b)| a <= b) && *d != front.single);
+    lines.extend(at_bounds(front));
+    // Whether a design is on the front: no design of the front beats it on every objective.
+    let dominated = |design: &[f64]| {
+        front
+            .designs
+            .iter()
+            .any(|d| d.iter().zip(design).all(|(a, b)| a <= b) && d.as_slice() != design)
+    };
+    let verdict = |design: &[f64]| {
+        if dominated(design) {
+            "dominated"
+        } else {
+            "not dominated"
+        }
+    };
     let all_better = front
         .designs
         .iter()
@@ -920,13 +1033,13 @@ fn trade_off(front: &Front) -> Vec<String> {
     lines.extend([
         String::new(),
         format!(
-            "The single-objective optimum is {} by a design of the front; {} design of the front \
-             beats the original on every objective.",
-            if dominated {
-                "dominated"
-            } else {
-                "not dominated"
-            },
+            "The single-objective optimum is {} by a design of the front{}; {} design of the \
+             front beats the original on every objective.",
+            verdict(&front.single),
+            front.paper.as_ref().map_or(String::new(), |p| format!(
+                ", the paper's optimum is {}",
+                verdict(p)
+            )),
             if all_better { "every" } else { "not every" }
         ),
     ]);
@@ -958,6 +1071,71 @@ fn trade_off(front: &Front) -> Vec<String> {
         }
     }
     lines
+}
+
+/// Which genes of each end of the front sit at a bound (within 0.5 % of their range): there the
+/// design space, not the physics, stops the trade-off.
+fn at_bounds(front: &Front) -> Vec<String> {
+    let mut lines = Vec::new();
+    for (k, name) in front.objectives.iter().enumerate() {
+        let Some(i) = (0..front.designs.len())
+            .min_by(|&a, &b| front.designs[a][k].total_cmp(&front.designs[b][k]))
+        else {
+            continue;
+        };
+        let at: Vec<String> = (front.gene_names.iter().zip(&front.genes[i]))
+            .zip(&front.bounds)
+            .filter_map(|((gene, &x), bounds)| {
+                let (lo, hi) = (*bounds)?;
+                let near = 0.005 * (hi - lo);
+                if x - lo <= near {
+                    Some(format!("{gene} at its lower bound"))
+                } else if hi - x <= near {
+                    Some(format!("{gene} at its upper bound"))
+                } else {
+                    None
+                }
+            })
+            .collect();
+        if front.bounds.iter().any(Option::is_some) {
+            lines.push(String::new());
+            lines.push(format!(
+                "At the lowest {name}: {}.",
+                if at.is_empty() {
+                    "no gene at a bound".to_string()
+                } else {
+                    at.join(", ")
+                }
+            ));
+        }
+    }
+    lines
+}
+
+/// Each study's front with the original design, the FGA's optimum and (when simulated) the
+/// paper's optimum marked: DIR/pareto_marked.png.
+fn write_marked_fronts(dir: &Path, fronts: &[Front]) -> Result<()> {
+    for front in fronts {
+        let mut marks = vec![
+            ("original design".to_string(), front.original.clone()),
+            (
+                "single-objective optimum (FGA)".to_string(),
+                front.single.clone(),
+            ),
+        ];
+        if let Some(paper) = &front.paper {
+            marks.push(("the paper's optimum".to_string(), paper.clone()));
+        }
+        let (study, config, _) = STUDIES[front.study];
+        let figure = super::figures::front_figure(
+            &format!("Pareto front of {config}"),
+            &front.objectives,
+            &front.designs,
+            &marks,
+        );
+        crate::plot::write_png(&figure, &dir.join(study).join("pareto_marked.png"))?;
+    }
+    Ok(())
 }
 
 /// The section "Float against binary coding over seeds".
@@ -1269,7 +1447,7 @@ mod tests {
             },
             fga_seeds: vec![seed_run(1, 5.1, 10.0), seed_run(2, 5.1, 12.0)],
             bga_seeds: vec![seed_run(1, 5.1, 6.0), seed_run(2, 6.0, 8.0)],
-            pareto: None,
+            pareto: Vec::new(),
         }
     }
 
@@ -1281,16 +1459,20 @@ mod tests {
             cores: 2,
         };
         assert!(!render(&i, &machine, false).contains("Pareto front (NSGA-II)"));
-        i.pareto = Some(Front {
+        i.pareto = vec![Front {
+            study: 0,
             objectives: vec!["speed".into(), "torque".into()],
             designs: vec![vec![5.1, 131.0], vec![5.5, 128.0]],
+            gene_names: PAPER_OPTIMUM.map(|(g, _, _)| g.to_string()).to_vec(),
             genes: vec![vec![0.4, 400.0, 0.02], vec![0.3, 450.0, 0.03]],
+            bounds: vec![Some((0.2, 0.4)), Some((400.0, 700.0)), None],
             hypervolume: 2.5,
             reference_point: vec![9.0, 170.0],
             evaluations: 8000,
             original: vec![6.5, 145.0],
             single: vec![5.1, 131.0],
-        });
+            paper: None,
+        }];
         let text = render(&i, &machine, false);
         assert!(text.contains("| speed | 6.5 | 5.1 | 5.1 | 5.5 |"), "{text}");
         assert!(
@@ -1304,6 +1486,35 @@ mod tests {
         );
         assert!(
             text.contains("to the one with the lowest torque: speed +7.8%, torque -2.3%."),
+            "{text}"
+        );
+        assert!(
+            text.contains(
+                "At the lowest speed: flywheel.inertia at its upper bound, clutch.stiffness at its lower bound."
+            ),
+            "{text}"
+        );
+        assert!(!text.contains("the paper's optimum |"), "{text}");
+        // A second study over more genes, with the paper's optimum simulated: its column, its
+        // verdict, and the hypervolume against the first study's reference point.
+        let mut wide = i.pareto[0].clone();
+        wide.study = 1;
+        wide.designs = vec![vec![4.0, 120.0], vec![5.0, 80.0]];
+        wide.paper = Some(vec![5.3, 130.0]);
+        i.pareto.push(wide);
+        let text = render(&i, &machine, false);
+        assert!(
+            text.contains("| speed | 6.5 | 5.1 | 5.3 | 4 | 5 |"),
+            "{text}"
+        );
+        assert!(
+            text.contains("The single-objective optimum is dominated by a design of the front, the paper's optimum is dominated;"),
+            "{text}"
+        );
+        // (9 - 4) (170 - 120) + (9 - 5) (120 - 80) = 410 against (9 - 5.1) (170 - 131) +
+        // (9 - 5.5) (131 - 128) = 162.6.
+        assert!(
+            text.contains("this front's hypervolume is 410 and the first study's 162.6 (+152.2%)"),
             "{text}"
         );
     }
