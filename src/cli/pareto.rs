@@ -21,7 +21,9 @@ use super::coordinator::{
     read_checkpoint, say_waiting, store_checkpoint, write_atomically, Args, CHECKPOINT, RUN_SPEC,
 };
 use super::figures::front_figure;
+use super::run_status::problem_label;
 use crate::bus::coordinator::MultiObjective;
+use crate::bus::status::StatusTracker;
 use crate::bus::wire::spec_hash;
 use crate::bus::{CoordinatorOptions, SessionOptions, ZenohEvaluator};
 use crate::ga::pareto::Solution;
@@ -85,17 +87,40 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
     let started = Instant::now();
     let objectives = problem.objectives();
     let checkpoints = out.map(Path::to_path_buf);
-    let (archipelago, evaluator) = tokio::task::spawn_blocking(move || {
+    // The status on the bus, as a single-objective run's: the run is listed before its first
+    // generation.
+    let all: Vec<u32> = (0..islands.count as u32).collect();
+    let mut tracker = StatusTracker::new(
+        &problem_label(doc),
+        Vec::new(),
+        ga.termination.generations,
+        &all,
+        islands.count as u32,
+    );
+    evaluator.publish_status(serde_json::to_value(tracker.status())?);
+    let status_names = names.clone();
+    let (archipelago, evaluator, mut tracker) = tokio::task::spawn_blocking(move || {
         generations(
             archipelago,
             evaluator,
-            objectives,
+            Progress {
+                objectives,
+                names: &status_names,
+                tracker: &mut tracker,
+                bar: &bar,
+            },
             checkpoints.as_deref(),
-            &bar,
         )
+        .map(|(a, e)| (a, e, tracker))
     })
     .await
     .context("the optimisation thread panicked")??;
+    if let Some(reason) = archipelago.stop_reason() {
+        tracker.finished(reason);
+    }
+    evaluator
+        .publish_last_status(serde_json::to_value(tracker.status())?)
+        .await?;
     let wall = started.elapsed().as_secs_f64();
     let bus = evaluator.bus_status();
     evaluator.close().await;
@@ -122,15 +147,30 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
     Ok(())
 }
 
+/// What the generation loop reports after every generation.
+struct Progress<'a> {
+    /// How many objectives, and their names.
+    objectives: usize,
+    names: &'a [String],
+    tracker: &'a mut StatusTracker,
+    bar: &'a ProgressBar,
+}
+
 /// The generation loop, on a thread of its own (the bus evaluator blocks while it waits):
-/// a checkpoint into `checkpoints` after every generation.
+/// the status and the progress bar after every generation, and a checkpoint into
+/// `checkpoints`.
 fn generations(
     mut archipelago: ParetoArchipelago,
     mut evaluator: ZenohEvaluator,
-    objectives: usize,
+    progress: Progress<'_>,
     checkpoints: Option<&Path>,
-    bar: &ProgressBar,
 ) -> Result<(ParetoArchipelago, ZenohEvaluator)> {
+    let Progress {
+        objectives,
+        names,
+        tracker,
+        bar,
+    } = progress;
     while archipelago.stop_reason().is_none() {
         let mut bus = MultiObjective {
             evaluator: &mut evaluator,
@@ -139,6 +179,8 @@ fn generations(
         let record = archipelago
             .step(&mut bus)
             .map_err(|e| anyhow::anyhow!("generation failed: {e}"))?;
+        tracker.pareto_generation(record, names);
+        evaluator.publish_status(serde_json::to_value(tracker.status())?);
         bar.set_position(record.generation + 1);
         bar.set_message(format!(
             "front {} designs, hypervolume {:.6e}",

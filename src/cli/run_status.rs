@@ -110,7 +110,7 @@ impl RunReport {
 }
 
 /// The problem in words: `rastrigin (6 variables)`, `driveline: gearbox_out_speed_first_peak`.
-fn problem_label(doc: &toml::Table) -> String {
+pub(super) fn problem_label(doc: &toml::Table) -> String {
     match ProblemSpec::from_document(doc) {
         Ok(ProblemSpec::Standard {
             function,

@@ -278,3 +278,98 @@ fn what_a_multi_objective_run_cannot_do_is_refused_by_name() {
         "{err}"
     );
 }
+
+#[test]
+#[ignore = "system test (processes): .ci/run runs it with --ignored"]
+fn the_status_on_the_bus_carries_the_front_and_its_hypervolume() {
+    use dlga::bus::status::{RunState, StatusView};
+    let root = tempfile::tempdir().unwrap();
+    let out = root.path().join("out");
+    let endpoint = crate::bus_common::free_endpoint();
+    let run = "pareto-status";
+    // No local evaluators: the run waits for the evaluator process, started once the
+    // subscriber is known to the coordinator, so that every generation's status is seen.
+    let mut coordinator = zdt1(&out, "12", "0");
+    coordinator.args(["--listen", &endpoint, "--run-id", run]);
+    let coordinator = coordinator.spawn().unwrap();
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let (session, statuses) = runtime.block_on(async {
+        let session = crate::bus_common::client_session(&endpoint).await;
+        let statuses = session
+            .declare_subscriber(format!("dlga/{run}/status"))
+            .await
+            .unwrap();
+        (session, statuses)
+    });
+    // Once the coordinator answers a query for the spec, it has the subscription too (declared
+    // before the query, on the same link), and every status from then on reaches it.
+    runtime.block_on(crate::bus_common::within(
+        "the coordinator to answer",
+        Duration::from_secs(120),
+        async {
+            loop {
+                let replies = session
+                    .get(format!("dlga/{run}/spec"))
+                    .timeout(Duration::from_secs(5))
+                    .await
+                    .expect("send a spec query");
+                if let Ok(reply) = replies.recv_async().await {
+                    if reply.result().is_ok() {
+                        return;
+                    }
+                }
+            }
+        },
+    ));
+    let evaluator = Killed(
+        Command::new(env!("CARGO_BIN_EXE_evaluator"))
+            .args(["--connect", &endpoint, "--run-id", run, "--threads", "1"])
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let finished = runtime.block_on(crate::bus_common::within(
+        "the last status",
+        Duration::from_secs(120),
+        async {
+            let mut generations = Vec::new();
+            loop {
+                let sample = statuses.recv_async().await.expect("the status subscriber");
+                let status: StatusView =
+                    serde_json::from_slice(&sample.payload().to_bytes()).expect("a status");
+                let Some(ga) = status.ga else { continue };
+                if let Some(g) = ga.generation {
+                    generations.push(g);
+                }
+                if ga.state == RunState::Finished {
+                    return (ga, generations);
+                }
+            }
+        },
+    ));
+    let output = coordinator.wait_with_output().unwrap();
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    drop(evaluator);
+    runtime.block_on(async { session.close().await.unwrap() });
+    let (ga, generations) = finished;
+    let r = result(&out);
+    assert_eq!(ga.front, Some(r["front"].as_array().unwrap().len() as u64));
+    assert_eq!(ga.hypervolume, r["hypervolume"].as_f64());
+    assert_eq!(ga.objectives, ["f1", "f2"]);
+    assert_eq!(ga.generation, Some(11));
+    assert_eq!(ga.evaluations, r["evaluations"].as_u64().unwrap());
+    assert_eq!(ga.best_fitness, None);
+    assert_eq!(ga.stop_reason.as_deref(), Some("generations"));
+    // A status after every generation.
+    for g in 0..12 {
+        assert!(
+            generations.contains(&g),
+            "generation {g} missing: {generations:?}"
+        );
+    }
+}

@@ -11,7 +11,7 @@ use std::time::{Instant, SystemTime, UNIX_EPOCH};
 use serde::{Deserialize, Serialize};
 
 use super::dispatcher::Caught;
-use dlga_ga::{GenerationRecord, StopReason};
+use dlga_ga::{GenerationRecord, ParetoRecord, StopReason};
 
 /// Where a run is.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -77,6 +77,11 @@ pub struct GaStatus {
     /// processes, each with its own status key).
     pub hosted_islands: Vec<u32>,
     pub island_count: u32,
+    /// A run of several objectives (NSGA-II): their names, the designs in the run's archive and
+    /// its hypervolume against the reference point (`best_*` then stay empty).
+    pub objectives: Vec<String>,
+    pub front: Option<u64>,
+    pub hypervolume: Option<f64>,
 }
 
 /// What a coordinator process knows of one evaluator, for the status's `roster`.
@@ -229,10 +234,40 @@ impl StatusTracker {
                 cache_hits: i.cache_hits,
             })
             .collect();
-        let first = *self.first_generation.get_or_insert(record.generation);
+        self.pace(record.generation);
+    }
+
+    /// After a generation of a run of the several objectives `objectives`.
+    pub fn pareto_generation(&mut self, record: &ParetoRecord, objectives: &[String]) {
+        let s = &mut self.status;
+        s.generation = Some(record.generation);
+        s.objectives = objectives.to_vec();
+        s.front = Some(record.front as u64);
+        s.hypervolume = finite(record.hypervolume);
+        s.evaluations = record.evaluations;
+        s.cache_hits = record.cache_hits;
+        s.failures = record.failures;
+        s.islands = record
+            .islands
+            .iter()
+            .map(|i| IslandStatus {
+                island: i.island,
+                diversity: finite(i.diversity),
+                evaluations: i.evaluations,
+                cache_hits: i.cache_hits,
+                ..IslandStatus::default()
+            })
+            .collect();
+        self.pace(record.generation);
+    }
+
+    /// The ETA at this process's pace, `generation` just finished.
+    fn pace(&mut self, generation: u64) {
+        let s = &mut self.status;
+        let first = *self.first_generation.get_or_insert(generation);
         // Generation numbers count from 0, so `generations` of them end at generations - 1.
-        let done = record.generation + 1 - first;
-        let left = s.generations.saturating_sub(record.generation + 1);
+        let done = generation + 1 - first;
+        let left = s.generations.saturating_sub(generation + 1);
         s.eta_s = Some(self.started.elapsed().as_secs_f64() / done as f64 * left as f64);
     }
 
@@ -307,6 +342,47 @@ mod tests {
         assert_eq!(&ga, t.status());
         assert_eq!(ga.state, RunState::Finished);
         assert_eq!(ga.stop_reason.as_deref(), Some("generations"));
+    }
+
+    #[test]
+    fn a_run_of_several_objectives_reports_its_front_and_hypervolume_and_no_best() {
+        use dlga_ga::pareto_archipelago::ParetoIslandRecord;
+        let mut t = StatusTracker::new("driveline: a, b", Vec::new(), 10, &[0], 1);
+        let record = ParetoRecord {
+            generation: 3,
+            islands: vec![ParetoIslandRecord {
+                generation: 3,
+                island: 0,
+                front: 12,
+                hypervolume: 0.5,
+                diversity: 0.2,
+                evaluations: 20,
+                cache_hits: 1,
+                failures: 0,
+                immigrants: 0,
+            }],
+            front: 40,
+            hypervolume: f64::NAN,
+            evaluations: 80,
+            cache_hits: 4,
+            failures: 0,
+            migrants: 0,
+        };
+        t.pareto_generation(&record, &["a".into(), "b".into()]);
+        let json = serde_json::json!({"ga": t.status()}).to_string();
+        let ga = serde_json::from_str::<StatusView>(&json)
+            .unwrap()
+            .ga
+            .unwrap();
+        assert_eq!(ga.front, Some(40));
+        // Not finite: written as null, read as None.
+        assert_eq!(ga.hypervolume, None);
+        assert_eq!(ga.objectives, ["a", "b"]);
+        assert_eq!((ga.generation, ga.evaluations), (Some(3), 80));
+        assert_eq!(ga.best_fitness, None);
+        assert!(ga.best_genes.is_empty());
+        assert_eq!(ga.islands[0].diversity, Some(0.2));
+        assert!(ga.eta_s.unwrap() >= 0.0);
     }
 
     #[test]
