@@ -31,7 +31,9 @@
 //! and its resident memory (VmRSS) sampled every 100 ms, with the spread over the last two
 //! thirds of each flood. The flooder runs at `nice 19` (it stands for a machine elsewhere; here
 //! it shares the two cores), the coordinator and the evaluator at the niceness the bench was
-//! started with. The process runs with `MALLOC_ARENA_MAX=1` (it re-executes itself), as the load
+//! started with. A fifth and a sixth argument pin the flooder and the honest evaluator to those
+//! CPUs (`taskset`): with the bench itself under `taskset -c` of another CPU, the coordinator
+//! has a core of its own, as on a machine of its own. The process runs with `MALLOC_ARENA_MAX=1` (it re-executes itself), as the load
 //! test does, so that glibc's per-thread arenas do not pass for growth.
 
 use std::io::Write;
@@ -251,14 +253,29 @@ struct Role {
     done: Arc<std::sync::atomic::AtomicU64>,
 }
 
-fn spawn_role(role: &str, extra: &[(&str, String)], nice: u32) -> Role {
+/// Where and how a flooder runs: its niceness, and the CPU it is pinned to.
+#[derive(Clone, Copy)]
+struct Placement {
+    nice: u32,
+    cpu: Option<u32>,
+}
+
+fn spawn_role(role: &str, extra: &[(&str, String)], placement: Placement) -> Role {
     let exe = std::env::current_exe().unwrap();
-    let mut command = if nice > 0 {
-        let mut c = Command::new("nice");
-        c.args(["-n", &nice.to_string()]).arg(exe);
-        c
-    } else {
-        Command::new(exe)
+    let mut words: Vec<String> = Vec::new();
+    if let Some(cpu) = placement.cpu {
+        words.extend(["taskset".into(), "-c".into(), cpu.to_string()]);
+    }
+    if placement.nice > 0 {
+        words.extend(["nice".into(), "-n".into(), placement.nice.to_string()]);
+    }
+    let mut command = match words.split_first() {
+        Some((program, rest)) => {
+            let mut c = Command::new(program);
+            c.args(rest).arg(exe);
+            c
+        }
+        None => Command::new(exe),
     };
     command.env(ROLE, role).stdout(Stdio::piped());
     for (k, v) in extra {
@@ -376,6 +393,9 @@ fn coordinator(args: &[String]) {
     let micros: u64 = args.get(1).and_then(|a| a.parse().ok()).unwrap_or(0);
     let lanes: usize = args.get(2).and_then(|a| a.parse().ok()).unwrap_or(64);
     let nice: u32 = args.get(3).and_then(|a| a.parse().ok()).unwrap_or(19);
+    let cpu: Option<u32> = args.get(4).and_then(|a| a.parse().ok());
+    let honest_cpu: Option<u32> = args.get(5).and_then(|a| a.parse().ok());
+    let placement = Placement { nice, cpu };
     let rt = tokio::runtime::Runtime::new().unwrap();
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .unwrap()
@@ -403,10 +423,18 @@ fn coordinator(args: &[String]) {
         ]
     };
     let work_key = format!("dlga/{RUN}/work");
-    let mut honest = spawn_role("honest", &common(&work_key), 0);
+    let mut honest = spawn_role(
+        "honest",
+        &common(&work_key),
+        Placement {
+            nice: 0,
+            cpu: honest_cpu,
+        },
+    );
     wait_for("the honest evaluator", || monitor.evaluators() == 1);
     println!(
-        "honest evaluator: 1 thread, items of {micros} us, batches of {BATCH}; flood: {IDS} ids, {lanes} queries in flight, flooder at niceness +{nice}; {seconds} s per phase"
+        "honest evaluator: 1 thread, items of {micros} us, batches of {BATCH}; flood: {IDS} ids, {lanes} queries in flight, flooder at niceness +{nice}{}; {seconds} s per phase",
+        cpu.map_or(String::new(), |c| format!(" on CPU {c}"))
     );
     let mut generation = 0;
     // Warm-up: spec fetch, connections.
@@ -422,7 +450,7 @@ fn coordinator(args: &[String]) {
         &no_token,
     ));
 
-    let mut flooder = spawn_role("requests", &common(&work_key), nice);
+    let mut flooder = spawn_role("requests", &common(&work_key), placement);
     wait_for("the request flood", || monitor.counters().no_token > 1000);
     phases.push(measure(
         "work requests, 10,000 ids",
@@ -440,7 +468,7 @@ fn coordinator(args: &[String]) {
         &no_token,
     ));
 
-    let mut flooder = spawn_role("tokens", &common(RUN), nice);
+    let mut flooder = spawn_role("tokens", &common(RUN), placement);
     // Measured once all 10,000 are declared: then they are undeclared and declared in turn.
     let declared = flooder.done.clone();
     wait_for("the 10,000 tokens", || {
@@ -471,7 +499,7 @@ fn coordinator(args: &[String]) {
     let bare_run = format!("{RUN}-other");
     let bare_key = format!("dlga/{bare_run}/work");
     rt.block_on(bare_queryable(&session, &bare_key, bare.clone()));
-    let mut flooder = spawn_role("requests", &common(&bare_key), nice);
+    let mut flooder = spawn_role("requests", &common(&bare_key), placement);
     wait_for("the bare flood", || bare.load(Ordering::Relaxed) > 1000);
     phases.push(measure(
         "Zenoh alone: requests",
@@ -481,7 +509,7 @@ fn coordinator(args: &[String]) {
         &|| bare.load(Ordering::Relaxed),
     ));
     kill(&mut flooder);
-    let mut flooder = spawn_role("tokens", &common(&bare_run), nice);
+    let mut flooder = spawn_role("tokens", &common(&bare_run), placement);
     let declared = flooder.done.clone();
     wait_for("the 10,000 tokens of another run", || {
         declared.load(Ordering::Relaxed) >= IDS as u64
