@@ -83,6 +83,11 @@ pub struct Args {
     /// is NOT reproducible.
     #[arg(long, requires = "host_islands")]
     pub async_migration: bool,
+    /// With --host-islands: end this process when it has waited this many seconds for the
+    /// migrants of islands hosted elsewhere (default: wait for ever, saying so every 30 s); its
+    /// checkpoint stays, for --resume.
+    #[arg(long, value_name = "SECONDS", requires = "host_islands", conflicts_with = "async_migration", value_parser = parse_migration_timeout)]
+    pub migration_timeout: Option<f64>,
     /// Seconds an evaluator may hold work without returning any result before its work goes
     /// to others (a hung or very slow machine); keep it well above one evaluation's time.
     #[arg(long, value_name = "SECONDS", default_value_t = 30.0, value_parser = parse_lease_timeout)]
@@ -107,6 +112,10 @@ pub struct Args {
 
 fn parse_lease_timeout(text: &str) -> Result<f64, String> {
     super::evaluator::parse_seconds(text, 86_400.0)
+}
+
+fn parse_migration_timeout(text: &str) -> Result<f64, String> {
+    super::evaluator::parse_seconds(text, 7.0 * 86_400.0)
 }
 
 fn parse_fraction(text: &str) -> Result<f64, String> {
@@ -360,7 +369,14 @@ async fn start_bus(
         } else {
             MigrationMode::Synchronous
         };
-        exchange = Box::new(MigrantBus::start(session.clone(), &args.run_id, hash, mode).await?);
+        let timeout = args
+            .migration_timeout
+            .map(std::time::Duration::from_secs_f64);
+        exchange = Box::new(
+            MigrantBus::start(session.clone(), &args.run_id, hash, mode)
+                .await?
+                .give_up_after(timeout),
+        );
     }
     let local_problem: Arc<dyn Problem> = plan.problem.clone();
     options.local_builder = Some(Arc::new(move |_: &str| Ok(local_problem.clone())));
@@ -383,12 +399,19 @@ fn run_generations(
     let monitor = evaluator.monitor();
     // Where a replay starts (`--verify`): the run as it began in this process.
     let start = archipelago.clone();
+    // What a failed generation leaves: the checkpoint of the one before, to continue from.
+    let resume_hint = checkpoint_dir.as_ref().map_or(String::new(), |dir| {
+        format!(
+            "; the last finished generation is checkpointed: continue with coordinator --resume {}",
+            dir.display()
+        )
+    });
     while archipelago.stop_reason().is_none() {
         let record = archipelago
             .step_with(&mut evaluator, exchange.as_mut())
             .map_err(|e| {
                 report.failed(&format!("generation failed: {e}"));
-                anyhow::anyhow!("generation failed: {e}")
+                anyhow::anyhow!("generation failed: {e}{resume_hint}")
             })?
             .clone();
         let caught = evaluator.take_caught();

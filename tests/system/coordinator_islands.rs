@@ -289,3 +289,78 @@ fn a_half_killed_while_waiting_for_migrants_resumes_to_the_same_history() {
     let split_bests: Vec<u64> = bests(&a).into_iter().chain(bests(&b)).collect();
     assert_eq!(bests(&result(&whole)), split_bests);
 }
+
+#[test]
+#[ignore = "system test (split runs): .ci/run runs it with --ignored"]
+fn a_half_alone_gives_up_after_its_migration_timeout_and_says_how_to_go_on() {
+    let root = tempfile::tempdir().unwrap();
+    let config = root.path().join("project.toml");
+    std::fs::write(&config, PROJECT).unwrap();
+    let whole = root.path().join("whole");
+    finish(
+        coordinator(&config, &whole, "islands-timeout-whole", &[]),
+        "the one-process run",
+    );
+    // Alone, the first half waits at the first migration (after generation 2) for islands 2
+    // and 3, and gives up after 1 s.
+    let endpoint = crate::bus_common::free_endpoint();
+    let (a, b) = (root.path().join("a"), root.path().join("b"));
+    let run_id = "islands-timeout";
+    let mut first = coordinator(
+        &config,
+        &a,
+        run_id,
+        &[
+            "--host-islands",
+            "0-1",
+            "--listen",
+            &endpoint,
+            "--migration-timeout",
+            "1",
+        ],
+    );
+    let mut status = None;
+    poll_until("the first half to give up", TIMEOUT, || {
+        status = first.try_wait().unwrap();
+        status.is_some()
+    });
+    assert!(!status.unwrap().success());
+    let mut stderr = String::new();
+    use std::io::Read;
+    first
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut stderr)
+        .unwrap();
+    for expected in [
+        "waited 1 s (--migration-timeout)",
+        "islands 2, 3 of generation 2",
+        &format!("coordinator --resume {}", a.display()),
+    ] {
+        assert!(stderr.contains(expected), "{expected:?} not in:\n{stderr}");
+    }
+    assert_eq!(checkpoint_generation(&a), Some(2));
+    // What it says to do gives the one-process history.
+    let resumed = Command::new(COORDINATOR)
+        .args(["--resume", &a.display().to_string()])
+        .args(["--run-id", run_id, "--quiet", "--local-evaluators", "1"])
+        .args(["--listen", &endpoint])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let second = coordinator(
+        &config,
+        &b,
+        run_id,
+        &["--host-islands", "2-3", "--connect", &endpoint],
+    );
+    finish(resumed, "the resumed coordinator hosting islands 0-1");
+    finish(second, "the coordinator hosting islands 2-3");
+    let split_bests: Vec<u64> = bests(&result(&a))
+        .into_iter()
+        .chain(bests(&result(&b)))
+        .collect();
+    assert_eq!(bests(&result(&whole)), split_bests);
+}

@@ -70,6 +70,9 @@ pub struct MigrantBus {
     keys: RunKeys,
     spec_hash: u64,
     mode: MigrationMode,
+    /// How long a synchronous exchange waits for missing emigrants before it fails (none: for
+    /// ever, saying so every 30 s).
+    timeout: Option<Duration>,
     shared: Arc<Shared>,
     runtime: tokio::runtime::Handle,
     tasks: Vec<tokio::task::JoinHandle<()>>,
@@ -144,10 +147,18 @@ impl MigrantBus {
             keys,
             spec_hash,
             mode,
+            timeout: None,
             shared,
             runtime: tokio::runtime::Handle::current(),
             tasks,
         })
+    }
+
+    /// A synchronous exchange that has waited `timeout` for emigrants fails, naming the islands
+    /// it waited for (`None`: it waits for ever).
+    pub fn give_up_after(mut self, timeout: Option<Duration>) -> Self {
+        self.timeout = timeout;
+        self
     }
 
     /// Migrant messages refused (malformed, another run, a key that does not match its content).
@@ -346,6 +357,19 @@ impl MigrantExchange for MigrantBus {
             };
             if missing.is_empty() {
                 break;
+            }
+            if let Some(timeout) = self.timeout.filter(|t| started.elapsed() >= *t) {
+                return Err(ExchangeError(format!(
+                    "waited {:.0} s (--migration-timeout) for the emigrants of island{} {} of generation {generation}, hosted by another coordinator process of run {}: start the process hosting them with the same --run-id, config and overrides (or give up waiting later with a larger --migration-timeout)",
+                    timeout.as_secs_f64(),
+                    if missing.len() == 1 { "" } else { "s" },
+                    missing
+                        .iter()
+                        .map(u32::to_string)
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    self.keys.run_id()
+                )));
             }
             if asked.is_none_or(|t| t.elapsed() >= QUERY_RETRY) {
                 // A process that started or subscribed after the batch was published sees it

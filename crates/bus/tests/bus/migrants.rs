@@ -81,6 +81,28 @@ async fn a_late_joiner_gets_what_was_published_before_it_started() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_synchronous_exchange_gives_up_after_its_timeout_naming_the_islands() {
+    let endpoint = free_endpoint();
+    let s1 = listener_session(&endpoint).await;
+    let a = MigrantBus::start(s1.clone(), RUN, 1, MigrationMode::Synchronous)
+        .await
+        .unwrap()
+        .give_up_after(Some(Duration::from_millis(300)));
+    // Nobody hosts islands 1 and 3: after 0.3 s the exchange fails and says which.
+    let (_a, r) = within(
+        "the timeout",
+        T,
+        exchange(a, 4, vec![emigrants(4, 0)], vec![1, 3]),
+    )
+    .await;
+    let err = r.unwrap_err().to_string();
+    assert!(
+        err.contains("islands 1, 3 of generation 4") && err.contains("--migration-timeout"),
+        "{err}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn malformed_migrants_are_counted_and_async_never_waits() {
     let endpoint = free_endpoint();
     let s1 = listener_session(&endpoint).await;
