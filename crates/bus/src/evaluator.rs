@@ -73,6 +73,10 @@ pub struct EvaluatorOptions {
     /// Stop (rather than give the items back and go on) when a spec does not build: for the
     /// coordinator's own node, whose spec comes from its own coordinator and which is restarted.
     pub leave_on_unusable_spec: bool,
+    /// The wait between work queries that nobody answered: it starts at the first and doubles
+    /// up to the second. A coordinator of the run that arrives (its liveliness token) ends the
+    /// wait at once, so a long wait costs nothing when a coordinator starts.
+    pub backoff: (Duration, Duration),
 }
 
 impl EvaluatorOptions {
@@ -84,6 +88,7 @@ impl EvaluatorOptions {
             query_timeout: Duration::from_secs(10),
             refusal_patience: Duration::from_secs(5),
             leave_on_unusable_spec: false,
+            backoff: (Duration::from_millis(50), Duration::from_secs(1)),
         }
     }
 }
@@ -491,17 +496,45 @@ impl Round {
     }
 }
 
-const FIRST_BACKOFF: Duration = Duration::from_millis(50);
 /// Refusals for a token the coordinator has not seen, in a row, before they are logged (about
 /// 10 s of back-off).
 const QUIET_NO_TOKEN: u64 = 15;
-const LAST_BACKOFF: Duration = Duration::from_secs(1);
+
+/// Returns when a coordinator of the run declares its liveliness token (never without a
+/// subscriber, or once it has closed).
+async fn coordinator_arrived(
+    coordinators: Option<
+        &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    >,
+) -> bool {
+    let Some(coordinators) = coordinators else {
+        return std::future::pending().await;
+    };
+    loop {
+        match coordinators.recv_async().await {
+            Ok(sample) if sample.kind() == zenoh::sample::SampleKind::Put => return true,
+            Ok(_) => continue,
+            Err(_) => return std::future::pending().await,
+        }
+    }
+}
 
 impl Fetcher {
     async fn run(mut self, mut stop: watch::Receiver<bool>) {
         let target = self.options.threads * self.options.prefetch_per_thread.max(1);
         let low_water = target - target.div_ceil(2);
-        let mut backoff = FIRST_BACKOFF;
+        let (first_backoff, last_backoff) = self.options.backoff;
+        let mut backoff = first_backoff;
+        // Coordinators of the run that arrive: each ends a back-off at once.
+        let coordinators = self
+            .session
+            .liveliness()
+            .declare_subscriber(self.keys.all_coordinators())
+            .await
+            .inspect_err(|e| {
+                tracing::debug!(error = %e, "no subscriber to coordinators' arrival; polling only")
+            })
+            .ok();
         // Since when nothing but permanent refusals came back.
         let mut refused_since: Option<Instant> = None;
         // Transient failures since the last answered query (logged once per burst).
@@ -530,7 +563,7 @@ impl Fetcher {
                 return;
             }
             if round.answered {
-                backoff = FIRST_BACKOFF;
+                backoff = first_backoff;
                 if burst > 0 {
                     tracing::info!(errors = burst, "work queries answered again");
                     burst = 0;
@@ -579,11 +612,17 @@ impl Fetcher {
                     }
                 }
             }
-            tokio::select! {
-                _ = tokio::time::sleep(backoff) => {}
+            let arrived = tokio::select! {
+                _ = tokio::time::sleep(backoff) => false,
+                arrived = coordinator_arrived(coordinators.as_ref()) => arrived,
                 _ = stop.changed() => return,
-            }
-            backoff = (backoff * 2).min(LAST_BACKOFF);
+            };
+            backoff = if arrived {
+                tracing::debug!("a coordinator arrived; asking for work at once");
+                first_backoff
+            } else {
+                (backoff * 2).min(last_backoff)
+            };
         }
     }
 

@@ -162,6 +162,11 @@ impl RunKeys {
         Ok(format!("{ROOT}/{}/coordinators/{process_id}", self.run_id))
     }
 
+    /// Every coordinator process's liveliness token of this run.
+    pub fn all_coordinators(&self) -> String {
+        format!("{ROOT}/{}/coordinators/*", self.run_id)
+    }
+
     /// Every evaluator's liveliness token of this run.
     pub fn evaluators(&self) -> String {
         format!("{ROOT}/{}/evaluators/*", self.run_id)

@@ -62,6 +62,14 @@ impl SessionOptions {
         if let Some(on) = self.multicast_scouting {
             set(&mut config, "scouting/multicast/enabled", on.to_string())?;
         }
+        if self.zenoh_config.is_none() {
+            // Zenoh tries a connect endpoint that is not up yet after 1, 2, then every 4 s: an
+            // evaluator started before its coordinator would then wait up to 4 s for it. Every
+            // 100 ms instead (a refused TCP connect is cheap); a config file sets its own.
+            let retry =
+                r#"{"period_init_ms": 50, "period_max_ms": 100, "period_increase_factor": 2}"#;
+            set(&mut config, "connect/retry", retry.into())?;
+        }
         Ok(config)
     }
 

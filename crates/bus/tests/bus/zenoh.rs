@@ -127,6 +127,37 @@ async fn late_evaluator_receives_work() {
 }
 
 #[tokio::test(flavor = "multi_thread")]
+async fn a_waiting_evaluator_asks_at_once_when_a_coordinator_arrives() {
+    let endpoint = free_endpoint();
+    let mut o = EvaluatorOptions::new("wake", 2);
+    // A back-off far longer than the test: only the coordinator's arrival can end it.
+    o.backoff = (Duration::from_secs(600), Duration::from_secs(600));
+    let node = EvaluatorNode::start(listener_session(&endpoint).await, o, builder(0))
+        .await
+        .unwrap();
+    wait_until("the evaluator to find no coordinator", T, || {
+        node.stats().unanswered_queries >= 1
+    })
+    .await;
+    let ev = Arc::new(Mutex::new(
+        ZenohEvaluator::start(client_session(&endpoint).await, options("wake"))
+            .await
+            .unwrap(),
+    ));
+    let requests = batch(1, 40);
+    let got = within(
+        "the woken evaluator to finish the batch",
+        T,
+        evaluate(ev.clone(), requests.clone()),
+    )
+    .await;
+    assert_eq!(got, direct(&requests));
+    assert_eq!(node.stats().evaluated, 40);
+    assert_eq!(node.stats().unanswered_queries, 1);
+    node.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
 async fn evaluator_closed_mid_batch_loses_nothing() {
     let endpoint = free_endpoint();
     let coordinator = listener_session(&endpoint).await;
