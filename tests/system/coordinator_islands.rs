@@ -264,30 +264,44 @@ fn a_half_killed_while_waiting_for_migrants_resumes_to_the_same_history() {
     );
     first.kill().unwrap(); // SIGKILL
     first.wait().unwrap();
+    resume_beside_the_other_half(&config, [&a, &b], run_id, &endpoint, &whole);
+}
+
+/// Resumes the first half's run directory `halves[0]` (islands 0-1, listening on `endpoint`)
+/// beside a new second half (islands 2-3) into `halves[1]`, and checks that together they give
+/// the one-process run's bests (`whole`), the resumed one hosting what its checkpoint says.
+fn resume_beside_the_other_half(
+    config: &Path,
+    halves: [&Path; 2],
+    run_id: &str,
+    endpoint: &str,
+    whole: &Path,
+) {
+    let [a, b] = halves;
     let resumed = Command::new(COORDINATOR)
         .args(["--resume", &a.display().to_string()])
         .args(["--run-id", run_id, "--quiet", "--local-evaluators", "1"])
-        .args(["--listen", &endpoint])
+        .args(["--listen", endpoint])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     let second = coordinator(
-        &config,
-        &b,
+        config,
+        b,
         run_id,
-        &["--host-islands", "2-3", "--connect", &endpoint],
+        &["--host-islands", "2-3", "--connect", endpoint],
     );
     finish(resumed, "the resumed coordinator hosting islands 0-1");
     finish(second, "the coordinator hosting islands 2-3");
-    let (a, b) = (result(&a), result(&b));
+    let (a, b) = (result(a), result(b));
     assert_eq!(
         a["hosted_islands"],
         serde_json::json!([0, 1]),
         "kept from the checkpoint"
     );
     let split_bests: Vec<u64> = bests(&a).into_iter().chain(bests(&b)).collect();
-    assert_eq!(bests(&result(&whole)), split_bests);
+    assert_eq!(bests(&result(whole)), split_bests);
 }
 
 #[test]
@@ -342,25 +356,5 @@ fn a_half_alone_gives_up_after_its_migration_timeout_and_says_how_to_go_on() {
     }
     assert_eq!(checkpoint_generation(&a), Some(2));
     // What it says to do gives the one-process history.
-    let resumed = Command::new(COORDINATOR)
-        .args(["--resume", &a.display().to_string()])
-        .args(["--run-id", run_id, "--quiet", "--local-evaluators", "1"])
-        .args(["--listen", &endpoint])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let second = coordinator(
-        &config,
-        &b,
-        run_id,
-        &["--host-islands", "2-3", "--connect", &endpoint],
-    );
-    finish(resumed, "the resumed coordinator hosting islands 0-1");
-    finish(second, "the coordinator hosting islands 2-3");
-    let split_bests: Vec<u64> = bests(&result(&a))
-        .into_iter()
-        .chain(bests(&result(&b)))
-        .collect();
-    assert_eq!(bests(&result(&whole)), split_bests);
+    resume_beside_the_other_half(&config, [&a, &b], run_id, &endpoint, &whole);
 }

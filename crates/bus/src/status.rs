@@ -206,7 +206,6 @@ impl StatusTracker {
     /// After a generation.
     pub fn generation(&mut self, record: &GenerationRecord) {
         let s = &mut self.status;
-        s.generation = Some(record.generation);
         s.best_fitness = finite(record.best_fitness);
         s.best_island = Some(record.best_island);
         s.best_genes = self
@@ -219,10 +218,7 @@ impl StatusTracker {
                 unit: unit.clone(),
             })
             .collect();
-        s.evaluations = record.evaluations;
-        s.cache_hits = record.cache_hits;
-        s.failures = record.failures;
-        s.islands = record
+        let islands = record
             .islands
             .iter()
             .map(|i| IslandStatus {
@@ -234,20 +230,17 @@ impl StatusTracker {
                 cache_hits: i.cache_hits,
             })
             .collect();
-        self.pace(record.generation);
+        let totals = (record.evaluations, record.cache_hits, record.failures);
+        self.after(record.generation, totals, islands);
     }
 
     /// After a generation of a run of the several objectives `objectives`.
     pub fn pareto_generation(&mut self, record: &ParetoRecord, objectives: &[String]) {
         let s = &mut self.status;
-        s.generation = Some(record.generation);
         s.objectives = objectives.to_vec();
         s.front = Some(record.front as u64);
         s.hypervolume = finite(record.hypervolume);
-        s.evaluations = record.evaluations;
-        s.cache_hits = record.cache_hits;
-        s.failures = record.failures;
-        s.islands = record
+        let islands = record
             .islands
             .iter()
             .map(|i| IslandStatus {
@@ -258,12 +251,17 @@ impl StatusTracker {
                 ..IslandStatus::default()
             })
             .collect();
-        self.pace(record.generation);
+        let totals = (record.evaluations, record.cache_hits, record.failures);
+        self.after(record.generation, totals, islands);
     }
 
-    /// The ETA at this process's pace, `generation` just finished.
-    fn pace(&mut self, generation: u64) {
+    /// What every generation sets: its number, the run's totals (evaluations, cache hits,
+    /// failures), the islands, and the ETA at this process's pace.
+    fn after(&mut self, generation: u64, totals: (u64, u64, u64), islands: Vec<IslandStatus>) {
         let s = &mut self.status;
+        s.generation = Some(generation);
+        (s.evaluations, s.cache_hits, s.failures) = totals;
+        s.islands = islands;
         let first = *self.first_generation.get_or_insert(generation);
         // Generation numbers count from 0, so `generations` of them end at generations - 1.
         let done = generation + 1 - first;
