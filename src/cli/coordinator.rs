@@ -562,10 +562,12 @@ impl IslandProgress {
 fn write_figures(dir: &Path, doc: &toml::Table, result: &RunResult) -> Result<()> {
     let islands = result.history.first().map_or(0, |g| g.islands.len());
     let series = (0..islands)
-        .map(|i| Series {
-            label: format!("island {}", result.history[0].islands[i].island),
-            x: result.history.iter().map(|g| g.generation as f64).collect(),
-            y: result.history.iter().map(|g| g.islands[i].best).collect(),
+        .map(|i| {
+            Series::new(
+                format!("island {}", result.history[0].islands[i].island),
+                result.history.iter().map(|g| g.generation as f64).collect(),
+                result.history.iter().map(|g| g.islands[i].best).collect(),
+            )
         })
         .collect();
     plot::write_png(

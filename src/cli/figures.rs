@@ -33,11 +33,11 @@ pub fn time_history_figure(reference: &Trace, traces: &[(&str, &Trace)]) -> Figu
                         "speed" => trace.speed_of(&node)?,
                         _ => trace.accel_of(&node)?,
                     };
-                    Some(Series {
-                        label: label.to_string(),
-                        x: trace.time.clone(),
-                        y: y.to_vec(),
-                    })
+                    Some(Series::new(
+                        label.to_string(),
+                        trace.time.clone(),
+                        y.to_vec(),
+                    ))
                 })
                 .collect();
             panels.push(Panel {
@@ -97,11 +97,11 @@ pub fn spectrum_figure(nodes: &[String], traces: &[(&str, &Trace)], fmax: f64) -
                 .iter()
                 .filter_map(|(label, (freq, by_node))| {
                     let (_, amplitude) = by_node.iter().find(|(n, _)| n == node)?;
-                    Some(Series {
-                        label: label.to_string(),
-                        x: freq.clone(),
-                        y: amplitude.clone(),
-                    })
+                    Some(Series::new(
+                        label.to_string(),
+                        freq.clone(),
+                        amplitude.clone(),
+                    ))
                 })
                 .collect(),
             log_y: false,
@@ -144,7 +144,9 @@ pub fn front_figure(
                 points.iter().map(|p| p[b]),
             )];
             for (label, mark) in marks {
-                series.push(dots(label, [mark[a]].into_iter(), [mark[b]].into_iter()));
+                let mut mark = dots(label, [mark[a]].into_iter(), [mark[b]].into_iter());
+                mark.marked = true;
+                series.push(mark);
             }
             panels.push(Panel {
                 title: format!("{} against {}", names[b], names[a]),

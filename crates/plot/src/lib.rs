@@ -34,6 +34,9 @@ pub struct Series {
     pub label: String,
     pub x: Vec<f64>,
     pub y: Vec<f64>,
+    /// Its isolated points drawn large and outlined: designs marked on a figure, which must
+    /// stand out from a cloud of other points.
+    pub marked: bool,
 }
 
 impl Series {
@@ -42,6 +45,7 @@ impl Series {
             label: label.into(),
             x,
             y,
+            marked: false,
         }
     }
 }
@@ -266,6 +270,7 @@ fn draw_figure<DB: DrawingBackend>(
 struct Prepared<'a> {
     label: &'a str,
     runs: Vec<Vec<(f64, f64)>>,
+    marked: bool,
 }
 
 fn draw_panel<DB: DrawingBackend>(
@@ -280,6 +285,7 @@ fn draw_panel<DB: DrawingBackend>(
         .map(|s| Prepared {
             label: &s.label,
             runs: data::segments(&s.x, &s.y, xs, ys),
+            marked: s.marked,
         })
         .collect();
     let points = || prepared.iter().flat_map(|p| p.runs.iter().flatten());
@@ -401,11 +407,11 @@ impl Axes<'_> {
                     _ => paths.push(run.clone()),
                 }
             }
-            lines.push((colour, style, paths, dots));
+            lines.push((colour, style, paths, dots, series.marked));
         }
         let legend_position = if with_legend {
             let legend_size = self.legend_size(chart.plotting_area());
-            let segments = lines.iter().flat_map(|(_, _, paths, dots)| {
+            let segments = lines.iter().flat_map(|(_, _, paths, dots, _)| {
                 let path_segments = paths.iter().flat_map(|p| {
                     p.windows(2)
                         .map(|w| (chart.backend_coord(&w[0]), chart.backend_coord(&w[1])))
@@ -420,7 +426,7 @@ impl Axes<'_> {
         } else {
             SeriesLabelPosition::UpperRight
         };
-        for (i, (colour, style, paths, dots)) in lines.into_iter().enumerate() {
+        for (i, (colour, style, paths, dots, marked)) in lines.into_iter().enumerate() {
             let anno = chart
                 // Segment by segment: plotters' thick-polyline joins break up at sharp
                 // reversals (a one-sample spike, or the min/max pairs of decimated runs).
@@ -433,7 +439,17 @@ impl Axes<'_> {
                     PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(2))
                 });
             }
-            chart.draw_series(dots.into_iter().map(|p| Circle::new(p, 2, colour.filled())))?;
+            let radius = if marked { 6 } else { 2 };
+            chart.draw_series(
+                dots.iter()
+                    .map(|&p| Circle::new(p, radius, colour.filled())),
+            )?;
+            if marked {
+                chart.draw_series(
+                    dots.iter()
+                        .map(|&p| Circle::new(p, radius, BLACK.stroke_width(1))),
+                )?;
+            }
         }
         if with_legend {
             chart

@@ -271,3 +271,36 @@ fn errors_name_the_file() {
 fn write_sample_png() {
     write_png(&sample_figure(), Path::new("/tmp/plot-sample.png")).unwrap();
 }
+
+#[test]
+fn a_marked_point_is_drawn_larger_and_outlined() {
+    // One isolated point (between NaNs: a dot) in the first series' colour, marked or not.
+    let dir = tempfile::tempdir().unwrap();
+    let figure = |marked: bool| {
+        let mut point = Series::new("design", vec![0.5], vec![0.5]);
+        point.marked = marked;
+        Figure {
+            title: String::new(),
+            panels: vec![Panel {
+                // Alone, so that no legend swatch adds pixels of its colour.
+                series: vec![point],
+                ..Panel::default()
+            }],
+            width: 600,
+            height_per_panel: 300,
+        }
+    };
+    let area = |marked: bool| {
+        let path = dir.path().join(format!("{marked}.png"));
+        write_png(&figure(marked), &path).unwrap();
+        let img = decode(&path);
+        (coloured_pixels(&img, [31, 119, 180]), dark_pixels(&img))
+    };
+    let ((plain, plain_dark), (marked, marked_dark)) = (area(false), area(true));
+    // Radius 6 against 2: the disc inside the outline (radius 5) has about six times the area.
+    assert!(plain > 0 && marked > 3 * plain, "{plain} against {marked}");
+    assert!(
+        marked_dark > plain_dark,
+        "no outline: {plain_dark} against {marked_dark}"
+    );
+}

@@ -65,11 +65,7 @@ pub(super) fn run(common: &Common, fmin: f64, fmax: f64, points: usize) -> Resul
             .iter()
             .zip(&magnitudes)
             .filter(|(_, m)| m.iter().any(|&v| v > 1e-9 * largest))
-            .map(|(node, m)| Series {
-                label: node.clone(),
-                x: response.freq_hz.clone(),
-                y: m.clone(),
-            })
+            .map(|(node, m)| Series::new(node.clone(), response.freq_hz.clone(), m.clone()))
             .collect();
         let figure = Figure {
             title: "Frequency response (lash closed)".into(),
