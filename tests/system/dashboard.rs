@@ -134,6 +134,28 @@ fn evaluator(dir: &Path, endpoint: &str, run_id: &str, extra: &[&str]) -> Runnin
     Running::start("evaluator", &mut command, dir)
 }
 
+/// Zenoh's TLS link now and then kills a process with SIGSEGV (docs/design.md, the dashboard's
+/// known limit; zenoh#2557). An evaluator lost that way while the run goes (before it is held
+/// still, and after) is replaced, as an operator would replace it, at most twice: its leases are
+/// re-issued, and what the test checks of the dashboards does not depend on which evaluator
+/// process did the work. (Lost just before it is held, the late dashboard's check still fails:
+/// tried with a SIGKILL standing for the crash.)
+fn replace_if_crashed(evaluator: &mut Running, start: &dyn Fn(u32) -> Running, replaced: &mut u32) {
+    use std::os::unix::process::ExitStatusExt;
+    let crashed = evaluator
+        .child
+        .try_wait()
+        .unwrap()
+        .is_some_and(|status| status.signal() == Some(libc::SIGSEGV));
+    if crashed && *replaced < 2 {
+        *replaced += 1;
+        eprintln!(
+            "the TLS evaluator died of SIGSEGV (Zenoh's TLS link, docs/design.md); starting evaluator-{replaced}"
+        );
+        *evaluator = start(*replaced);
+    }
+}
+
 /// No ERROR line in a log.
 fn assert_no_errors(process: &Running, what: &str) {
     let log = process.log();
@@ -707,16 +729,21 @@ fn under_the_acl_example_a_dashboard_watches_with_the_observer_certificate() {
         state(&address)["connection"]["connected"] == true
     });
     let zenoh_config = evaluator_config.display().to_string();
-    let evaluator = evaluator(
-        dir.path(),
-        &endpoint,
-        "acl",
-        &["--zenoh-config", &zenoh_config],
-    );
+    let start_evaluator = |n: u32| {
+        let mut command = Command::new(EVALUATOR);
+        command
+            .args(["--connect", &endpoint, "--run-id", "acl", "--threads", "1"])
+            .args(["--zenoh-config", &zenoh_config])
+            .env("RUST_LOG", "warn");
+        Running::start(&format!("evaluator-{n}"), &mut command, dir.path())
+    };
+    let mut evaluator = start_evaluator(0);
+    let mut replaced = 0;
     // The evaluator answers the coordinator's question for its host (the ACL lets it), and the
     // observer sees the statuses.
     let host = dlga::bus::roster::host_name();
     poll_until("the run under way with the evaluator's host", T, || {
+        replace_if_crashed(&mut evaluator, &start_evaluator, &mut replaced);
         run(&state(&address), "acl").is_some_and(|r| at_with_host(r, 2, &host))
     });
     // Held still (for less than Zenoh's 10 s lease, so that the evaluator stays connected),
@@ -730,6 +757,10 @@ fn under_the_acl_example_a_dashboard_watches_with_the_observer_certificate() {
         })
     });
     signal(&evaluator.child, "CONT");
+    poll_until("the coordinator to finish", T, || {
+        replace_if_crashed(&mut evaluator, &start_evaluator, &mut replaced);
+        coordinator.child.try_wait().unwrap().is_some()
+    });
     assert!(coordinator.wait(T).success(), "{}", coordinator.log());
     for (board, address) in [(&early, &address), (&late, &late_address)] {
         poll_until("the whole run on the observer's dashboards", T, || {
