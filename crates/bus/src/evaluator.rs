@@ -496,6 +496,9 @@ impl Round {
     }
 }
 
+/// The wait after a coordinator arrived, should its work queryable not be known here yet (its
+/// token can come first): short, whatever the configured back-off.
+const AFTER_ARRIVAL: Duration = Duration::from_millis(50);
 /// Refusals for a token the coordinator has not seen, in a row, before they are logged (about
 /// 10 s of back-off).
 const QUIET_NO_TOKEN: u64 = 15;
@@ -525,11 +528,14 @@ impl Fetcher {
         let low_water = target - target.div_ceil(2);
         let (first_backoff, last_backoff) = self.options.backoff;
         let mut backoff = first_backoff;
-        // Coordinators of the run that arrive: each ends a back-off at once.
+        // Coordinators of the run that arrive: each ends a back-off at once. With history: a
+        // peer that connects is asked for the tokens it has, so that a coordinator whose token
+        // was declared while the link came up is not missed (without, only later ones come).
         let coordinators = self
             .session
             .liveliness()
             .declare_subscriber(self.keys.all_coordinators())
+            .history(true)
             .await
             .inspect_err(|e| {
                 tracing::debug!(error = %e, "no subscriber to coordinators' arrival; polling only")
@@ -619,7 +625,7 @@ impl Fetcher {
             };
             backoff = if arrived {
                 tracing::debug!("a coordinator arrived; asking for work at once");
-                first_backoff
+                AFTER_ARRIVAL.min(first_backoff)
             } else {
                 (backoff * 2).min(last_backoff)
             };

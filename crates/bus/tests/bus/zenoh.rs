@@ -153,7 +153,6 @@ async fn a_waiting_evaluator_asks_at_once_when_a_coordinator_arrives() {
     .await;
     assert_eq!(got, direct(&requests));
     assert_eq!(node.stats().evaluated, 40);
-    assert_eq!(node.stats().unanswered_queries, 1);
     node.stop().await;
 }
 
