@@ -129,3 +129,31 @@ fn bests(project: &Project, cli: &Cli, verbose: bool) -> anyhow::Result<Vec<f64>
     bests.sort_by(f64::total_cmp);
     Ok(bests)
 }
+
+/// Who has the best median, `better` deciding (lower or higher): "dlga", a peer's title, or
+/// "tie"; peers without a figure do not count, and with none at all there is no contest ("-").
+fn winner(
+    ours: f64,
+    theirs: &[Option<f64>],
+    peers: &[(&str, &str)],
+    better: fn(f64, f64) -> bool,
+) -> String {
+    let mut best = ("dlga", ours);
+    let mut tie = false;
+    let mut any = false;
+    for ((_, title), median) in peers.iter().zip(theirs) {
+        let Some(median) = *median else { continue };
+        any = true;
+        if better(median, best.1) {
+            best = (title, median);
+            tie = false;
+        } else if median == best.1 {
+            tie = true;
+        }
+    }
+    match (any, tie) {
+        (false, _) => "-".into(),
+        (true, true) => "tie".into(),
+        (true, false) => best.0.into(),
+    }
+}

@@ -946,7 +946,7 @@ fn trade_off(front: &Front, all: &[Front]) -> Vec<String> {
     if let Some(first) = all.first().filter(|f| f.study < front.study) {
         let against = |f: &Front| {
             crate::ga::pareto::hypervolume::clipped_hypervolume(&f.designs, &first.reference_point)
-                .map_or(f64::NAN, |v| v)
+                .unwrap_or(f64::NAN)
         };
         lines.extend([
             String::new(),

@@ -158,27 +158,9 @@ fn table(cells: &[Cell], peers: &PeerMedians, seeds: u64) -> String {
     out
 }
 
-/// Who has the lowest median: "dlga", a peer's title, or "tie"; peers without a figure do not
-/// count, and with none at all there is no contest ("-").
+/// Who has the lowest median ([`super::winner`]).
 fn winner(ours: f64, theirs: &[Option<f64>]) -> String {
-    let mut best = ("dlga", ours);
-    let mut tie = false;
-    let mut any = false;
-    for ((_, title), median) in PEERS.iter().zip(theirs) {
-        let Some(median) = *median else { continue };
-        any = true;
-        if median < best.1 {
-            best = (title, median);
-            tie = false;
-        } else if median == best.1 {
-            tie = true;
-        }
-    }
-    match (any, tie) {
-        (false, _) => "-".into(),
-        (true, true) => "tie".into(),
-        (true, false) => best.0.into(),
-    }
+    super::winner(ours, theirs, &PEERS, |a, b| a < b)
 }
 
 /// Four significant digits, in plain or scientific notation as the size asks.
