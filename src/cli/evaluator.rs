@@ -8,7 +8,9 @@ use std::time::Duration;
 use clap::Parser;
 
 use crate::bus::discovery::runs_on_bus;
-use crate::bus::evaluator::{EvaluatorNode, EvaluatorOptions, ProblemBuilder, StatsHandle};
+use crate::bus::evaluator::{
+    EvaluatorNode, EvaluatorOptions, ProblemBuilder, StatsHandle, DEFAULT_PREFETCH_PER_THREAD,
+};
 use crate::bus::session::SessionOptions;
 use crate::bus::BusError;
 use crate::project::Project;
@@ -33,8 +35,9 @@ pub struct EvaluatorArgs {
     /// Worker threads (default: one per core).
     #[arg(long, value_name = "K")]
     pub threads: Option<usize>,
-    /// Items held per thread, running or queued; raise it for objectives much faster than 1 ms.
-    #[arg(long, value_name = "N", default_value_t = 2)]
+    /// Items held per thread, running or queued (two batches of the driveline's four lanes);
+    /// raise it for objectives much faster than 1 ms.
+    #[arg(long, value_name = "N", default_value_t = DEFAULT_PREFETCH_PER_THREAD)]
     pub prefetch: usize,
     /// Run id of the coordinator to serve (its --run-id); without it, the only run on the bus.
     #[arg(long, value_name = "ID")]

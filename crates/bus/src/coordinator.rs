@@ -74,7 +74,7 @@ impl CoordinatorOptions {
             dispatcher: DispatcherConfig::default(),
             local_evaluators: 0,
             local_builder: None,
-            local_prefetch_per_thread: 2,
+            local_prefetch_per_thread: super::evaluator::DEFAULT_PREFETCH_PER_THREAD,
             hosted_islands: None,
         }
     }

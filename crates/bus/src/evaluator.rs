@@ -4,7 +4,8 @@
 //! - a fetch task asks the work queryable for items whenever the local queue has room for at
 //!   least half its target (`threads × prefetch_per_thread`), so the next items are already here
 //!   when a thread finishes (never idle), and a fast evaluator asks more often and gets more;
-//! - K plain OS threads take items one at a time and run `Problem::evaluate`;
+//! - K plain OS threads take items (as many of one problem at a time as it evaluates together,
+//!   [`Problem::batch_size`]) and run `Problem::evaluate_values_many`;
 //! - a send task batches whatever fitness values are ready into one message.
 //!
 //! The problem is not configured locally: the first item with an unknown spec hash makes the
@@ -31,7 +32,6 @@
 //! stop only a node that no coordinator of the run answers, which has nothing to do anyway.
 
 use std::collections::{HashMap, VecDeque};
-use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
@@ -47,6 +47,7 @@ use super::wire::{
     self, Header, Refusal, ResultBatch, ResultItem, SpecReply, WorkBatch, WorkItem, WorkRequest,
 };
 use super::BusError;
+use dlga_ga::pool::evaluate_guarded;
 use dlga_ga::problem::Problem;
 
 /// Builds the problem from the spec text served by the coordinator (the project TOML). The
@@ -63,7 +64,7 @@ pub struct EvaluatorOptions {
     pub run_id: String,
     /// Worker threads (one simulation at a time each).
     pub threads: usize,
-    /// Items held per thread, running or queued; 2 keeps one ready behind each running one.
+    /// Items held per thread, running or queued ([`DEFAULT_PREFETCH_PER_THREAD`] by default).
     /// Raise it for very cheap objectives, where the round trip costs more than an evaluation.
     pub prefetch_per_thread: usize,
     /// How long one work query may take (the coordinator answers within its park timeout).
@@ -79,12 +80,17 @@ pub struct EvaluatorOptions {
     pub backoff: (Duration, Duration),
 }
 
+/// Items an evaluator thread holds by default: two batches of the most genomes a problem
+/// evaluates together (the driveline's designs stepped in four lanes), so that a thread finds a
+/// whole batch queued behind the one it runs.
+pub const DEFAULT_PREFETCH_PER_THREAD: usize = 8;
+
 impl EvaluatorOptions {
     pub fn new(run_id: &str, threads: usize) -> Self {
         Self {
             run_id: run_id.to_string(),
             threads: threads.max(1),
-            prefetch_per_thread: 2,
+            prefetch_per_thread: DEFAULT_PREFETCH_PER_THREAD,
             query_timeout: Duration::from_secs(10),
             refusal_patience: Duration::from_secs(5),
             leave_on_unusable_spec: false,
@@ -380,37 +386,51 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-/// One worker thread: evaluate items until told to stop.
+/// One worker thread: evaluate items until told to stop, as many at a time as the problem
+/// evaluates together ([`Problem::batch_size`]) when that many of one problem are queued.
 fn work(local: &Local, stats: &Stats, tx: &Outcomes) {
     loop {
-        let job = {
+        let batch = {
             let mut jobs = lock(&local.jobs);
             loop {
                 if jobs.closed {
                     return;
                 }
                 if let Some(job) = jobs.queued.pop_front() {
-                    break job;
+                    let mut batch = vec![job];
+                    let size = batch[0].problem.batch_size();
+                    while batch.len() < size
+                        && (jobs.queued.front())
+                            .is_some_and(|next| Arc::ptr_eq(&next.problem, &batch[0].problem))
+                    {
+                        batch.extend(jobs.queued.pop_front());
+                    }
+                    break batch;
                 }
                 jobs = local.ready.wait(jobs).unwrap_or_else(|p| p.into_inner());
             }
         };
+        let problem = &batch[0].problem;
+        let genomes: Vec<&[f64]> = batch.iter().map(|j| j.item.genes.as_slice()).collect();
         // A problem that panics on some genome gives a failed evaluation, not a dead thread.
-        let (fitness, extra) = catch_unwind(AssertUnwindSafe(|| {
-            job.problem.evaluate_values(&job.item.genes)
-        }))
-        .unwrap_or((f64::NAN, Vec::new()));
-        bump(&stats.evaluated);
-        let result = ResultItem {
-            key: job.item.key,
-            fitness,
-            extra,
-        };
-        if tx.send((job.lease, Outcome::Fitness(result))).is_err() {
-            return;
+        let results = evaluate_guarded(
+            &genomes,
+            |g| problem.evaluate_values_many(g),
+            || (f64::NAN, Vec::new()),
+        );
+        for (job, (fitness, extra)) in batch.iter().zip(results) {
+            bump(&stats.evaluated);
+            let result = ResultItem {
+                key: job.item.key,
+                fitness,
+                extra,
+            };
+            if tx.send((job.lease, Outcome::Fitness(result))).is_err() {
+                return;
+            }
+            local.outstanding.fetch_sub(1, Ordering::AcqRel);
+            local.room.notify_one();
         }
-        local.outstanding.fetch_sub(1, Ordering::AcqRel);
-        local.room.notify_one();
     }
 }
 

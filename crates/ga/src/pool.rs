@@ -1,9 +1,11 @@
 //! A [`BatchEvaluator`] for local runs: K worker threads (one per core by default) evaluating an
-//! `Arc<dyn Problem>`, or an `Arc<dyn MultiProblem>` for NSGA-II. Workers take requests one at a
-//! time from a shared counter, so a slow evaluation does not hold up a whole chunk, and each
-//! result is written to its request's place: the output, and so the run, does not depend on K. A
-//! panicking evaluation counts as failed (NaN, or [`Evaluation::failed`]) instead of bringing the
-//! run down.
+//! `Arc<dyn Problem>`, or an `Arc<dyn MultiProblem>` for NSGA-II. Workers take requests from a
+//! shared counter, as many at a time as the problem evaluates together
+//! ([`Problem::batch_size`]: the driveline's designs stepped in lanes, one otherwise), so a slow
+//! evaluation holds up little, and each result is written to its request's place: the output,
+//! and so the run, does not depend on K (nor on which requests went together, since a problem
+//! evaluates a genome the same alone or with others). A panicking evaluation counts as failed
+//! (NaN, or [`Evaluation::failed`]) instead of bringing the run down.
 
 use super::evaluate::{BatchEvaluator, EvalRequest};
 use crate::problem::{Evaluation, MultiProblem, Problem};
@@ -15,15 +17,27 @@ use std::sync::Arc;
 /// one that panicked.
 pub trait PoolProblem: Send + Sync {
     type Output: Send;
-    fn evaluate_genes(&self, genes: &[f64]) -> Self::Output;
+    /// Each genome's result, the same as evaluated alone.
+    fn evaluate_genomes(&self, genomes: &[&[f64]]) -> Vec<Self::Output>;
+    /// How many genomes a worker takes at once.
+    fn genomes_per_call(&self) -> usize;
     fn failed(&self) -> Self::Output;
 }
 
 impl PoolProblem for dyn Problem {
     type Output = f64;
 
-    fn evaluate_genes(&self, genes: &[f64]) -> f64 {
-        self.evaluate(genes)
+    fn evaluate_genomes(&self, genomes: &[&[f64]]) -> Vec<f64> {
+        if self.batch_size() <= 1 {
+            return genomes.iter().map(|g| self.evaluate(g)).collect();
+        }
+        (self.evaluate_values_many(genomes).into_iter())
+            .map(|(fitness, _)| fitness)
+            .collect()
+    }
+
+    fn genomes_per_call(&self) -> usize {
+        self.batch_size()
     }
 
     fn failed(&self) -> f64 {
@@ -34,8 +48,12 @@ impl PoolProblem for dyn Problem {
 impl PoolProblem for dyn MultiProblem {
     type Output = Evaluation;
 
-    fn evaluate_genes(&self, genes: &[f64]) -> Evaluation {
-        self.evaluate(genes)
+    fn evaluate_genomes(&self, genomes: &[&[f64]]) -> Vec<Evaluation> {
+        self.evaluate_many(genomes)
+    }
+
+    fn genomes_per_call(&self) -> usize {
+        self.batch_size()
     }
 
     fn failed(&self) -> Evaluation {
@@ -83,19 +101,47 @@ impl<P: ?Sized> ThreadPoolEvaluator<P> {
     }
 }
 
-fn evaluate_one<P: PoolProblem + ?Sized>(problem: &P, genes: &[f64]) -> P::Output {
-    catch_unwind(AssertUnwindSafe(|| problem.evaluate_genes(genes)))
-        .unwrap_or_else(|_| problem.failed())
+/// The results of `requests` evaluated together.
+fn evaluate_chunk<P: PoolProblem + ?Sized>(
+    problem: &P,
+    requests: &[EvalRequest],
+) -> Vec<P::Output> {
+    let genomes: Vec<&[f64]> = requests.iter().map(|r| r.genes.as_slice()).collect();
+    evaluate_guarded(
+        &genomes,
+        |g| problem.evaluate_genomes(g),
+        || problem.failed(),
+    )
+}
+
+/// `evaluate` of `genomes` together; if that panics, of each alone, so that only a genome that
+/// panics fails (its result `failed()`), not the others nor the thread.
+pub fn evaluate_guarded<T>(
+    genomes: &[&[f64]],
+    evaluate: impl Fn(&[&[f64]]) -> Vec<T>,
+    failed: impl Fn() -> T,
+) -> Vec<T> {
+    match catch_unwind(AssertUnwindSafe(|| evaluate(genomes))) {
+        Ok(results) if results.len() == genomes.len() => results,
+        _ => (genomes.iter())
+            .map(|&g| {
+                catch_unwind(AssertUnwindSafe(|| evaluate(&[g])))
+                    .ok()
+                    .and_then(|mut one| one.pop())
+                    .unwrap_or_else(&failed)
+            })
+            .collect(),
+    }
 }
 
 impl<P: PoolProblem + ?Sized> BatchEvaluator<P::Output> for ThreadPoolEvaluator<P> {
     fn evaluate_batch(&mut self, requests: &[EvalRequest]) -> Vec<P::Output> {
-        let workers = self.threads.min(requests.len());
         let problem = &*self.problem;
+        let chunk = problem.genomes_per_call().max(1);
+        let workers = self.threads.min(requests.len().div_ceil(chunk));
         if workers <= 1 {
-            return requests
-                .iter()
-                .map(|r| evaluate_one(problem, &r.genes))
+            return (requests.chunks(chunk))
+                .flat_map(|c| evaluate_chunk(problem, c))
                 .collect();
         }
         let next = AtomicUsize::new(0);
@@ -106,9 +152,16 @@ impl<P: PoolProblem + ?Sized> BatchEvaluator<P::Output> for ThreadPoolEvaluator<
                     scope.spawn(|| {
                         let mut done = Vec::new();
                         loop {
-                            let i = next.fetch_add(1, Ordering::Relaxed);
-                            let Some(r) = requests.get(i) else { break };
-                            done.push((i, evaluate_one(problem, &r.genes)));
+                            let first = next.fetch_add(chunk, Ordering::Relaxed);
+                            let Some(rest) = requests.get(first..) else {
+                                break;
+                            };
+                            let taken = &rest[..chunk.min(rest.len())];
+                            if taken.is_empty() {
+                                break;
+                            }
+                            let results = evaluate_chunk(problem, taken);
+                            done.extend((first..).zip(results));
                         }
                         done
                     })

@@ -32,6 +32,34 @@ fn bench(c: &mut Criterion) {
         "objective of paper 0.5 s, fast solver while stepping",
         |b| b.iter(|| fast::evaluate(&driveline, &terms).unwrap()),
     );
+    // The GA's batches: four designs over the paper problem's bounds, one by one and stepped
+    // together (criterion's throughput line gives simulations per second).
+    let designs: Vec<Driveline> = (0..4)
+        .map(|i| {
+            let u = f64::from(i) / 3.0;
+            let genes = [
+                format!("flywheel.inertia={}", 0.2 + 0.2 * u),
+                format!("clutch.stiffness={}", 700.0 - 300.0 * u),
+                format!("lash.gap={}", 0.06 - 0.04 * u),
+            ];
+            let overrides: Vec<_> = genes.iter().map(|g| g.parse().unwrap()).collect();
+            Driveline::from_toml(PAPER, &overrides).expect("a design within the bounds")
+        })
+        .collect();
+    let designs: Vec<&Driveline> = designs.iter().collect();
+    let mut group = c.benchmark_group("objective of 4 paper designs");
+    group.throughput(criterion::Throughput::Elements(designs.len() as u64));
+    group.bench_function("one by one", |b| {
+        b.iter(|| {
+            (designs.iter())
+                .map(|d| fast::evaluate_each(d, &terms).unwrap())
+                .collect::<Vec<_>>()
+        })
+    });
+    group.bench_function("stepped together", |b| {
+        b.iter(|| fast::evaluate_each_many(&designs, &terms))
+    });
+    group.finish();
     let freqs: Vec<f64> = (1..=2000).map(f64::from).collect();
     c.bench_function("frf paper 2000 frequencies", |b| {
         b.iter(|| frf::frequency_response(&driveline, &freqs).unwrap())

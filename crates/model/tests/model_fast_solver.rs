@@ -264,3 +264,62 @@ fn streaming_objectives_equal_the_trace_bit_for_bit() {
     let expected = objectives::weighted_sum(&values, &[("gearbox_speed_peak".to_string(), 1.0)]);
     assert_eq!(Err(message), expected);
 }
+
+/// Designs stepped together (the GA's batches) give each design's bits alone, whatever the
+/// batch: paper designs over the GA's bounds in four lanes, two and alone (seven designs), one
+/// with another window (a group of its own), a chain with two lashes whose events come at other
+/// steps in every lane, and an objective that needs the net torques (run alone).
+#[test]
+fn designs_stepped_together_give_each_designs_bits_alone() {
+    let paper = |flywheel: f64, clutch: f64, gap: f64, extra: &[&str]| {
+        let mut overrides = vec![
+            format!("flywheel.inertia={flywheel}"),
+            format!("clutch.stiffness={clutch}"),
+            format!("lash.gap={gap}"),
+        ];
+        overrides.extend(extra.iter().map(|s| s.to_string()));
+        let overrides: Vec<&str> = overrides.iter().map(String::as_str).collect();
+        paper_with(&overrides)
+    };
+    let mut designs: Vec<Driveline> = (0..7)
+        .map(|i| {
+            let u = f64::from(i) / 6.0;
+            paper(0.2 + 0.2 * u, 700.0 - 300.0 * u * u, 0.06 - 0.04 * u, &[])
+        })
+        .collect();
+    designs.push(paper(0.3, 500.0, 0.03, &["simulation.duration=0.3"]));
+    let lash2 = component(
+        "lash2",
+        "lash",
+        "gap = 0.01\nstiffness = 5e4\ndamping = 2.0",
+    );
+    let differential = component("differential", "gear", "ratio = 4.11\ninertia = 0.0265");
+    for gap in [0.004, 0.008, 0.012, 0.016] {
+        let middle = format!(
+            "{differential}{}",
+            lash2.replace("0.01\n", &format!("{gap}\n"))
+        );
+        designs.push(paper_replacing("differential", "axle", &middle));
+    }
+    let names = [
+        "gearbox_out_speed_first_peak",
+        "lash_torque_peak",
+        "lash_impacts",
+        "joint_accel_rms",
+    ];
+    for objective in names.iter().map(|n| vec![n.to_string()]).chain([
+        names.iter().map(|n| n.to_string()).collect(),
+        vec!["gearbox_out_accel_peak".to_string()],
+    ]) {
+        let weights: Vec<(String, f64)> = objective.iter().map(|n| (n.clone(), 1.0)).collect();
+        let terms = objectives::plan_for(&designs[0], &weights).unwrap();
+        let together: Vec<&Driveline> = designs.iter().collect();
+        let many = fast::evaluate_each_many(&together, &terms);
+        for (i, (design, values)) in designs.iter().zip(many).enumerate() {
+            let alone = fast::evaluate_each(design, &terms).unwrap();
+            let values = values.unwrap();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&values), bits(&alone), "design {i}, {objective:?}");
+        }
+    }
+}

@@ -526,13 +526,13 @@ async fn error_replies_and_forged_refusals_cannot_stop_an_evaluator_beside_its_c
         .open()
         .await
         .unwrap();
-    let node = EvaluatorNode::start(
-        both,
-        patient("hostile", 2, Duration::from_millis(50)),
-        builder(0),
-    )
-    .await
-    .unwrap();
+    // Two items held per thread: the node asks for work every item or two, so that the rogue
+    // answers hundreds of its queries in the run.
+    let mut asks_often = patient("hostile", 2, Duration::from_millis(50));
+    asks_often.prefetch_per_thread = 2;
+    let node = EvaluatorNode::start(both, asks_often, builder(0))
+        .await
+        .unwrap();
     let m = ev.lock().unwrap().monitor();
     wait_until("the evaluator to ask for work", T, || {
         m.counters().requests >= 1

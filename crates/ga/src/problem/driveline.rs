@@ -229,9 +229,13 @@ impl DrivelineProblem {
     /// The objective value of the model with the genes set (the weighted sum of the terms, added
     /// in their order as the solver's own sum is), or an error saying why not.
     pub fn objective_of(&self, genes: &[f64]) -> Result<f64, ModelError> {
-        let values = self.values_of(genes)?;
+        self.objective_from(self.values_of(genes))
+    }
+
+    /// The weighted sum of one simulation's values.
+    fn objective_from(&self, values: Result<Vec<f64>, ModelError>) -> Result<f64, ModelError> {
         let terms = self.terms.as_ref().map_err(Clone::clone)?;
-        let mut values = values.into_iter();
+        let mut values = values?.into_iter();
         Ok(objectives::sum_terms(terms, |_| {
             values.next().unwrap_or(f64::NAN)
         }))
@@ -239,18 +243,68 @@ impl DrivelineProblem {
 
     /// Every term's value (objectives, then constrained objectives) from one simulation.
     pub fn values_of(&self, genes: &[f64]) -> Result<Vec<f64>, ModelError> {
-        let driveline = self.driveline_with(genes)?;
-        let terms = self.terms.as_ref().map_err(Clone::clone)?;
-        match driveline.spec.simulation.solver {
-            Solver::Fast => fast::evaluate_each(&driveline, terms),
-            Solver::Reference => {
-                let trace = simulate(&driveline, &SimOptions::default())?;
-                let drop = driveline.spec.objectives.first_peak_drop;
-                Ok(terms
+        let mut values = self.values_of_many(&[genes]);
+        values.pop().expect("one genome, one result")
+    }
+
+    /// [`DrivelineProblem::values_of`] of several genomes, the same values as one by one: the
+    /// fast solver's designs are stepped together ([`fast::evaluate_each_many`]).
+    pub fn values_of_many(&self, genomes: &[&[f64]]) -> Vec<Result<Vec<f64>, ModelError>> {
+        let terms = match &self.terms {
+            Ok(terms) => terms,
+            Err(e) => return genomes.iter().map(|_| Err(e.clone())).collect(),
+        };
+        let drivelines: Vec<Result<Driveline, ModelError>> =
+            genomes.iter().map(|g| self.driveline_with(g)).collect();
+        let fast_ones: Vec<&Driveline> = (drivelines.iter().flatten())
+            .filter(|d| d.spec.simulation.solver == Solver::Fast)
+            .collect();
+        let mut fast_values = fast::evaluate_each_many(&fast_ones, terms).into_iter();
+        drivelines
+            .into_iter()
+            .map(|driveline| {
+                let driveline = driveline?;
+                match driveline.spec.simulation.solver {
+                    Solver::Fast => fast_values.next().expect("one result per fast design"),
+                    Solver::Reference => {
+                        let trace = simulate(&driveline, &SimOptions::default())?;
+                        let drop = driveline.spec.objectives.first_peak_drop;
+                        Ok(terms
+                            .iter()
+                            .map(|t| objectives::term_of_trace(&trace, t, drop))
+                            .collect())
+                    }
+                }
+            })
+            .collect()
+    }
+
+    /// The fitness of one simulation's values: the weighted sum, NaN if it failed.
+    fn fitness(&self, values: Result<Vec<f64>, ModelError>) -> f64 {
+        match self.objective_from(values) {
+            Ok(value) if value.is_finite() => value,
+            _ => f64::NAN,
+        }
+    }
+
+    /// The objectives and the violation of one simulation's values (NaN if it failed).
+    fn evaluation(&self, values: Result<Vec<f64>, ModelError>) -> Evaluation {
+        match values {
+            Ok(values) if values.iter().all(|v| v.is_finite()) => {
+                let (objectives, constrained) = values.split_at(self.objectives);
+                let violation = constrained
                     .iter()
-                    .map(|t| objectives::term_of_trace(&trace, t, drop))
-                    .collect())
+                    .zip(&self.limits)
+                    .fold(0.0, |sum, (v, max)| sum + (v - max).max(0.0));
+                Evaluation {
+                    objectives: objectives.to_vec(),
+                    violation,
+                }
             }
+            _ => Evaluation {
+                objectives: vec![f64::NAN; self.objectives],
+                violation: f64::NAN,
+            },
         }
     }
 
@@ -282,10 +336,17 @@ impl Problem for DrivelineProblem {
     }
 
     fn evaluate(&self, genes: &[f64]) -> f64 {
-        match self.objective_of(genes) {
-            Ok(value) if value.is_finite() => value,
-            _ => f64::NAN,
-        }
+        self.fitness(self.values_of(genes))
+    }
+
+    fn evaluate_values_many(&self, genomes: &[&[f64]]) -> Vec<(f64, Vec<f64>)> {
+        (self.values_of_many(genomes).into_iter())
+            .map(|values| (self.fitness(values), Vec::new()))
+            .collect()
+    }
+
+    fn batch_size(&self) -> usize {
+        fast::LANES
     }
 }
 
@@ -301,23 +362,17 @@ impl MultiProblem for DrivelineProblem {
     /// The objectives, and as violation the sum of the amounts by which the constrained
     /// objectives exceed their bounds; NaN objectives when the evaluation failed.
     fn evaluate(&self, genes: &[f64]) -> Evaluation {
-        match self.values_of(genes) {
-            Ok(values) if values.iter().all(|v| v.is_finite()) => {
-                let (objectives, constrained) = values.split_at(self.objectives);
-                let violation = constrained
-                    .iter()
-                    .zip(&self.limits)
-                    .fold(0.0, |sum, (v, max)| sum + (v - max).max(0.0));
-                Evaluation {
-                    objectives: objectives.to_vec(),
-                    violation,
-                }
-            }
-            _ => Evaluation {
-                objectives: vec![f64::NAN; self.objectives],
-                violation: f64::NAN,
-            },
-        }
+        self.evaluation(self.values_of(genes))
+    }
+
+    fn evaluate_many(&self, genomes: &[&[f64]]) -> Vec<Evaluation> {
+        (self.values_of_many(genomes).into_iter())
+            .map(|values| self.evaluation(values))
+            .collect()
+    }
+
+    fn batch_size(&self) -> usize {
+        fast::LANES
     }
 }
 

@@ -63,6 +63,18 @@ pub trait Problem: Send + Sync {
     fn evaluate_values(&self, genes: &[f64]) -> (f64, Vec<f64>) {
         (self.evaluate(genes), Vec::new())
     }
+
+    /// [`Problem::evaluate_values`] of several genomes, each the same as alone: a problem whose
+    /// evaluations share work when done together (the driveline's designs stepped in lanes)
+    /// overrides it.
+    fn evaluate_values_many(&self, genomes: &[&[f64]]) -> Vec<(f64, Vec<f64>)> {
+        genomes.iter().map(|g| self.evaluate_values(g)).collect()
+    }
+
+    /// How many genomes [`Problem::evaluate_values_many`] should get at once (1: no gain).
+    fn batch_size(&self) -> usize {
+        1
+    }
 }
 
 /// Why a problem cannot be built from the document.

@@ -77,11 +77,28 @@ impl super::Problem for Flattened {
     }
 
     fn evaluate_values(&self, genes: &[f64]) -> (f64, Vec<f64>) {
-        let e = self.0.evaluate(genes);
-        let mut values = e.objectives.into_iter();
-        let fitness = values.next().unwrap_or(f64::NAN);
-        (fitness, values.chain([e.violation]).collect())
+        flatten(self.0.evaluate(genes))
     }
+
+    fn evaluate_values_many(&self, genomes: &[&[f64]]) -> Vec<(f64, Vec<f64>)> {
+        self.0
+            .evaluate_many(genomes)
+            .into_iter()
+            .map(flatten)
+            .collect()
+    }
+
+    fn batch_size(&self) -> usize {
+        self.0.batch_size()
+    }
+}
+
+/// An evaluation as [`Flattened`] carries it: the first objective, then the others and the
+/// violation.
+fn flatten(e: Evaluation) -> (f64, Vec<f64>) {
+    let mut values = e.objectives.into_iter();
+    let fitness = values.next().unwrap_or(f64::NAN);
+    (fitness, values.chain([e.violation]).collect())
 }
 
 /// A multi-objective minimisation problem. `evaluate` is a pure function of the genes, as for
@@ -92,4 +109,15 @@ pub trait MultiProblem: Send + Sync {
     /// How many objectives every evaluation has.
     fn objectives(&self) -> usize;
     fn evaluate(&self, genes: &[f64]) -> Evaluation;
+
+    /// [`MultiProblem::evaluate`] of several genomes, each the same as alone (see
+    /// [`super::Problem::evaluate_values_many`]).
+    fn evaluate_many(&self, genomes: &[&[f64]]) -> Vec<Evaluation> {
+        genomes.iter().map(|g| self.evaluate(g)).collect()
+    }
+
+    /// How many genomes [`MultiProblem::evaluate_many`] should get at once (1: no gain).
+    fn batch_size(&self) -> usize {
+        1
+    }
 }

@@ -44,7 +44,7 @@ pub(super) struct Layout {
 /// [`Layout::columns`] numbers them. A step reads the frame of its start and writes the other,
 /// which then holds its end: the start is kept until the step is accepted, and the inputs at the
 /// end of one step are those at the start of the next without a copy.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub(super) struct Frame {
     pub states: usize,
     pub algebraic: usize,
@@ -53,7 +53,8 @@ pub(super) struct Frame {
 }
 
 impl Frame {
-    fn len(&self) -> usize {
+    /// The length of one frame.
+    pub fn len(&self) -> usize {
         self.states + self.algebraic + self.width
     }
 
@@ -74,6 +75,26 @@ impl Frame {
     /// Place of input `j` at the middle of the step.
     pub fn middle(&self, j: usize) -> usize {
         2 * self.len() + j
+    }
+
+    /// The one place of the constant 1 that every instant's maps read: outside both frames, so
+    /// that a step from either frame reads it at the same place.
+    pub fn one(&self) -> usize {
+        self.middle(0)
+    }
+
+    /// The place that `place` of a step from frame `from` would have in a step from frame 0: the
+    /// two frames swapped for a step from frame 1, the rest kept. The maps' columns are ordered
+    /// by it, so that a step adds its products in the same order from either frame and gives
+    /// the same bits wherever it starts (as several designs stepped together must, see
+    /// [`super::lanes`]).
+    pub fn canonical(&self, place: usize, from: usize) -> usize {
+        let len = self.len();
+        match (from, place / len) {
+            (1, 0) => place + len,
+            (1, 1) => place - len,
+            _ => place,
+        }
     }
 
     pub fn zero(&self) -> usize {
@@ -171,7 +192,7 @@ impl Layout {
         // The constant is 1 at every instant: one place serves all three, so that its three
         // columns are added into one.
         if j == 0 {
-            return self.frame.input(0, 0);
+            return self.frame.one();
         }
         match instant {
             0 => self.frame.input(f, j),
@@ -187,7 +208,7 @@ impl Layout {
         if c < nx {
             self.frame.state(1 - f, self.offset + c)
         } else if self.columns[c - nx] == 0 {
-            self.frame.input(0, 0)
+            self.frame.one()
         } else {
             self.frame.input(1 - f, self.columns[c - nx])
         }
@@ -399,18 +420,22 @@ impl Layout {
     }
 }
 
-/// A linear map y = M z[places] kept as its non-zero columns, column-major, for a product that
-/// runs down contiguous columns with its sums in registers.
+/// A linear map y = M z[places], column-major, for a product that runs down contiguous columns
+/// with its sums in registers.
+///
+/// Every column the block's structure has is kept, zero or not: the places then depend only on
+/// the chain's structure, not on the lash modes or the design's values, so that several designs
+/// of one chain can share them when stepped together ([`super::lanes`]).
 #[derive(Default)]
 pub(super) struct Sparse {
-    rows: usize,
-    places: Vec<usize>,
-    columns: Vec<f64>,
+    pub rows: usize,
+    pub places: Vec<usize>,
+    pub columns: Vec<f64>,
 }
 
 impl Sparse {
-    /// The columns `c < cols` of the dense `rows` x `cols` matrix `at(r, c)` that are not zero,
-    /// each to multiply z[place(c)]; columns of one place are added into one.
+    /// The columns `c < cols` of the dense `rows` x `cols` matrix `at(r, c)`, each to multiply
+    /// z[place(c)]; columns of one place are added into one.
     fn new(
         rows: usize,
         cols: usize,
@@ -423,9 +448,6 @@ impl Sparse {
             columns: Vec::new(),
         };
         for c in 0..cols {
-            if (0..rows).all(|r| at(r, c) == 0.0) {
-                continue;
-            }
             let p = place(c);
             match sparse.places.iter().position(|&q| q == p) {
                 Some(k) => {
@@ -445,13 +467,14 @@ impl Sparse {
     }
 
     /// The maps `parts` stacked, each with its rows starting at the given row: one map that
-    /// serves several blocks at once (their places are merged into shared columns).
-    pub fn stack(parts: &[(&Sparse, usize)], rows: usize) -> Sparse {
+    /// serves several blocks at once (their places are merged into shared columns), its columns
+    /// in the order of `key(place)` (see [`Frame::canonical`]).
+    pub fn stack(parts: &[(&Sparse, usize)], rows: usize, key: impl Fn(usize) -> usize) -> Sparse {
         let mut places: Vec<usize> = parts
             .iter()
             .flat_map(|(part, _)| part.places.iter().copied())
             .collect();
-        places.sort_unstable();
+        places.sort_unstable_by_key(|&p| key(p));
         places.dedup();
         let mut columns = vec![0.0; places.len() * rows];
         for (part, first_row) in parts {
@@ -460,7 +483,10 @@ impl Sparse {
                 .chunks_exact(part.rows.max(1))
                 .zip(&part.places)
             {
-                let c = places.binary_search(place).expect("merged above");
+                let c = places
+                    .iter()
+                    .position(|p| p == place)
+                    .expect("merged above");
                 columns[c * rows + first_row..][..part.rows].copy_from_slice(column);
             }
         }
@@ -474,57 +500,88 @@ impl Sparse {
     /// z[out ..][..rows] = M z[places] (the places read before anything is written).
     #[inline]
     pub fn apply(&self, z: &mut [f64], out: usize) {
-        // A fixed row count lets the compiler keep the sums in registers; paper-like drivelines
-        // compile to a handful of states.
-        match self.rows {
-            0 => {}
-            1 => self.apply_fixed::<1>(z, out),
-            2 => self.apply_fixed::<2>(z, out),
-            3 => self.apply_fixed::<3>(z, out),
-            4 => self.apply_fixed::<4>(z, out),
-            5 => self.apply_fixed::<5>(z, out),
-            6 => self.apply_fixed::<6>(z, out),
-            7 => self.apply_fixed::<7>(z, out),
-            8 => self.apply_fixed::<8>(z, out),
-            9 => self.apply_fixed::<9>(z, out),
-            10 => self.apply_fixed::<10>(z, out),
-            11 => self.apply_fixed::<11>(z, out),
-            12 => self.apply_fixed::<12>(z, out),
-            rows => {
-                let mut y = vec![0.0; rows];
-                for (column, &p) in self.columns.chunks_exact(rows).zip(&self.places) {
-                    let v = z[p];
-                    y.iter_mut().zip(column).for_each(|(y, m)| *y += m * v);
+        let (z, _) = z.as_chunks_mut::<1>();
+        let (columns, _) = self.columns.as_chunks::<1>();
+        product(self.rows, &self.places, columns, z, out);
+    }
+}
+
+/// z[out ..][..rows] = M z[places] in each of L lanes, lane l of every entry of M multiplying
+/// lane l of z: the one product of the exact step, for one design (L = 1) or several stepped
+/// together, so that a design gives the same bits either way.
+#[inline(always)]
+pub(super) fn product<const L: usize>(
+    rows: usize,
+    places: &[usize],
+    columns: &[[f64; L]],
+    z: &mut [[f64; L]],
+    out: usize,
+) {
+    // A fixed row count lets the compiler keep the sums in registers; paper-like drivelines
+    // compile to a handful of states.
+    match rows {
+        0 => {}
+        1 => product_fixed::<1, L>(places, columns, z, out),
+        2 => product_fixed::<2, L>(places, columns, z, out),
+        3 => product_fixed::<3, L>(places, columns, z, out),
+        4 => product_fixed::<4, L>(places, columns, z, out),
+        5 => product_fixed::<5, L>(places, columns, z, out),
+        6 => product_fixed::<6, L>(places, columns, z, out),
+        7 => product_fixed::<7, L>(places, columns, z, out),
+        8 => product_fixed::<8, L>(places, columns, z, out),
+        9 => product_fixed::<9, L>(places, columns, z, out),
+        10 => product_fixed::<10, L>(places, columns, z, out),
+        11 => product_fixed::<11, L>(places, columns, z, out),
+        12 => product_fixed::<12, L>(places, columns, z, out),
+        rows => {
+            let mut y = vec![[0.0; L]; rows];
+            for (column, &p) in columns.chunks_exact(rows).zip(places) {
+                let v = z[p];
+                for (y, m) in y.iter_mut().zip(column) {
+                    for l in 0..L {
+                        y[l] += m[l] * v[l];
+                    }
                 }
-                z[out..out + rows].copy_from_slice(&y);
+            }
+            z[out..out + rows].copy_from_slice(&y);
+        }
+    }
+}
+
+#[inline(always)]
+fn product_fixed<const R: usize, const L: usize>(
+    places: &[usize],
+    columns: &[[f64; L]],
+    z: &mut [[f64; L]],
+    out: usize,
+) {
+    let (columns, _) = columns.as_chunks::<R>();
+    // Two partial sums: each column's additions wait only on the column before the last.
+    let (mut even, mut odd) = ([[0.0; L]; R], [[0.0; L]; R]);
+    let mut pairs = columns.chunks_exact(2).zip(places.chunks_exact(2));
+    for (pair, places) in &mut pairs {
+        let (a, b) = (z[places[0]], z[places[1]]);
+        for r in 0..R {
+            for l in 0..L {
+                even[r][l] += pair[0][r][l] * a[l];
+                odd[r][l] += pair[1][r][l] * b[l];
             }
         }
     }
-
-    #[inline(always)]
-    fn apply_fixed<const R: usize>(&self, z: &mut [f64], out: usize) {
-        let (columns, _) = self.columns.as_chunks::<R>();
-        // Two partial sums: each column's additions wait only on the column before the last.
-        let (mut even, mut odd) = ([0.0; R], [0.0; R]);
-        let mut pairs = columns.chunks_exact(2).zip(self.places.chunks_exact(2));
-        for (pair, places) in &mut pairs {
-            let (a, b) = (z[places[0]], z[places[1]]);
+    if let (Some(last), Some(&p)) = (columns.last(), places.last()) {
+        if columns.len() % 2 == 1 {
+            let v = z[p];
             for r in 0..R {
-                even[r] += pair[0][r] * a;
-                odd[r] += pair[1][r] * b;
-            }
-        }
-        if let (Some(last), Some(&p)) = (columns.last(), self.places.last()) {
-            if columns.len() % 2 == 1 {
-                let v = z[p];
-                for r in 0..R {
-                    even[r] += last[r] * v;
+                for l in 0..L {
+                    even[r][l] += last[r][l] * v[l];
                 }
             }
         }
-        let y: &mut [f64; R] = (&mut z[out..out + R]).try_into().expect("R rows");
-        for r in 0..R {
-            y[r] = even[r] + odd[r];
+    }
+    let y: &mut [[f64; L]; R] = (&mut z[out..out + R]).try_into().expect("R rows");
+    for r in 0..R {
+        for l in 0..L {
+            y[r][l] = even[r][l] + odd[r][l];
         }
     }
 }

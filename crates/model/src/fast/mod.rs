@@ -14,9 +14,11 @@
 //! - [`network`]: the chain compiled into flat arrays, and the trapezoidal block matrices.
 //! - [`exponential`]: the exact step of a block in one lash mode.
 //! - [`stepper`]: the time loop.
+//! - [`lanes`]: several designs of one chain stepped together (the GA's batches).
 //! - [`sinks`]: what is kept of each step: the whole trace, or only the objectives asked for.
 
 mod exponential;
+mod lanes;
 mod network;
 mod sinks;
 mod stepper;
@@ -126,6 +128,68 @@ pub fn evaluate_each(driveline: &Driveline, terms: &[Term]) -> Result<Vec<f64>, 
                 .collect())
         }
     }
+}
+
+/// Designs stepped together by [`evaluate_each_many`].
+pub const LANES: usize = 4;
+
+/// Each design's objectives `terms`, bit for bit as [`evaluate_each`] gives them one by one,
+/// designs of one chain with the same step stepped together [`LANES`] at a time (see
+/// [`lanes`]): for the GA, which evaluates many designs of one chain.
+pub fn evaluate_each_many(
+    drivelines: &[&Driveline],
+    terms: &[Term],
+) -> Vec<Result<Vec<f64>, ModelError>> {
+    let options = SimOptions::default();
+    let mut results: Vec<Option<Result<Vec<f64>, ModelError>>> =
+        drivelines.iter().map(|_| None).collect();
+    // Designs that can be stepped together have one step and one structure: (the step, the
+    // steps, the chain's size, the design) of every design with a valid window, those of one
+    // key together.
+    let mut runnable = Vec::new();
+    for (i, driveline) in drivelines.iter().enumerate() {
+        match window_and_step(driveline, &options, auto_step) {
+            Ok((window, step)) => {
+                let size = [driveline.groups.len(), driveline.couplings.len()];
+                runnable.push((step, (window / step).round() as usize, size, i));
+            }
+            Err(e) => results[i] = Some(Err(e)),
+        }
+    }
+    let key = |r: &(f64, usize, [usize; 2], usize)| (r.0, r.1, r.2);
+    runnable.sort_by(|a, b| key(a).partial_cmp(&key(b)).expect("steps are finite"));
+    for group in runnable.chunk_by(|a, b| key(a) == key(b)) {
+        let (step, steps) = (group[0].0, group[0].1);
+        let designs: Vec<usize> = group.iter().map(|r| r.3).collect();
+        for chunk in designs.chunks(LANES) {
+            let lanes = match chunk.len() {
+                4 => in_lanes::<4>(chunk, drivelines, step, steps, terms),
+                2 | 3 => in_lanes::<2>(chunk, drivelines, step, steps, terms),
+                _ => Vec::new(),
+            };
+            for (&i, values) in chunk.iter().zip(lanes) {
+                results[i] = values.map(Ok);
+            }
+        }
+    }
+    results
+        .into_iter()
+        .zip(drivelines)
+        .map(|(result, driveline)| result.unwrap_or_else(|| evaluate_each(driveline, terms)))
+        .collect()
+}
+
+/// The objectives of the first L designs `chunk` of `drivelines` stepped together, None for
+/// those that must run alone.
+fn in_lanes<const L: usize>(
+    chunk: &[usize],
+    drivelines: &[&Driveline],
+    step: f64,
+    steps: usize,
+    terms: &[Term],
+) -> Vec<Option<Vec<f64>>> {
+    let designs = std::array::from_fn(|k| drivelines[chunk[k]]);
+    lanes::evaluate::<L>(designs, step, steps, terms).map_or_else(|| vec![None; L], Vec::from)
 }
 
 /// Runs the window, handing every whole step to `sink`.

@@ -232,6 +232,12 @@ impl ObjectiveSink {
         }
     }
 
+    /// Whether a term needs the net torques of every step ([`Stepper::loads`]), which only a
+    /// whole [`State`] gives.
+    pub fn needs_loads(&self) -> bool {
+        self.loads
+    }
+
     /// Each term's value (unweighted), in the order of `terms`.
     pub fn finish_each(mut self, terms: &[Term]) -> Vec<f64> {
         let h = self.step;
@@ -290,7 +296,7 @@ impl Sink for ObjectiveSink {
 impl ObjectiveSink {
     /// Feeds the trackers from `view`; `load` holds the net torques when a term needs them.
     #[inline]
-    fn track(&mut self, n: usize, stepper: &Stepper<'_>, view: &impl View, load: &[f64]) {
+    pub fn track(&mut self, n: usize, stepper: &Stepper<'_>, view: &impl View, load: &[f64]) {
         let h = self.step;
         let net = &stepper.net;
         for tracker in &mut self.trackers {

@@ -43,26 +43,26 @@ impl From<Singular> for Fault {
     }
 }
 
-/// Samples of the two waves leaving a shaft's ends (left, right), at whole steps, kept for one
-/// delay and a stencil. The two are read with the same stencil, so they are stored side by side
-/// and read together.
-struct Ring {
+/// Samples of the two waves leaving a shaft's ends (left, right), at whole steps, in each of L
+/// lanes (one design each), kept for one delay and a stencil. The two are read with the same
+/// stencil, so they are stored side by side and read together.
+pub(super) struct Ring<const L: usize> {
     /// Each sample written twice (at i and i + capacity) so that a stencil reads a plain slice.
-    buffer: Vec<[f64; 2]>,
+    pub buffer: Vec<[[f64; L]; 2]>,
     mask: usize,
 }
 
-impl Ring {
-    fn new(samples: usize) -> Self {
+impl<const L: usize> Ring<L> {
+    pub fn new(samples: usize) -> Self {
         let capacity = samples.next_power_of_two();
         Ring {
-            buffer: vec![[0.0; 2]; 2 * capacity],
+            buffer: vec![[[0.0; L]; 2]; 2 * capacity],
             mask: capacity - 1,
         }
     }
 
     #[inline]
-    fn push(&mut self, index: usize, value: [f64; 2]) {
+    fn push(&mut self, index: usize, value: [[f64; L]; 2]) {
         let i = index & self.mask;
         self.buffer[i] = value;
         self.buffer[i + self.mask + 1] = value;
@@ -70,34 +70,97 @@ impl Ring {
 
     /// Weighted sums of samples `first .. first + 6`; samples before t = 0 are zero (the ring
     /// starts zeroed and is not overwritten there before the stencil has left them).
-    #[inline]
-    fn read(&self, first: isize, weights: &[f64; 6]) -> [f64; 2] {
+    #[inline(always)]
+    fn read(&self, first: isize, weights: &[f64; 6]) -> [[f64; L]; 2] {
         let i = (first as usize) & self.mask;
-        let h: &[[f64; 2]; 6] = self.buffer[i..i + 6]
+        let h: &[[[f64; L]; 2]; 6] = self.buffer[i..i + 6]
             .try_into()
             .expect("a slice of six is six");
-        // Both waves in one pass: each product and sum works on a pair (two lanes of SSE2).
-        let term = |k: usize| [h[k][0] * weights[k], h[k][1] * weights[k]];
-        let add = |a: [f64; 2], b: [f64; 2]| [a[0] + b[0], a[1] + b[1]];
-        add(
-            add(add(term(0), term(1)), add(term(2), term(3))),
-            add(term(4), term(5)),
-        )
+        // Both waves (and every lane) in one pass: the products and sums work on whole rows.
+        let mut out = [[0.0; L]; 2];
+        for w in 0..2 {
+            for l in 0..L {
+                let term = |k: usize| h[k][w][l] * weights[k];
+                out[w][l] = ((term(0) + term(1)) + (term(2) + term(3))) + (term(4) + term(5));
+            }
+        }
+        out
     }
 
     #[inline]
-    fn sample(&self, index: usize) -> [f64; 2] {
+    fn sample(&self, index: usize) -> [[f64; L]; 2] {
         self.buffer[index & self.mask]
     }
 }
 
+/// What writing a shaft's outgoing waves needs of it, in each of L lanes.
+#[derive(Clone, Copy)]
+pub(super) struct LineLanes<const L: usize> {
+    pub impedance: [f64; L],
+    pub left_ratio: [f64; L],
+    pub right_ratio: [f64; L],
+}
+
+/// Writes the waves leaving every shaft end at whole step `n` from frame `ports` of z: the wave
+/// arriving at an end reflected, plus twice the impedance times the end's speed.
+#[inline(always)]
+pub(super) fn emit_waves<const L: usize>(
+    z: &[[f64; L]],
+    ports: &[Port],
+    lines: &[LineLanes<L>],
+    rings: &mut [Ring<L>],
+    n: usize,
+) {
+    for ((line, ring), port) in lines.iter().zip(rings).zip(ports) {
+        let (at_right, at_left) = (z[port.arriving], z[port.arriving + 1]);
+        let (left, right) = (z[port.speed_left], z[port.speed_right]);
+        let mut leaving = [[0.0; L]; 2];
+        for l in 0..L {
+            let w_left = line.left_ratio[l] * left[l];
+            let w_right = line.right_ratio[l] * right[l];
+            leaving[0][l] = at_left[l] + 2.0 * line.impedance[l] * w_left;
+            leaving[1][l] = at_right[l] - 2.0 * line.impedance[l] * w_right;
+        }
+        ring.push(n, leaving);
+    }
+}
+
+/// Reads into z the waves arriving at every shaft end at the end (frame `ports`) and the middle
+/// of the step from whole step `n`.
+#[inline(always)]
+pub(super) fn read_arrivals<const L: usize>(
+    z: &mut [[f64; L]],
+    rings: &[Ring<L>],
+    stencils: &[[(isize, [f64; 6]); 2]],
+    ports: &[Port],
+    middles: &[usize],
+    n: isize,
+) {
+    let lines = stencils.iter().zip(rings);
+    for (([whole_read, half_read], ring), (port, &middle)) in lines.zip(ports.iter().zip(middles)) {
+        let arriving = ring.read(n + 1 + whole_read.0, &whole_read.1);
+        z[port.arriving..port.arriving + 2].copy_from_slice(&arriving);
+        let half = ring.read(n + half_read.0, &half_read.1);
+        z[middle..middle + 2].copy_from_slice(&half);
+    }
+}
+
+/// Whether lash `twist` stays in `mode` over a step that takes its twist from `before` to `after`
+/// with relative speed `relative` at the end: on the same side of the gap, in the same mode.
+#[inline]
+pub(super) fn lash_kept(twist: &Twist, mode: Mode, before: f64, after: f64, relative: f64) -> bool {
+    let half = 0.5 * twist.gap;
+    let side = |phi: f64| (phi > half) as i8 - (phi < -half) as i8;
+    side(before) == side(after) && twist.mode_at(after, relative) == mode
+}
+
 /// Where a shaft's values sit in z in one frame: the pair of waves arriving at its (right, left)
 /// ends, and the speeds of the nodes at its ends.
-#[derive(Clone, Copy)]
-struct Port {
-    arriving: usize,
-    speed_left: usize,
-    speed_right: usize,
+#[derive(Clone, Copy, PartialEq)]
+pub(super) struct Port {
+    pub arriving: usize,
+    pub speed_left: usize,
+    pub speed_right: usize,
 }
 
 /// Everything that changes over time, at one instant.
@@ -143,30 +206,36 @@ impl View for StateView<'_> {
     }
 }
 
-/// The whole step held in the exact steps' vector, as a [`View`].
-pub(super) struct FrameView<'a> {
-    z: &'a [f64],
-    speed_at: &'a [usize],
-    twist_at: &'a [usize],
-    twists: &'a [Twist],
-    modes: &'a [Mode],
+/// The whole step held in lane `lane` of the exact steps' vector, as a [`View`].
+pub(super) struct FrameView<'a, const L: usize> {
+    pub z: &'a [[f64; L]],
+    pub lane: usize,
+    pub speed_at: &'a [usize],
+    pub twist_at: &'a [usize],
+    pub twists: &'a [Twist],
+    pub modes: &'a [Mode],
 }
 
-impl FrameView<'_> {
+impl<const L: usize> FrameView<'_, L> {
     fn relative(&self, t: usize) -> f64 {
-        let twist = &self.twists[t];
-        twist.left_ratio * self.speed(twist.left) - twist.right_ratio * self.speed(twist.right)
+        relative_speed(&self.twists[t], |slot| self.speed(slot))
     }
 }
 
-impl View for FrameView<'_> {
+/// The relative speed of a twist's ends (left minus right, through their ratios).
+#[inline]
+pub(super) fn relative_speed(twist: &Twist, speed: impl Fn(usize) -> f64) -> f64 {
+    twist.left_ratio * speed(twist.left) - twist.right_ratio * speed(twist.right)
+}
+
+impl<const L: usize> View for FrameView<'_, L> {
     #[inline]
     fn speed(&self, slot: usize) -> f64 {
-        self.z[self.speed_at[slot]]
+        self.z[self.speed_at[slot]][self.lane]
     }
     #[inline]
     fn twist(&self, t: usize) -> f64 {
-        self.z[self.twist_at[t]]
+        self.z[self.twist_at[t]][self.lane]
     }
     #[inline]
     fn torque(&self, t: usize) -> f64 {
@@ -185,43 +254,46 @@ pub(super) struct Stepper<'d> {
     pub net: Network,
     pub step: f64,
     /// Outgoing waves per line: (leaving the left end, leaving the right end).
-    rings: Vec<Ring>,
+    pub rings: Vec<Ring<1>>,
+    pub lines: Vec<LineLanes<1>>,
     /// Stencils of the reads one delay before a whole step and before the middle of a step:
     /// first sample offset and weights.
-    stencils: Vec<[(isize, [f64; 6]); 2]>,
+    pub stencils: Vec<[(isize, [f64; 6]); 2]>,
     /// Per frame, every line's places in z; and the place of its pair of waves arriving at the
     /// middle of a step.
-    ports: [Vec<Port>; 2],
-    middles: Vec<usize>,
+    pub ports: [Vec<Port>; 2],
+    pub middles: Vec<usize>,
     layouts: Vec<Layout>,
     /// Exact steps per block, by lash-mode key.
     exact: Vec<Vec<(usize, Discrete)>>,
     /// Whether `program` holds the exact steps in `modes` (not so before the first exact step
     /// and after a step in sub-steps, which may change the modes).
     program_ready: bool,
-    /// The exact steps of all blocks in those modes stacked into one map of z per frame.
-    program: Discrete,
+    /// The exact steps of all blocks in those modes stacked into one map of z per frame, and
+    /// the modes they are for (none before the first).
+    pub program: Discrete,
+    program_modes: Option<Vec<Mode>>,
     rhs: Vec<f64>,
     /// The exact steps' vector, its layout, and the frame that holds the current whole step.
-    z: Vec<f64>,
-    frame: Frame,
-    current: usize,
+    pub z: Vec<f64>,
+    pub frame: Frame,
+    pub current: usize,
     /// The current whole step's position (in steps) and lash modes.
-    position: f64,
-    modes: Vec<Mode>,
+    pub position: f64,
+    pub modes: Vec<Mode>,
     /// Per frame: the place in z of every unknown's speed (the ground's: the zero) and of every
     /// twist.
-    speed_at: [Vec<usize>; 2],
-    twist_at: [Vec<usize>; 2],
+    pub speed_at: [Vec<usize>; 2],
+    pub twist_at: [Vec<usize>; 2],
     /// (state index, unknown) of every inertial speed, (algebraic index, unknown) of every
     /// algebraic speed, and (state index, twist) of every twist.
     speed_states: Vec<(usize, usize)>,
     algebraic: Vec<(usize, usize)>,
     twist_states: Vec<(usize, usize)>,
     /// The twists with a gap (whose mode may change).
-    lashes: Vec<usize>,
+    pub lashes: Vec<usize>,
     /// The corners of the input torque's trapezoid, in steps.
-    corners: [f64; 4],
+    pub corners: [f64; 4],
 }
 
 impl<'d> Stepper<'d> {
@@ -230,7 +302,7 @@ impl<'d> Stepper<'d> {
         let rings = net
             .lines
             .iter()
-            .map(|line| Ring::new(line.delay_steps.ceil() as usize + 8))
+            .map(|line| Ring::new(Self::ring_samples(line.delay_steps)))
             .collect();
         let stencil = |offset: f64, delay: f64| {
             let back = offset - delay;
@@ -253,10 +325,7 @@ impl<'d> Stepper<'d> {
             ..Frame::default()
         });
         let mut z = vec![0.0; frame.size()];
-        // The constant input of every instant.
-        z[frame.input(0, 0)] = 1.0;
-        z[frame.input(1, 0)] = 1.0;
-        z[frame.middle(0)] = 1.0;
+        z[frame.one()] = 1.0;
         let mut places = (Vec::new(), Vec::new(), Vec::new());
         for layout in &layouts {
             let ni = layout.inertial.len();
@@ -299,14 +368,23 @@ impl<'d> Stepper<'d> {
         let middles = (0..net.lines.len())
             .map(|s| frame.middle(2 + 2 * s))
             .collect();
+        let lines = (net.lines.iter())
+            .map(|line| LineLanes {
+                impedance: [line.impedance],
+                left_ratio: [line.left_ratio],
+                right_ratio: [line.right_ratio],
+            })
+            .collect();
         Stepper {
             driveline,
+            lines,
             ports,
             middles,
             rhs: vec![0.0; net.unknowns + 1],
             exact: layouts.iter().map(|_| Vec::new()).collect(),
             program_ready: false,
             program: Discrete::default(),
+            program_modes: None,
             z,
             frame,
             current: 0,
@@ -338,6 +416,11 @@ impl<'d> Stepper<'d> {
         }
     }
 
+    /// Samples a ring keeps for a line of `delay_steps`: the delay and a stencil.
+    pub fn ring_samples(delay_steps: f64) -> usize {
+        delay_steps.ceil() as usize + 8
+    }
+
     /// The state at t = 0: at rest, lashes where `start` puts them.
     pub fn initial(&self) -> State {
         let net = &self.net;
@@ -360,9 +443,10 @@ impl<'d> Stepper<'d> {
     }
 
     /// The current whole step as a [`View`].
-    pub fn view(&self) -> FrameView<'_> {
+    pub fn view(&self) -> FrameView<'_, 1> {
         FrameView {
-            z: &self.z,
+            z: self.z.as_chunks::<1>().0,
+            lane: 0,
             speed_at: &self.speed_at[self.current],
             twist_at: &self.twist_at[self.current],
             twists: &self.net.twists,
@@ -416,20 +500,14 @@ impl<'d> Stepper<'d> {
 
     /// Writes the waves leaving every shaft end at whole step `n` (the current one).
     pub fn emit(&mut self, n: usize) {
-        let z = &self.z;
-        let ports = &self.ports[self.current];
-        for ((line, ring), port) in self.net.lines.iter().zip(&mut self.rings).zip(ports) {
-            let (at_right, at_left) = (z[port.arriving], z[port.arriving + 1]);
-            let w_left = line.left_ratio * z[port.speed_left];
-            let w_right = line.right_ratio * z[port.speed_right];
-            ring.push(
-                n,
-                [
-                    at_left + 2.0 * line.impedance * w_left,
-                    at_right - 2.0 * line.impedance * w_right,
-                ],
-            );
-        }
+        let z = self.z.as_chunks::<1>().0;
+        emit_waves(
+            z,
+            &self.ports[self.current],
+            &self.lines,
+            &mut self.rings,
+            n,
+        );
     }
 
     /// Advances the current whole step by one exact step and returns true, unless a corner of
@@ -444,49 +522,65 @@ impl<'d> Stepper<'d> {
         if !self.program_ready {
             self.select_exact()?;
         }
-        let (h, frame, from) = (self.step, self.frame, self.current);
+        let (frame, from) = (self.frame, self.current);
         let to = 1 - from;
-        let input = &self.driveline.spec.input;
-        let t0 = whole * h;
-        let inside = 1e-9 * h;
-        let z = &mut self.z;
-        // The input is sampled just inside the step at both ends (as in the reference), so that a
-        // pulse edge on a step boundary is integrated exactly.
-        z[frame.input(from, 1)] = input.torque_at(t0 + inside);
-        z[frame.middle(1)] = input.torque_at(t0 + 0.5 * h);
-        z[frame.input(to, 1)] = input.torque_at(t0 + h - inside);
-        let end = whole + 1.0;
-        // A whole step's position is a whole number.
-        let n = whole as isize;
-        let lines = self.stencils.iter().zip(&self.rings);
-        for (([whole_read, half_read], ring), (port, &middle)) in
-            lines.zip(self.ports[to].iter().zip(&self.middles))
-        {
-            let arriving = ring.read(n + 1 + whole_read.0, &whole_read.1);
-            z[port.arriving..port.arriving + 2].copy_from_slice(&arriving);
-            let half = ring.read(n + half_read.0, &half_read.1);
-            z[middle..middle + 2].copy_from_slice(&half);
+        let torques = self.input_torques(whole);
+        for (place, torque) in self.torque_places(from).into_iter().zip(torques) {
+            self.z[place] = torque;
         }
+        let z = self.z.as_chunks_mut::<1>().0;
+        let rings = (&self.rings, &self.stencils);
+        read_arrivals(
+            z,
+            rings.0,
+            rings.1,
+            &self.ports[to],
+            &self.middles,
+            whole as isize,
+        );
+        let z = &mut self.z;
         self.program.step[from].apply(z, frame.state(to, 0));
         self.program.output[from].apply(z, frame.algebraic(to, 0));
+        let z = z.as_chunks::<1>().0;
         let kept = self.lashes.iter().all(|&t| {
-            let twist = &self.net.twists[t];
-            let half = 0.5 * twist.gap;
-            let side = |phi: f64| (phi > half) as i8 - (phi < -half) as i8;
-            let phi = z[self.twist_at[to][t]];
-            let speed = |slot: usize| z[self.speed_at[to][slot]];
-            let rel = twist.left_ratio * speed(twist.left) - twist.right_ratio * speed(twist.right);
-            side(z[self.twist_at[from][t]]) == side(phi) && twist.mode_at(phi, rel) == self.modes[t]
+            let relative =
+                relative_speed(&self.net.twists[t], |slot| z[self.speed_at[to][slot]][0]);
+            let (before, after) = (z[self.twist_at[from][t]][0], z[self.twist_at[to][t]][0]);
+            lash_kept(&self.net.twists[t], self.modes[t], before, after, relative)
         });
         if kept {
             self.current = to;
-            self.position = end;
+            self.position = whole + 1.0;
         }
         Ok(kept)
     }
 
+    /// The input torque at the start, middle and end of the step from whole step `whole`,
+    /// sampled just inside the step at both ends (as in the reference), so that a pulse edge on
+    /// a step boundary is integrated exactly.
+    pub fn input_torques(&self, whole: f64) -> [f64; 3] {
+        let (h, input) = (self.step, &self.driveline.spec.input);
+        let (t0, inside) = (whole * h, 1e-9 * h);
+        [
+            input.torque_at(t0 + inside),
+            input.torque_at(t0 + 0.5 * h),
+            input.torque_at(t0 + h - inside),
+        ]
+    }
+
+    /// The places in z of the input torque at the start, middle and end of a step from frame
+    /// `from`.
+    pub fn torque_places(&self, from: usize) -> [usize; 3] {
+        let frame = self.frame;
+        [
+            frame.input(from, 1),
+            frame.middle(1),
+            frame.input(1 - from, 1),
+        ]
+    }
+
     /// A corner of the input torque inside the step from whole step `whole`.
-    fn corner_inside(&self, whole: f64) -> Option<f64> {
+    pub fn corner_inside(&self, whole: f64) -> Option<f64> {
         // Most steps lie wholly after the input's end or before its start (the corners ascend).
         if self.corners[3] <= whole + 1e-9 || self.corners[0] >= whole + 1.0 - 1e-9 {
             return None;
@@ -499,7 +593,12 @@ impl<'d> Stepper<'d> {
 
     /// Picks every block's exact step for the lash modes `modes`, computing those not met yet,
     /// and stacks them.
-    fn select_exact(&mut self) -> Result<(), Fault> {
+    pub fn select_exact(&mut self) -> Result<(), Fault> {
+        // Sub-steps often end in the modes they started from.
+        if self.program_modes.as_ref() == Some(&self.modes) {
+            self.program_ready = true;
+            return Ok(());
+        }
         let mut current = Vec::with_capacity(self.layouts.len());
         for (b, layout) in self.layouts.iter().enumerate() {
             let key = self.net.exact_key(b, &self.modes);
@@ -530,15 +629,17 @@ impl<'d> Stepper<'d> {
                 .collect();
             parts
         };
-        let (states, algebraic) = (self.frame.states, self.frame.algebraic);
-        let step = [0, 1].map(|f| Sparse::stack(&stacked(&|d| &d.step[f], &|l| l.offset), states));
+        let (frame, states, algebraic) = (self.frame, self.frame.states, self.frame.algebraic);
+        let step = [0, 1].map(|f| {
+            let parts = stacked(&|d| &d.step[f], &|l| l.offset);
+            Sparse::stack(&parts, states, |p| frame.canonical(p, f))
+        });
         let output = [0, 1].map(|f| {
-            Sparse::stack(
-                &stacked(&|d| &d.output[f], &|l| l.algebraic_offset),
-                algebraic,
-            )
+            let parts = stacked(&|d| &d.output[f], &|l| l.algebraic_offset);
+            Sparse::stack(&parts, algebraic, |p| frame.canonical(p, f))
         });
         self.program = Discrete { step, output };
+        self.program_modes = Some(self.modes.clone());
         self.program_ready = true;
         Ok(())
     }
@@ -648,7 +749,7 @@ impl<'d> Stepper<'d> {
             let back = end - line.delay_steps;
             let k = back.floor();
             let (first, weights) = (k as isize - 2, lagrange6(back - k));
-            let [at_right, at_left] = self.rings[s].read(first, &weights);
+            let [[at_right], [at_left]] = self.rings[s].read(first, &weights);
             to.arriving[s] = (at_right, at_left);
         }
         to.position = end;
@@ -781,7 +882,7 @@ impl<'d> Stepper<'d> {
             let ring = &self.rings[s];
             let flux = |a: f64, b: f64| (a * a + b * b) / (4.0 * line.impedance);
             let at_sample = |i: usize| {
-                let [left, right] = ring.sample(i);
+                let [[left], [right]] = ring.sample(i);
                 flux(left, right)
             };
             let start = n as f64 - line.delay_steps;

@@ -1,0 +1,387 @@
+//! Several designs of one chain stepped together, one design per lane: the GA's path when it
+//! hands an evaluator a batch.
+//!
+//! Designs of one chain whose steps, wave delays and input torque agree compile to exact steps
+//! with the same places in z and differ only in the numbers of their maps. So the vectors of L
+//! designs are kept side by side (`[f64; L]` per place) and one pass of the exact step serves
+//! them all: the bookkeeping of a step (places, bounds, loop control, the wave stencils) is paid
+//! once, and the products run over the lanes together. Every lane's arithmetic is the one of
+//! [`Stepper::exact_step`], through the same generic kernels ([`product`], [`read_arrivals`],
+//! [`emit_waves`]), so a design gives the same bits in a lane as alone: the GA's results do not
+//! depend on how its designs were batched.
+//!
+//! A lane that meets a lash event (or an input corner) takes that step in sub-steps on its own
+//! [`Stepper`], as it would alone, and rejoins with the step's end. A lane that cannot go on (a
+//! singular matrix, modes that do not settle, maps whose places differ from the others') leaves;
+//! the caller runs that design alone.
+
+use super::exponential::{product, Frame, Sparse};
+use super::sinks::ObjectiveSink;
+use super::stepper::{
+    emit_waves, lash_kept, read_arrivals, relative_speed, FrameView, LineLanes, Ring, State,
+    StateView, Stepper,
+};
+use crate::chain::Driveline;
+use crate::objectives::Term;
+
+/// One map of the exact step (the states', or the algebraic speeds') for every lane: the places
+/// of a step from either frame, and each entry's value in every lane.
+struct LaneMap<const L: usize> {
+    rows: usize,
+    places: [Vec<usize>; 2],
+    columns: Vec<[f64; L]>,
+}
+
+impl<const L: usize> LaneMap<L> {
+    /// The map with the places of `maps` (one per frame) and every lane zero.
+    fn shaped_as(maps: &[Sparse; 2]) -> Self {
+        LaneMap {
+            rows: maps[0].rows,
+            places: [maps[0].places.clone(), maps[1].places.clone()],
+            columns: vec![[0.0; L]; maps[0].columns.len()],
+        }
+    }
+
+    /// Puts `maps` into lane `lane`; false (and nothing changed) if their shape is not this one.
+    fn set_lane(&mut self, lane: usize, maps: &[Sparse; 2]) -> bool {
+        let fits = (0..2).all(|f| {
+            maps[f].rows == self.rows
+                && maps[f].places == self.places[f]
+                && maps[f].columns == maps[0].columns
+        });
+        if fits {
+            for (column, &value) in self.columns.iter_mut().zip(&maps[0].columns) {
+                column[lane] = value;
+            }
+        }
+        fits
+    }
+
+    #[inline(always)]
+    fn apply(&self, from: usize, z: &mut [[f64; L]], out: usize) {
+        product(self.rows, &self.places[from], &self.columns, z, out);
+    }
+}
+
+/// Where a lash's twist (per frame) and the speeds of its ends (per frame) sit in z, the same in
+/// every lane.
+struct LashPlaces {
+    twist: usize,
+    at: [usize; 2],
+    left: [usize; 2],
+    right: [usize; 2],
+}
+
+/// L designs in lockstep: each one's own [`Stepper`] (for its maps, its sub-steps and its
+/// objectives) and the exact steps' vector and wave rings of all of them side by side.
+struct Lanes<'d, const L: usize> {
+    steppers: Vec<Stepper<'d>>,
+    lashes: Vec<LashPlaces>,
+    z: Vec<[f64; L]>,
+    rings: Vec<Ring<L>>,
+    lines: Vec<LineLanes<L>>,
+    step: LaneMap<L>,
+    output: LaneMap<L>,
+    /// Whether a lane's maps are those of its current lash modes.
+    ready: [bool; L],
+    alive: [bool; L],
+    current: usize,
+}
+
+impl<'d, const L: usize> Lanes<'d, L> {
+    /// The designs stepped together from their initial states, or None if they cannot be: their
+    /// layouts, delays, input or maps' places differ, or one of them fails at once.
+    fn new(steppers: Vec<Stepper<'d>>, states: &[Box<State>]) -> Option<Self> {
+        let mut steppers = steppers;
+        for (stepper, state) in steppers.iter_mut().zip(states) {
+            stepper.load(state);
+            stepper.select_exact().ok()?;
+        }
+        let first = &steppers[0];
+        let agree = |s: &Stepper<'_>| {
+            s.frame == first.frame
+                && s.ports == first.ports
+                && s.middles == first.middles
+                && s.speed_at == first.speed_at
+                && s.twist_at == first.twist_at
+                && s.lashes == first.lashes
+                && (s.net.twists.iter().map(|t| (t.left, t.right))).eq(first
+                    .net
+                    .twists
+                    .iter()
+                    .map(|t| (t.left, t.right)))
+                && s.corners == first.corners
+                && s.stencils == first.stencils
+                && s.step == first.step
+                && s.driveline.spec.input == first.driveline.spec.input
+                && (s.rings.iter().map(|r| r.buffer.len()))
+                    .eq(first.rings.iter().map(|r| r.buffer.len()))
+        };
+        if !steppers.iter().all(agree) {
+            return None;
+        }
+        let mut step = LaneMap::shaped_as(&first.program.step);
+        let mut output = LaneMap::shaped_as(&first.program.output);
+        for (k, s) in steppers.iter().enumerate() {
+            if !step.set_lane(k, &s.program.step) || !output.set_lane(k, &s.program.output) {
+                return None;
+            }
+        }
+        let mut z = vec![[0.0; L]; first.z.len()];
+        for (k, s) in steppers.iter().enumerate() {
+            z.iter_mut().zip(&s.z).for_each(|(lanes, &v)| lanes[k] = v);
+        }
+        let rings = (first.rings.iter())
+            .map(|r| Ring::new(r.buffer.len() / 2))
+            .collect();
+        let lines = (0..first.lines.len())
+            .map(|s| LineLanes {
+                impedance: std::array::from_fn(|k| steppers[k].lines[s].impedance[0]),
+                left_ratio: std::array::from_fn(|k| steppers[k].lines[s].left_ratio[0]),
+                right_ratio: std::array::from_fn(|k| steppers[k].lines[s].right_ratio[0]),
+            })
+            .collect();
+        let lashes = (first.lashes.iter())
+            .map(|&t| {
+                let twist = &first.net.twists[t];
+                LashPlaces {
+                    twist: t,
+                    at: [0, 1].map(|f| first.twist_at[f][t]),
+                    left: [0, 1].map(|f| first.speed_at[f][twist.left]),
+                    right: [0, 1].map(|f| first.speed_at[f][twist.right]),
+                }
+            })
+            .collect();
+        let current = first.current;
+        Some(Lanes {
+            lashes,
+            steppers,
+            z,
+            rings,
+            lines,
+            step,
+            output,
+            ready: [true; L],
+            alive: [true; L],
+            current,
+        })
+    }
+
+    fn frame(&self) -> Frame {
+        self.steppers[0].frame
+    }
+
+    /// Takes the exact step from whole step `whole` in every lane into the other frame, and
+    /// says per lane whether its lashes kept their modes (all false when an input corner lies
+    /// inside the step: every lane then takes it in sub-steps).
+    #[inline(always)]
+    fn exact_step(&mut self, whole: f64) -> [bool; L] {
+        if self.steppers[0].corner_inside(whole).is_some() {
+            return [false; L];
+        }
+        for k in 0..L {
+            if self.alive[k] && !self.ready[k] {
+                let stepper = &mut self.steppers[k];
+                self.alive[k] = stepper.select_exact().is_ok()
+                    && self.step.set_lane(k, &stepper.program.step)
+                    && self.output.set_lane(k, &stepper.program.output);
+                self.ready[k] = true;
+            }
+        }
+        let (frame, from) = (self.frame(), self.current);
+        let to = 1 - from;
+        let first = &self.steppers[0];
+        let torques = first.input_torques(whole);
+        for (place, torque) in first.torque_places(from).into_iter().zip(torques) {
+            self.z[place] = [torque; L];
+        }
+        let (stencils, ports, middles) = (&first.stencils, &first.ports[to], &first.middles);
+        read_arrivals(
+            &mut self.z,
+            &self.rings,
+            stencils,
+            ports,
+            middles,
+            whole as isize,
+        );
+        self.step.apply(from, &mut self.z, frame.state(to, 0));
+        self.output.apply(from, &mut self.z, frame.algebraic(to, 0));
+        let z = &self.z;
+        let mut kept = [true; L];
+        for lash in &self.lashes {
+            let (before, after) = (z[lash.at[from]], z[lash.at[to]]);
+            let (left, right) = (z[lash.left[to]], z[lash.right[to]]);
+            for (k, kept) in kept.iter_mut().enumerate() {
+                let s = &self.steppers[k];
+                let twist = &s.net.twists[lash.twist];
+                let relative = relative_speed(twist, |slot| {
+                    if slot == twist.left {
+                        left[k]
+                    } else {
+                        right[k]
+                    }
+                });
+                *kept &= lash_kept(twist, s.modes[lash.twist], before[k], after[k], relative);
+            }
+        }
+        kept
+    }
+
+    /// Takes the step from whole step `whole` of lane `k` in sub-steps on its own stepper, as
+    /// [`super::run`] does for a design alone, and puts its end into the other frame. False if
+    /// the lane cannot go on.
+    fn substeps(&mut self, k: usize, whole: f64, own: &mut Own) -> bool {
+        let from = self.current;
+        let stepper = &mut self.steppers[k];
+        for (value, lanes) in stepper.z.iter_mut().zip(&self.z) {
+            *value = lanes[k];
+        }
+        for (ring, lanes) in stepper.rings.iter_mut().zip(&self.rings) {
+            for (sample, both) in ring.buffer.iter_mut().zip(&lanes.buffer) {
+                *sample = [[both[0][k]], [both[1][k]]];
+            }
+        }
+        stepper.current = from;
+        stepper.position = whole;
+        if !own.state_is_current {
+            stepper.store(&mut own.state);
+        }
+        stepper.loads(&mut own.state);
+        if stepper.substeps(&mut own.state, &mut own.work).is_err() {
+            return false;
+        }
+        stepper.load(&own.state);
+        own.state_is_current = true;
+        self.ready[k] = false;
+        let len = stepper.frame.len();
+        let (end_frame, own_frame) = ((1 - from) * len, from * len);
+        let lane_end = self.z[end_frame..end_frame + len].iter_mut();
+        for (lanes, &value) in lane_end.zip(&stepper.z[own_frame..]) {
+            lanes[k] = value;
+        }
+        true
+    }
+
+    #[inline(always)]
+    fn emit(&mut self, n: usize) {
+        let ports = &self.steppers[0].ports[self.current];
+        emit_waves(&self.z, ports, &self.lines, &mut self.rings, n);
+    }
+
+    /// Feeds lane `k`'s whole step `n` to its sink: from its [`State`] after sub-steps (whose
+    /// torques are the companion models'), else from its lane of z.
+    #[inline(always)]
+    fn record(&self, k: usize, n: usize, own: &mut Own) {
+        let s = &self.steppers[k];
+        if own.state_is_current {
+            own.sink.track(n, s, &StateView(&own.state), &[]);
+        } else {
+            let view = FrameView {
+                z: &self.z,
+                lane: k,
+                speed_at: &s.speed_at[self.current],
+                twist_at: &s.twist_at[self.current],
+                twists: &s.net.twists,
+                modes: &s.modes,
+            };
+            own.sink.track(n, s, &view, &[]);
+        }
+    }
+}
+
+/// What a lane keeps of its own: its state for sub-steps and its objectives.
+struct Own {
+    state: Box<State>,
+    work: [Box<State>; 2],
+    /// Whether `state` holds the current whole step (after sub-steps), as in [`super::run`].
+    state_is_current: bool,
+    sink: ObjectiveSink,
+}
+
+/// The objectives `terms` of L designs of one chain stepped together over `steps` steps of
+/// `step`, each lane's the same bits as [`super::evaluate_each`] gives the design alone; None
+/// where the designs cannot be stepped together, and a lane None where that design had to leave
+/// (run it alone).
+pub(super) fn evaluate<const L: usize>(
+    drivelines: [&Driveline; L],
+    step: f64,
+    steps: usize,
+    terms: &[Term],
+) -> Option<[Option<Vec<f64>>; L]> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, just checked.
+        return unsafe { evaluate_avx2(drivelines, step, steps, terms) };
+    }
+    evaluate_here(drivelines, step, steps, terms)
+}
+
+/// [`evaluate`] with the lanes' products in 256-bit registers: four lanes' sums of a row in one
+/// register instead of two. AVX2 without FMA, so every product and sum is the same IEEE
+/// operation as in SSE2 and the bits do not depend on the instruction set.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn evaluate_avx2<const L: usize>(
+    drivelines: [&Driveline; L],
+    step: f64,
+    steps: usize,
+    terms: &[Term],
+) -> Option<[Option<Vec<f64>>; L]> {
+    evaluate_here(drivelines, step, steps, terms)
+}
+
+#[inline(always)]
+fn evaluate_here<const L: usize>(
+    drivelines: [&Driveline; L],
+    step: f64,
+    steps: usize,
+    terms: &[Term],
+) -> Option<[Option<Vec<f64>>; L]> {
+    let steppers: Vec<Stepper<'_>> = drivelines.iter().map(|d| Stepper::new(d, step)).collect();
+    let mut own: Vec<Own> = (steppers.iter())
+        .map(|s| {
+            let state = Box::new(s.initial());
+            Own {
+                work: [state.clone(), state.clone()],
+                state,
+                state_is_current: true,
+                sink: ObjectiveSink::new(s, terms, s.driveline.spec.objectives.first_peak_drop),
+            }
+        })
+        .collect();
+    if own.iter().any(|o| o.sink.needs_loads()) {
+        return None;
+    }
+    let states: Vec<Box<State>> = own.iter().map(|o| o.state.clone()).collect();
+    let mut lanes = Lanes::<L>::new(steppers, &states)?;
+    lanes.emit(0);
+    for (k, own) in own.iter_mut().enumerate() {
+        lanes.record(k, 0, own);
+    }
+    for n in 1..=steps {
+        let whole = (n - 1) as f64;
+        let kept = lanes.exact_step(whole);
+        for (k, own) in own.iter_mut().enumerate() {
+            if !lanes.alive[k] {
+                continue;
+            }
+            if kept[k] {
+                own.state_is_current = false;
+            } else if !lanes.substeps(k, whole, own) {
+                lanes.alive[k] = false;
+            }
+        }
+        lanes.current = 1 - lanes.current;
+        lanes.emit(n);
+        for (k, own) in own.iter_mut().enumerate() {
+            if lanes.alive[k] {
+                lanes.record(k, n, own);
+            }
+        }
+    }
+    let mut own = own.into_iter();
+    Some(std::array::from_fn(|k| {
+        let own = own.next().expect("one per lane");
+        lanes.alive[k].then(|| own.sink.finish_each(terms))
+    }))
+}
