@@ -76,6 +76,32 @@ fn a_design_the_model_rejects_is_a_failed_evaluation() {
 }
 
 #[test]
+fn genomes_evaluated_together_equal_each_alone_and_a_rejected_one_fails_alone() {
+    let p = problem::build(&paper_doc(&[])).unwrap();
+    assert_eq!(p.batch_size(), dlga_model::fast::LANES);
+    let genomes: Vec<[f64; 3]> = vec![
+        [0.4, 400.0, 0.04],
+        [0.2, 700.0, 0.06],
+        [-1.0, 400.0, 0.04],
+        [0.3, 550.0, 0.02],
+        [0.35, 450.0, 0.05],
+        [0.25, 650.0, 0.03],
+    ];
+    let refs: Vec<&[f64]> = genomes.iter().map(|g| g.as_slice()).collect();
+    let together = p.evaluate_values_many(&refs);
+    assert_eq!(together.len(), genomes.len());
+    for (genes, (fitness, extra)) in genomes.iter().zip(&together) {
+        let alone = p.evaluate(genes);
+        assert!(extra.is_empty());
+        if genes[0] < 0.0 {
+            assert!(fitness.is_nan() && alone.is_nan(), "{genes:?}");
+        } else {
+            assert_eq!(fitness.to_bits(), alone.to_bits(), "{genes:?}");
+        }
+    }
+}
+
+#[test]
 fn bad_paths_objectives_and_bounds_are_refused() {
     let message = |doc: toml::Table| problem::build(&doc).err().unwrap().to_string();
     let m =

@@ -435,7 +435,7 @@ pub(super) struct Sparse {
 
 impl Sparse {
     /// The columns `c < cols` of the dense `rows` x `cols` matrix `at(r, c)`, each to multiply
-    /// z[place(c)]; columns of one place are added into one.
+    /// z[place(c)] (none if there are no rows); columns of one place are added into one.
     fn new(
         rows: usize,
         cols: usize,
@@ -447,7 +447,8 @@ impl Sparse {
             places: Vec::new(),
             columns: Vec::new(),
         };
-        for c in 0..cols {
+        // A map of no rows (a block of massless groups only has no states) reads nothing.
+        for c in (0..cols).filter(|_| rows > 0) {
             let p = place(c);
             match sparse.places.iter().position(|&q| q == p) {
                 Some(k) => {
