@@ -28,9 +28,6 @@ impl PoolProblem for dyn Problem {
     type Output = f64;
 
     fn evaluate_genomes(&self, genomes: &[&[f64]]) -> Vec<f64> {
-        if self.batch_size() <= 1 {
-            return genomes.iter().map(|g| self.evaluate(g)).collect();
-        }
         (self.evaluate_values_many(genomes).into_iter())
             .map(|(fitness, _)| fitness)
             .collect()

@@ -498,12 +498,30 @@ impl Sparse {
         }
     }
 
+    /// The map as one lane of [`MapView`].
+    pub fn view(&self) -> MapView<'_, 1> {
+        MapView {
+            rows: self.rows,
+            places: &self.places,
+            columns: self.columns.as_chunks::<1>().0,
+        }
+    }
+}
+
+/// A map of the exact step in each of L lanes, as [`product`] applies it: one design's
+/// ([`Sparse::view`]) or several designs' side by side.
+#[derive(Clone, Copy)]
+pub(super) struct MapView<'a, const L: usize> {
+    pub rows: usize,
+    pub places: &'a [usize],
+    pub columns: &'a [[f64; L]],
+}
+
+impl<const L: usize> MapView<'_, L> {
     /// z[out ..][..rows] = M z[places] (the places read before anything is written).
-    #[inline]
-    pub fn apply(&self, z: &mut [f64], out: usize) {
-        let (z, _) = z.as_chunks_mut::<1>();
-        let (columns, _) = self.columns.as_chunks::<1>();
-        product(self.rows, &self.places, columns, z, out);
+    #[inline(always)]
+    pub fn apply(&self, z: &mut [[f64; L]], out: usize) {
+        product(self.rows, self.places, self.columns, z, out);
     }
 }
 
@@ -511,7 +529,7 @@ impl Sparse {
 /// lane l of z: the one product of the exact step, for one design (L = 1) or several stepped
 /// together, so that a design gives the same bits either way.
 #[inline(always)]
-pub(super) fn product<const L: usize>(
+fn product<const L: usize>(
     rows: usize,
     places: &[usize],
     columns: &[[f64; L]],

@@ -15,11 +15,10 @@
 //! singular matrix, modes that do not settle, maps whose places differ from the others') leaves;
 //! the caller runs that design alone.
 
-use super::exponential::{product, Frame, Sparse};
+use super::exponential::{MapView, Sparse};
 use super::sinks::ObjectiveSink;
 use super::stepper::{
-    emit_waves, lash_kept, read_arrivals, relative_speed, FrameView, LineLanes, Ring, State,
-    StateView, Stepper,
+    emit_waves, lash_kept, relative_speed, FrameView, LineLanes, Ring, State, StateView, Stepper,
 };
 use crate::chain::Driveline;
 use crate::objectives::Term;
@@ -57,9 +56,13 @@ impl<const L: usize> LaneMap<L> {
         fits
     }
 
-    #[inline(always)]
-    fn apply(&self, from: usize, z: &mut [[f64; L]], out: usize) {
-        product(self.rows, &self.places[from], &self.columns, z, out);
+    /// The map of a step from frame `from`.
+    fn view(&self, from: usize) -> MapView<'_, L> {
+        MapView {
+            rows: self.rows,
+            places: &self.places[from],
+            columns: &self.columns,
+        }
     }
 }
 
@@ -91,13 +94,22 @@ struct Lanes<'d, const L: usize> {
 impl<'d, const L: usize> Lanes<'d, L> {
     /// The designs stepped together from their initial states, or None if they cannot be: their
     /// layouts, delays, input or maps' places differ, or one of them fails at once.
-    fn new(steppers: Vec<Stepper<'d>>, states: &[Box<State>]) -> Option<Self> {
-        let mut steppers = steppers;
-        for (stepper, state) in steppers.iter_mut().zip(states) {
+    fn new(mut steppers: Vec<Stepper<'d>>, states: &[&State]) -> Option<Self> {
+        for (stepper, &state) in steppers.iter_mut().zip(states) {
             stepper.load(state);
             stepper.select_exact().ok()?;
         }
         let first = &steppers[0];
+        // The chain's structure: where every twist acts, and every ring's size.
+        let twist_ends = |s: &Stepper<'_>| {
+            s.net
+                .twists
+                .iter()
+                .map(|t| (t.left, t.right))
+                .collect::<Vec<_>>()
+        };
+        let ring_sizes =
+            |s: &Stepper<'_>| s.rings.iter().map(|r| r.buffer.len()).collect::<Vec<_>>();
         let agree = |s: &Stepper<'_>| {
             s.frame == first.frame
                 && s.ports == first.ports
@@ -105,17 +117,12 @@ impl<'d, const L: usize> Lanes<'d, L> {
                 && s.speed_at == first.speed_at
                 && s.twist_at == first.twist_at
                 && s.lashes == first.lashes
-                && (s.net.twists.iter().map(|t| (t.left, t.right))).eq(first
-                    .net
-                    .twists
-                    .iter()
-                    .map(|t| (t.left, t.right)))
+                && twist_ends(s) == twist_ends(first)
+                && ring_sizes(s) == ring_sizes(first)
                 && s.corners == first.corners
                 && s.stencils == first.stencils
                 && s.step == first.step
                 && s.driveline.spec.input == first.driveline.spec.input
-                && (s.rings.iter().map(|r| r.buffer.len()))
-                    .eq(first.rings.iter().map(|r| r.buffer.len()))
         };
         if !steppers.iter().all(agree) {
             return None;
@@ -131,9 +138,7 @@ impl<'d, const L: usize> Lanes<'d, L> {
         for (k, s) in steppers.iter().enumerate() {
             z.iter_mut().zip(&s.z).for_each(|(lanes, &v)| lanes[k] = v);
         }
-        let rings = (first.rings.iter())
-            .map(|r| Ring::new(r.buffer.len() / 2))
-            .collect();
+        let rings = first.rings.iter().map(Ring::sized_as).collect();
         let lines = (0..first.lines.len())
             .map(|s| LineLanes {
                 impedance: std::array::from_fn(|k| steppers[k].lines[s].impedance[0]),
@@ -167,10 +172,6 @@ impl<'d, const L: usize> Lanes<'d, L> {
         })
     }
 
-    fn frame(&self) -> Frame {
-        self.steppers[0].frame
-    }
-
     /// Takes the exact step from whole step `whole` in every lane into the other frame, and
     /// says per lane whether its lashes kept their modes (all false when an input corner lies
     /// inside the step: every lane then takes it in sub-steps).
@@ -188,24 +189,9 @@ impl<'d, const L: usize> Lanes<'d, L> {
                 self.ready[k] = true;
             }
         }
-        let (frame, from) = (self.frame(), self.current);
-        let to = 1 - from;
-        let first = &self.steppers[0];
-        let torques = first.input_torques(whole);
-        for (place, torque) in first.torque_places(from).into_iter().zip(torques) {
-            self.z[place] = [torque; L];
-        }
-        let (stencils, ports, middles) = (&first.stencils, &first.ports[to], &first.middles);
-        read_arrivals(
-            &mut self.z,
-            &self.rings,
-            stencils,
-            ports,
-            middles,
-            whole as isize,
-        );
-        self.step.apply(from, &mut self.z, frame.state(to, 0));
-        self.output.apply(from, &mut self.z, frame.algebraic(to, 0));
+        let (from, to) = (self.current, 1 - self.current);
+        let maps = [self.step.view(from), self.output.view(from)];
+        self.steppers[0].advance(&mut self.z, &self.rings, maps, whole, from);
         let z = &self.z;
         let mut kept = [true; L];
         for lash in &self.lashes {
@@ -352,7 +338,7 @@ fn evaluate_here<const L: usize>(
     if own.iter().any(|o| o.sink.needs_loads()) {
         return None;
     }
-    let states: Vec<Box<State>> = own.iter().map(|o| o.state.clone()).collect();
+    let states: Vec<&State> = own.iter().map(|o| &*o.state).collect();
     let mut lanes = Lanes::<L>::new(steppers, &states)?;
     lanes.emit(0);
     for (k, own) in own.iter_mut().enumerate() {

@@ -12,7 +12,7 @@
 use super::super::chain::Driveline;
 use super::super::lash;
 use super::super::simulate::lagrange6;
-use super::exponential::{Discrete, Frame, Layout, Sparse};
+use super::exponential::{Discrete, Frame, Layout, MapView, Sparse};
 use super::network::{Mode, Network, Singular, Twist};
 
 /// Trapezoidal sub-steps that replace a step in which a lash changes mode.
@@ -53,11 +53,19 @@ pub(super) struct Ring<const L: usize> {
 }
 
 impl<const L: usize> Ring<L> {
-    pub fn new(samples: usize) -> Self {
+    fn new(samples: usize) -> Self {
         let capacity = samples.next_power_of_two();
         Ring {
             buffer: vec![[[0.0; L]; 2]; 2 * capacity],
             mask: capacity - 1,
+        }
+    }
+
+    /// An empty ring of the size of `other` (of another lane count).
+    pub fn sized_as<const M: usize>(other: &Ring<M>) -> Self {
+        Ring {
+            buffer: vec![[[0.0; L]; 2]; other.buffer.len()],
+            mask: other.mask,
         }
     }
 
@@ -128,7 +136,7 @@ pub(super) fn emit_waves<const L: usize>(
 /// Reads into z the waves arriving at every shaft end at the end (frame `ports`) and the middle
 /// of the step from whole step `n`.
 #[inline(always)]
-pub(super) fn read_arrivals<const L: usize>(
+fn read_arrivals<const L: usize>(
     z: &mut [[f64; L]],
     rings: &[Ring<L>],
     stencils: &[[(isize, [f64; 6]); 2]],
@@ -302,7 +310,7 @@ impl<'d> Stepper<'d> {
         let rings = net
             .lines
             .iter()
-            .map(|line| Ring::new(Self::ring_samples(line.delay_steps)))
+            .map(|line| Ring::new(line.delay_steps.ceil() as usize + 8))
             .collect();
         let stencil = |offset: f64, delay: f64| {
             let back = offset - delay;
@@ -416,11 +424,6 @@ impl<'d> Stepper<'d> {
         }
     }
 
-    /// Samples a ring keeps for a line of `delay_steps`: the delay and a stencil.
-    pub fn ring_samples(delay_steps: f64) -> usize {
-        delay_steps.ceil() as usize + 8
-    }
-
     /// The state at t = 0: at rest, lashes where `start` puts them.
     pub fn initial(&self) -> State {
         let net = &self.net;
@@ -522,32 +525,18 @@ impl<'d> Stepper<'d> {
         if !self.program_ready {
             self.select_exact()?;
         }
-        let (frame, from) = (self.frame, self.current);
-        let to = 1 - from;
-        let torques = self.input_torques(whole);
-        for (place, torque) in self.torque_places(from).into_iter().zip(torques) {
-            self.z[place] = torque;
-        }
-        let z = self.z.as_chunks_mut::<1>().0;
-        let rings = (&self.rings, &self.stencils);
-        read_arrivals(
-            z,
-            rings.0,
-            rings.1,
-            &self.ports[to],
-            &self.middles,
-            whole as isize,
-        );
-        let z = &mut self.z;
-        self.program.step[from].apply(z, frame.state(to, 0));
-        self.program.output[from].apply(z, frame.algebraic(to, 0));
-        let z = z.as_chunks::<1>().0;
+        let (from, to) = (self.current, 1 - self.current);
+        // z is taken out for the step, which reads the rest of the stepper.
+        let mut z = std::mem::take(&mut self.z);
+        let lanes = z.as_chunks_mut::<1>().0;
+        let maps = [&self.program.step[from], &self.program.output[from]].map(Sparse::view);
+        self.advance(lanes, &self.rings, maps, whole, from);
         let kept = self.lashes.iter().all(|&t| {
-            let relative =
-                relative_speed(&self.net.twists[t], |slot| z[self.speed_at[to][slot]][0]);
-            let (before, after) = (z[self.twist_at[from][t]][0], z[self.twist_at[to][t]][0]);
+            let relative = relative_speed(&self.net.twists[t], |slot| z[self.speed_at[to][slot]]);
+            let (before, after) = (z[self.twist_at[from][t]], z[self.twist_at[to][t]]);
             lash_kept(&self.net.twists[t], self.modes[t], before, after, relative)
         });
+        self.z = z;
         if kept {
             self.current = to;
             self.position = whole + 1.0;
@@ -555,10 +544,34 @@ impl<'d> Stepper<'d> {
         Ok(kept)
     }
 
+    /// The arithmetic of the exact step from whole step `whole` in each of L lanes (designs of
+    /// this stepper's structure, see [`super::lanes`]), from frame `from` of `z` into the other:
+    /// the input torque (the same in every lane) and the waves arriving from `rings` written in,
+    /// then the maps of the states and of the algebraic speeds applied.
+    #[inline(always)]
+    pub fn advance<const L: usize>(
+        &self,
+        z: &mut [[f64; L]],
+        rings: &[Ring<L>],
+        [step, output]: [MapView<'_, L>; 2],
+        whole: f64,
+        from: usize,
+    ) {
+        let to = 1 - from;
+        let torques = self.input_torques(whole);
+        for (place, torque) in self.torque_places(from).into_iter().zip(torques) {
+            z[place] = [torque; L];
+        }
+        let (stencils, ports) = (&self.stencils, &self.ports[to]);
+        read_arrivals(z, rings, stencils, ports, &self.middles, whole as isize);
+        step.apply(z, self.frame.state(to, 0));
+        output.apply(z, self.frame.algebraic(to, 0));
+    }
+
     /// The input torque at the start, middle and end of the step from whole step `whole`,
     /// sampled just inside the step at both ends (as in the reference), so that a pulse edge on
     /// a step boundary is integrated exactly.
-    pub fn input_torques(&self, whole: f64) -> [f64; 3] {
+    fn input_torques(&self, whole: f64) -> [f64; 3] {
         let (h, input) = (self.step, &self.driveline.spec.input);
         let (t0, inside) = (whole * h, 1e-9 * h);
         [
@@ -570,7 +583,7 @@ impl<'d> Stepper<'d> {
 
     /// The places in z of the input torque at the start, middle and end of a step from frame
     /// `from`.
-    pub fn torque_places(&self, from: usize) -> [usize; 3] {
+    fn torque_places(&self, from: usize) -> [usize; 3] {
         let frame = self.frame;
         [
             frame.input(from, 1),
