@@ -704,17 +704,14 @@ fn under_the_acl_example_a_dashboard_watches_with_the_observer_certificate() {
             ("/evaluator.pem", "/observer.pem"),
         ],
     );
-    // A short run: Zenoh's TLS link is the part of this test that can fail on its own (see
-    // docs/design.md#the-dashboard), the less traffic the better.
+    // Little traffic: Zenoh's TLS link is the part of this test that can fail on its own (see
+    // docs/design.md#the-dashboard). The paper's whole window, though, so that the run outlasts
+    // the coordinator's question for the evaluator's host: with the solver's lanes a run of
+    // 0.1 s windows could end before the answer came, and no status would carry the host.
     let mut command = Command::new(COORDINATOR);
     command
         .args(["--islands", "2", "--generations", "12", "--run-id", "acl"])
-        .args([
-            "--set",
-            "ga.population=6",
-            "--set",
-            "simulation.duration=0.1",
-        ])
+        .args(["--set", "ga.population=6"])
         .args(["--listen", &endpoint, "--local-evaluators", "0", "--quiet"])
         .arg("--zenoh-config")
         .arg(&coordinator_config)
