@@ -414,21 +414,7 @@ fn run_generations(
                 anyhow::anyhow!("generation failed: {e}{resume_hint}")
             })?
             .clone();
-        let caught = evaluator.take_caught();
-        if caught.used > 0 {
-            // Generations already closed used fitness values of an evaluator caught lying: run
-            // them again; every other value is remembered, so only theirs are computed again.
-            let names: Vec<String> = caught
-                .caught
-                .iter()
-                .map(|c| format!("{} on {}", c.evaluator, c.host))
-                .collect();
-            tracing::warn!(
-                evaluators = names.join(", "),
-                results = caught.used,
-                generation = record.generation,
-                "replaying the run from its start without the results of the evaluators caught"
-            );
+        if must_replay(&mut evaluator, record.generation) {
             archipelago = start.clone();
             report.replayed_from(archipelago.generation());
             if let Some(dir) = &checkpoint_dir {
@@ -445,6 +431,29 @@ fn run_generations(
     }
     progress.finish();
     Ok((archipelago.result(), evaluator))
+}
+
+/// Whether generations already closed used fitness values of an evaluator that verification
+/// has caught lying since the last call (`--verify`), saying so: the run must then be run again
+/// from its start in this process. Every other value is remembered, so only the liar's are
+/// computed again, and the replay ends as a run without the liar would have.
+pub(super) fn must_replay(evaluator: &mut ZenohEvaluator, generation: u64) -> bool {
+    let caught = evaluator.take_caught();
+    if caught.used == 0 {
+        return false;
+    }
+    let names: Vec<String> = caught
+        .caught
+        .iter()
+        .map(|c| format!("{} on {}", c.evaluator, c.host))
+        .collect();
+    tracing::warn!(
+        evaluators = names.join(", "),
+        results = caught.used,
+        generation,
+        "replaying the run from its start without the results of the evaluators caught"
+    );
+    true
 }
 
 /// Writes the run's state as its checkpoint.

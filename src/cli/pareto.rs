@@ -7,9 +7,11 @@
 //! island: front size, hypervolume, diversity, evaluations) and pareto.png (the 2-D front, or
 //! every pair of objectives, with the original design marked for the driveline).
 //!
+//! With `--verify`, a run whose closed generations used the values of an evaluator caught lying
+//! is replayed from its start without them, as a single-objective run is.
+//!
 //! Not yet for several objectives, and refused by name: `--host-islands` (the migrants of a split
-//! run carry one fitness), `--verify` (its replay is the single-objective loop's) and
-//! `--dashboard` (the page shows one fitness).
+//! run carry one fitness) and `--dashboard` (the page shows one fitness).
 
 use std::path::Path;
 use std::time::Instant;
@@ -18,7 +20,8 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use super::coordinator::{
-    read_checkpoint, say_waiting, store_checkpoint, write_atomically, Args, CHECKPOINT, RUN_SPEC,
+    must_replay, read_checkpoint, say_waiting, store_checkpoint, write_atomically, Args,
+    CHECKPOINT, RUN_SPEC,
 };
 use super::figures::front_figure;
 use super::run_status::problem_label;
@@ -75,6 +78,8 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
     let mut options = CoordinatorOptions::new(&args.run_id, &text, problem.variables().len());
     options.local_evaluators = local;
     options.dispatcher.lease_timeout = std::time::Duration::from_secs_f64(args.lease_timeout);
+    options.dispatcher.verify_fraction = args.verify;
+    options.dispatcher.verify_seed = args.verify_seed;
     let flattened = project
         .evaluated_problem()
         .context("cannot build the problem")?;
@@ -171,6 +176,8 @@ fn generations(
         tracker,
         bar,
     } = progress;
+    // Where a replay starts (`--verify`): the run as it began in this process.
+    let start = archipelago.clone();
     while archipelago.stop_reason().is_none() {
         let mut bus = MultiObjective {
             evaluator: &mut evaluator,
@@ -179,6 +186,13 @@ fn generations(
         let record = archipelago
             .step(&mut bus)
             .map_err(|e| anyhow::anyhow!("generation failed: {e}"))?;
+        if must_replay(&mut evaluator, record.generation) {
+            archipelago = start.clone();
+            if let Some(dir) = checkpoints {
+                write_checkpoint(dir, &archipelago)?;
+            }
+            continue;
+        }
         tracker.pareto_generation(record, names);
         evaluator.publish_status(serde_json::to_value(tracker.status())?);
         bar.set_position(record.generation + 1);
@@ -187,14 +201,19 @@ fn generations(
             record.front, record.hypervolume
         ));
         if let Some(dir) = checkpoints {
-            let checkpoint = archipelago
-                .checkpoint()
-                .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
-            store_checkpoint(dir, &checkpoint)?;
+            write_checkpoint(dir, &archipelago)?;
         }
     }
     bar.finish();
     Ok((archipelago, evaluator))
+}
+
+/// Writes the run's state as its checkpoint.
+fn write_checkpoint(dir: &Path, archipelago: &ParetoArchipelago) -> Result<()> {
+    let checkpoint = archipelago
+        .checkpoint()
+        .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
+    store_checkpoint(dir, &checkpoint)
 }
 
 /// What a run of several objectives cannot do yet.
@@ -204,11 +223,6 @@ fn refuse_bus_flags(args: &Args) -> Result<()> {
             "--host-islands",
             args.host_islands.is_some(),
             "the migrants of a split run carry one fitness",
-        ),
-        (
-            "--verify",
-            args.verify > 0.0,
-            "the replay after a catch is the single-objective run's",
         ),
         (
             "--dashboard",

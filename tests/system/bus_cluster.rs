@@ -204,7 +204,7 @@ fn evaluator_without_a_run_id_serves_the_only_run() {
 }
 
 /// Reads `child`'s stderr on a thread; returns a receiver of its lines.
-fn lines_of(stderr: std::process::ChildStderr) -> std::sync::mpsc::Receiver<String> {
+pub(crate) fn lines_of(stderr: std::process::ChildStderr) -> std::sync::mpsc::Receiver<String> {
     let (tx, rx) = std::sync::mpsc::channel();
     std::thread::spawn(move || {
         for line in BufReader::new(stderr).lines().map_while(Result::ok) {
@@ -217,7 +217,7 @@ fn lines_of(stderr: std::process::ChildStderr) -> std::sync::mpsc::Receiver<Stri
 }
 
 /// Waits (two minutes at most) for a line containing every one of `parts`.
-fn expect_line(lines: &std::sync::mpsc::Receiver<String>, parts: &[&str]) -> String {
+pub(crate) fn expect_line(lines: &std::sync::mpsc::Receiver<String>, parts: &[&str]) -> String {
     let deadline = Instant::now() + Duration::from_secs(120);
     loop {
         let left = deadline.saturating_duration_since(Instant::now());
@@ -294,9 +294,9 @@ pub(crate) fn router_with(args: &[&str], endpoint: &str) -> Proc {
 /// once it has computed [`HONEST_FIRST`] of them: so that the generations before it is caught
 /// used its values and the run must be replayed without them (caught in generation 0, before
 /// any of its values were used, it would need no replay, and the test would not see one).
-struct OnePercentWrong(
-    std::sync::Arc<dyn dlga::problem::Problem>,
-    std::sync::atomic::AtomicU64,
+pub(crate) struct OnePercentWrong(
+    pub std::sync::Arc<dyn dlga::problem::Problem>,
+    pub std::sync::atomic::AtomicU64,
 );
 
 /// More than one generation of the test's problem (400 members).
@@ -308,15 +308,20 @@ impl dlga::problem::Problem for OnePercentWrong {
     }
 
     fn evaluate(&self, genes: &[f64]) -> f64 {
-        let fitness = self.0.evaluate(genes);
+        self.evaluate_values(genes).0
+    }
+
+    /// The first value wrong: the fitness, or a multi-objective problem's first objective.
+    fn evaluate_values(&self, genes: &[f64]) -> (f64, Vec<f64>) {
+        let (fitness, further) = self.0.evaluate_values(genes);
         let done = self.1.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let hash = genes.iter().fold(0xcbf2_9ce4_8422_2325_u64, |h, g| {
             (h ^ g.to_bits()).wrapping_mul(0x0000_0100_0000_01b3)
         });
         if done >= HONEST_FIRST && hash % 100 == 0 {
-            fitness + 1.0
+            (fitness + 1.0, further)
         } else {
-            fitness
+            (fitness, further)
         }
     }
 }

@@ -2,7 +2,8 @@
 //! its outputs (result.json with the front, pareto.csv, history.csv, pareto.png) agree with each
 //! other, a run is the same bit for bit with one or two evaluator threads and with two
 //! evaluator processes over the bus, a run killed with SIGKILL resumes to the uninterrupted
-//! result, and what it cannot do yet is refused by name.
+//! result, an evaluator caught lying by `--verify` leaves the in-process front, and what it
+//! cannot do yet is refused by name.
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -229,6 +230,80 @@ fn a_killed_multi_objective_run_resumes_to_the_uninterrupted_result() {
         std::fs::read(whole.join("pareto.csv")).unwrap(),
         std::fs::read(killed.join("pareto.csv")).unwrap()
     );
+}
+
+#[test]
+#[ignore = "system test (processes): .ci/run runs it with --ignored"]
+fn a_lying_evaluator_is_caught_and_the_multi_objective_run_ends_as_in_process() {
+    use crate::bus_cluster::{expect_line, lines_of, OnePercentWrong};
+    let root = tempfile::tempdir().unwrap();
+    let (local, verified) = (root.path().join("local"), root.path().join("verified"));
+    // 4 islands x 100 x 100 generations: some 40,000 evaluations, of which the liar takes the
+    // larger part, so that a 5 % sample catches it (as in the single-objective test).
+    let bigger = ["--set", "ga.population=100"];
+    let mut whole = zdt1(&local, "100", "2");
+    whole.args(bigger);
+    succeed(whole);
+    let endpoint = crate::bus_common::free_endpoint();
+    let mut c = zdt1(&verified, "100", "0");
+    c.args(bigger).args([
+        "--listen",
+        &endpoint,
+        "--run-id",
+        "pv",
+        "--verify",
+        "0.05",
+        "--verify-seed",
+        "1",
+    ]);
+    let mut coordinator = Killed(c.spawn().unwrap());
+    let log = lines_of(coordinator.0.stderr.take().unwrap());
+    let _honest = Killed(
+        Command::new(env!("CARGO_BIN_EXE_evaluator"))
+            .args(["--connect", &endpoint, "--run-id", "pv", "--threads", "1"])
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let runtime = tokio::runtime::Runtime::new().unwrap();
+    let liar = runtime.block_on(async {
+        let honest = dlga::cli::evaluator::project_builder();
+        let lying: dlga::bus::ProblemBuilder = std::sync::Arc::new(move |text: &str| {
+            Ok(std::sync::Arc::new(OnePercentWrong(honest(text)?, Default::default())) as _)
+        });
+        let mut options = dlga::bus::EvaluatorOptions::new("pv", 2);
+        options.prefetch_per_thread = 8;
+        let session = crate::bus_common::client_session(&endpoint).await;
+        dlga::bus::EvaluatorNode::start(session, options, lying)
+            .await
+            .unwrap()
+    });
+    let liar_id = liar.id().to_string();
+    expect_line(&log, &["returned a wrong fitness", &liar_id]);
+    // Generations before the catch used its values: the run is replayed without them.
+    expect_line(&log, &["replaying the run from its start", &liar_id]);
+    crate::processes::poll_until("the coordinator to end", Duration::from_secs(300), || {
+        coordinator.0.try_wait().unwrap().is_some()
+    });
+    assert!(coordinator.0.wait().unwrap().success());
+    assert_eq!(
+        result(&local),
+        result(&verified),
+        "the front is the in-process one"
+    );
+    for file in ["pareto.csv", "history.csv"] {
+        assert_eq!(
+            std::fs::read(local.join(file)).unwrap(),
+            std::fs::read(verified.join(file)).unwrap(),
+            "{file}"
+        );
+    }
+    let bus: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(verified.join("bus.json")).unwrap()).unwrap();
+    assert_eq!(bus["untrusted"][0]["evaluator"], liar_id.as_str(), "{bus}");
+    assert!(bus["counters"]["verified"].as_u64().unwrap() > 0, "{bus}");
+    runtime.block_on(liar.stop());
 }
 
 #[test]

@@ -176,11 +176,13 @@ impl MigrantBus {
                 migrants: e
                     .members
                     .iter()
-                    .map(|(index, m)| Migrant {
+                    .enumerate()
+                    .map(|(k, (index, m))| Migrant {
                         index: *index as u32,
                         genes: m.genes.clone(),
                         bits: m.bits.clone(),
                         fitness: m.fitness,
+                        further: e.further.get(k).cloned().unwrap_or_default(),
                     })
                     .collect(),
             };
@@ -283,6 +285,12 @@ fn receive(shared: &Shared, keys: &RunKeys, spec_hash: u64, key: &str, bytes: &[
         );
         return;
     }
+    // One objective: no further values (the GA checks that a run of several has them all).
+    let further = if batch.migrants.iter().all(|m| m.further.is_empty()) {
+        Vec::new()
+    } else {
+        batch.migrants.iter().map(|m| m.further.clone()).collect()
+    };
     let emigrants = Emigrants {
         island: batch.island,
         generation: batch.generation,
@@ -300,6 +308,7 @@ fn receive(shared: &Shared, keys: &RunKeys, spec_hash: u64, key: &str, bytes: &[
                 )
             })
             .collect(),
+        further,
     };
     // The first copy wins: a batch is never changed once published, so later copies (the
     // subscriber's and a query's) are the same.

@@ -18,7 +18,7 @@ use dlga_ga::evaluate::EvalRequest;
 /// the evaluator's capacity and host, and refusals name a missing token or an untrusted evaluator;
 /// 4: a result carries the further objectives and the constraint violation of a problem of several
 /// objectives).
-pub const PROTOCOL_VERSION: u16 = 4;
+pub const PROTOCOL_VERSION: u16 = 5;
 
 /// Upper bound of one encoded message (a work batch of a few thousand genomes fits easily, and a
 /// project TOML is far smaller); anything larger is refused before it is decoded.
@@ -323,6 +323,9 @@ pub struct Migrant {
     /// The binary chromosome (empty for the real encoding).
     pub bits: Vec<bool>,
     pub fitness: f64,
+    /// For a run of several objectives: the further objectives then the violation (`fitness`
+    /// holding the first objective); empty for one objective.
+    pub further: Vec<f64>,
 }
 
 /// The emigrants of one island at the migration at the end of `generation`, published by the
@@ -469,6 +472,7 @@ mod tests {
                 genes: vec![0.25, -1.0],
                 bits: vec![true, false],
                 fitness: f64::INFINITY,
+                further: vec![2.5, 0.125],
             }],
         };
         let back: MigrantBatch = decode(&encode(&m).unwrap()).unwrap();

@@ -156,6 +156,7 @@ fn decoders() -> Vec<Decoder> {
                     Vec::new()
                 },
                 fitness: -f64::from(i),
+                further: vec![f64::from(i) * 0.5, 0.0],
             })
             .collect(),
     };

@@ -73,6 +73,8 @@ pub enum EmigrantError {
         expected_genes: usize,
         expected_bits: usize,
     },
+    #[error("the emigrants of island {from} do not carry {expected} values each after their first objective (the further objectives and the violation): every process must run the same config")]
+    WrongObjectives { from: u32, expected: usize },
 }
 
 /// Why a set of islands cannot be hosted by this process.
@@ -226,53 +228,22 @@ impl Archipelago {
     /// generation (or before [`resume`](Self::resume)). A split run must stop by its generation
     /// count alone: the other criteria look at the whole archipelago, which no process sees.
     pub fn host_only(&mut self, islands: &[u32]) -> Result<(), HostError> {
-        let n = self.islands.len();
         if self.generation > 0 || self.pending.is_some() {
             return Err(HostError::AlreadyStarted);
         }
-        if islands.is_empty() {
-            return Err(HostError::NoIslands);
-        }
-        if let Some(&island) = islands.iter().find(|&&i| i as usize >= n) {
-            return Err(HostError::NoSuchIsland {
-                island,
-                last: n - 1,
-            });
-        }
-        let t = &self.termination;
-        if islands.len() < n
-            && (t.max_evaluations.is_some()
-                || t.target_fitness.is_some()
-                || t.stagnation.is_some()
-                || t.time_limit.is_some())
-        {
-            return Err(HostError::SplitNeedsGenerations);
-        }
-        self.hosted = (0..n as u32).map(|i| islands.contains(&i)).collect();
+        self.hosted = hosted_set(self.islands.len(), islands, &self.termination)?;
         Ok(())
     }
 
     /// The islands this archipelago runs, in increasing order.
     pub fn hosted_islands(&self) -> Vec<u32> {
-        (0..self.islands.len() as u32)
-            .filter(|&i| self.hosted[i as usize])
-            .collect()
+        listed(&self.hosted)
     }
 
     /// The islands run elsewhere that send migrants to a hosted island: the emigrants a
     /// synchronous exchange must deliver at every migration.
     pub fn needed_sources(&self) -> Vec<u32> {
-        (0..self.islands.len())
-            .filter(|&s| {
-                !self.hosted[s]
-                    && self
-                        .topology
-                        .destinations(s)
-                        .iter()
-                        .any(|&d| self.hosted[d])
-            })
-            .map(|s| s as u32)
-            .collect()
+        needed_sources(&self.topology, &self.hosted)
     }
 
     pub fn islands(&self) -> &[Island] {
@@ -534,18 +505,14 @@ impl Archipelago {
             }
         }
         let outgoing: Vec<Emigrants> = (0..n)
-            .filter(|&i| {
-                self.topology
-                    .destinations(i)
-                    .iter()
-                    .any(|&d| !self.hosted[d])
-            })
+            .filter(|&i| sends_elsewhere(&self.topology, &self.hosted, i))
             .filter_map(|i| {
                 let members = chosen[i].clone()?;
                 Some(Emigrants {
                     island: i as u32,
                     generation: self.generation,
                     members,
+                    further: Vec::new(),
                 })
             })
             .collect();
@@ -584,38 +551,14 @@ impl Archipelago {
 
     /// Refuses emigrants that cannot come from a run of this configuration.
     fn check_emigrants(&self, e: &Emigrants, needed: &[u32]) -> Result<(), EmigrantError> {
-        let from = e.island;
-        if !needed.contains(&from) {
-            return Err(EmigrantError::NotASource {
-                from,
-                needed: needed.to_vec(),
-            });
-        }
-        if e.members.len() > self.migration.migrants {
-            return Err(EmigrantError::TooMany {
-                from,
-                sent: e.members.len(),
-                allowed: self.migration.migrants,
-            });
-        }
-        let genes = self.breeding.variables.len();
-        let bits = match &self.breeding.encoding {
-            super::encoding::Encoding::Real => 0,
-            super::encoding::Encoding::Binary(code) => code.total_bits(),
+        let shape = EmigrantShape {
+            migrants: self.migration.migrants,
+            population: self.breeding.population,
+            genes: self.breeding.variables.len(),
+            bits: self.breeding.chromosome_bits(),
+            further: 0,
         };
-        for (index, m) in &e.members {
-            if m.genes.len() != genes || m.bits.len() != bits || *index >= self.breeding.population
-            {
-                return Err(EmigrantError::WrongShape {
-                    from,
-                    genes: m.genes.len(),
-                    bits: m.bits.len(),
-                    expected_genes: genes,
-                    expected_bits: bits,
-                });
-            }
-        }
-        Ok(())
+        check_emigrants(e, needed, &shape)
     }
 
     /// The run's best so far: strictly better replaces it (so the earliest of equals is kept).
@@ -802,4 +745,113 @@ impl Archipelago {
             history: self.history.clone(),
         }
     }
+}
+
+/// The islands a process hosts, as a flag per island of a run of `n`, from their list; a split
+/// run must stop by its generation count alone: the other criteria look at the whole
+/// archipelago, which no process sees. Shared by both archipelagos.
+pub(crate) fn hosted_set(
+    n: usize,
+    islands: &[u32],
+    termination: &super::termination::Termination,
+) -> Result<Vec<bool>, HostError> {
+    if islands.is_empty() {
+        return Err(HostError::NoIslands);
+    }
+    if let Some(&island) = islands.iter().find(|&&i| i as usize >= n) {
+        return Err(HostError::NoSuchIsland {
+            island,
+            last: n - 1,
+        });
+    }
+    let t = termination;
+    if islands.len() < n
+        && (t.max_evaluations.is_some()
+            || t.target_fitness.is_some()
+            || t.stagnation.is_some()
+            || t.time_limit.is_some())
+    {
+        return Err(HostError::SplitNeedsGenerations);
+    }
+    Ok((0..n as u32).map(|i| islands.contains(&i)).collect())
+}
+
+/// The indices of the flags that are set, in increasing order.
+pub(crate) fn listed(hosted: &[bool]) -> Vec<u32> {
+    (0..hosted.len() as u32)
+        .filter(|&i| hosted[i as usize])
+        .collect()
+}
+
+/// The islands run elsewhere that send migrants to a hosted island.
+pub(crate) fn needed_sources(topology: &Topology, hosted: &[bool]) -> Vec<u32> {
+    (0..hosted.len())
+        .filter(|&s| !hosted[s] && topology.destinations(s).iter().any(|&d| hosted[d]))
+        .map(|s| s as u32)
+        .collect()
+}
+
+/// Whether island `i` sends migrants to an island hosted elsewhere.
+pub(crate) fn sends_elsewhere(topology: &Topology, hosted: &[bool], i: usize) -> bool {
+    topology.destinations(i).iter().any(|&d| !hosted[d])
+}
+
+/// What the emigrants of a run of one configuration look like.
+#[derive(Debug, Clone)]
+pub(crate) struct EmigrantShape {
+    /// At most this many per island and migration.
+    pub migrants: usize,
+    /// Indices below this.
+    pub population: usize,
+    pub genes: usize,
+    pub bits: usize,
+    /// Values per member in [`Emigrants::further`] (0: the list is empty).
+    pub further: usize,
+}
+
+/// Refuses emigrants that cannot come from a run of this configuration (`needed`: the islands
+/// that send to the hosted ones).
+pub(crate) fn check_emigrants(
+    e: &Emigrants,
+    needed: &[u32],
+    shape: &EmigrantShape,
+) -> Result<(), EmigrantError> {
+    let from = e.island;
+    if !needed.contains(&from) {
+        return Err(EmigrantError::NotASource {
+            from,
+            needed: needed.to_vec(),
+        });
+    }
+    if e.members.len() > shape.migrants {
+        return Err(EmigrantError::TooMany {
+            from,
+            sent: e.members.len(),
+            allowed: shape.migrants,
+        });
+    }
+    for (index, m) in &e.members {
+        if m.genes.len() != shape.genes || m.bits.len() != shape.bits || *index >= shape.population
+        {
+            return Err(EmigrantError::WrongShape {
+                from,
+                genes: m.genes.len(),
+                bits: m.bits.len(),
+                expected_genes: shape.genes,
+                expected_bits: shape.bits,
+            });
+        }
+    }
+    let members = if shape.further == 0 {
+        0
+    } else {
+        e.members.len()
+    };
+    if e.further.len() != members || e.further.iter().any(|v| v.len() != shape.further) {
+        return Err(EmigrantError::WrongObjectives {
+            from,
+            expected: shape.further,
+        });
+    }
+    Ok(())
 }

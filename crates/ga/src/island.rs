@@ -102,6 +102,14 @@ impl Breeding {
     }
 
     /// A member drawn uniformly from the search box (or a random chromosome), not yet evaluated.
+    /// Bits of a member's chromosome (0 for the real encoding).
+    pub fn chromosome_bits(&self) -> usize {
+        match &self.encoding {
+            Encoding::Real => 0,
+            Encoding::Binary(code) => code.total_bits(),
+        }
+    }
+
     pub fn random_member<R: Rng + ?Sized>(&self, rng: &mut R) -> Member {
         let mut m = Member {
             genes: Vec::with_capacity(self.variables.len()),

@@ -51,6 +51,10 @@ pub struct Emigrants {
     pub generation: u64,
     /// (index in the source island, the member), in the order the policy chose them.
     pub members: Vec<(usize, Member)>,
+    /// For a run of several objectives, per member: its further objectives then its violation,
+    /// the member's `fitness` holding its first objective (an evaluation as it travels between
+    /// processes, [`crate::problem::Problem::evaluate_values`]); empty for one objective.
+    pub further: Vec<Vec<f64>>,
 }
 
 /// Moves emigrants between this process's islands and those of other processes of the same run.

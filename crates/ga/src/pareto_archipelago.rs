@@ -19,10 +19,15 @@
 //! Between generations the whole state can be taken as a [`ParetoCheckpoint`] and a run resumed
 //! from it with the same configuration, continuing exactly as the original would have.
 
+use crate::archipelago::{
+    check_emigrants, hosted_set, listed, needed_sources, sends_elsewhere, EmigrantError,
+    EmigrantShape, HostError,
+};
 use crate::cache::{FitnessCache, GenesKey, Lookup};
 use crate::config::{GaConfig, IslandsConfig};
 use crate::evaluate::{BatchEvaluator, EvalRequest};
-use crate::island::Breeding;
+use crate::island::{Breeding, Member};
+use crate::migration::{Emigrants, ExchangeError, MigrantExchange, NoExchange};
 use crate::nsga2::{Nsga2, Nsga2Error, Nsga2State};
 use crate::pareto::{clipped_hypervolume, Archive, Solution};
 use crate::problem::fields::FieldError;
@@ -50,6 +55,14 @@ pub enum ParetoError {
     Island(#[from] Nsga2Error),
     #[error("the checkpoint does not belong to this run: {0}")]
     Checkpoint(String),
+    #[error(transparent)]
+    Host(#[from] HostError),
+    #[error("a run of several objectives split over processes needs [problem] reference_point: each process would derive its own from its islands' generation 0 (a run in one process prints the point it derives)")]
+    SplitNeedsReferencePoint,
+    #[error(transparent)]
+    Exchange(#[from] ExchangeError),
+    #[error(transparent)]
+    Emigrants(#[from] EmigrantError),
 }
 
 /// One island in one generation.
@@ -105,6 +118,9 @@ pub struct ParetoResult {
     pub failures: u64,
     pub stop: StopReason,
     pub history: Vec<ParetoRecord>,
+    /// The islands this process ran (all of them unless the run is split over processes); the
+    /// front is theirs.
+    pub hosted: Vec<u32>,
 }
 
 /// A run's whole state between two generations.
@@ -123,6 +139,8 @@ pub struct ParetoCheckpoint {
     pub elapsed_seconds: f64,
     pub stop: Option<StopReason>,
     pub history: Vec<ParetoRecord>,
+    /// The islands this process ran (all of them unless the run is split over processes).
+    pub hosted: Vec<u32>,
 }
 
 /// Where a child's evaluation comes from.
@@ -166,6 +184,10 @@ pub struct ParetoArchipelago {
     started: Option<Instant>,
     stop: Option<StopReason>,
     history: Vec<ParetoRecord>,
+    /// Per island, whether this process runs it (see [`ParetoArchipelago::host_only`]).
+    hosted: Vec<bool>,
+    /// What emigrants from another process must look like.
+    emigrant_shape: EmigrantShape,
 }
 
 impl ParetoArchipelago {
@@ -203,6 +225,13 @@ impl ParetoArchipelago {
             }
         }
         let archive = NonZeroUsize::new(ga.archive).unwrap_or(NonZeroUsize::MIN);
+        let emigrant_shape = EmigrantShape {
+            migrants: islands.migrants,
+            population: breeding.population,
+            genes: variables.len(),
+            bits: breeding.chromosome_bits(),
+            further: objectives,
+        };
         Ok(ParetoArchipelago {
             seed: ga.seed,
             variables: variables.to_vec(),
@@ -226,7 +255,36 @@ impl ParetoArchipelago {
             started: None,
             stop: None,
             history: Vec::new(),
+            hosted: vec![true; islands.count],
+            emigrant_shape,
         })
+    }
+
+    /// Runs only `islands` of the archipelago (indices in 0..N); the others are run elsewhere and
+    /// their emigrants come through the [`MigrantExchange`] given to
+    /// [`step_with`](Self::step_with), as in [`crate::Archipelago::host_only`]. Call it before the
+    /// first generation (or before [`resume`](Self::resume)). A split run stops by its generation
+    /// count alone and needs a reference point given: each process sees only its islands.
+    pub fn host_only(&mut self, islands: &[u32]) -> Result<(), ParetoError> {
+        if self.generation > 0 || self.pending.is_some() {
+            return Err(HostError::AlreadyStarted.into());
+        }
+        let hosted = hosted_set(self.islands.len(), islands, &self.termination)?;
+        if hosted.contains(&false) && self.reference_derived {
+            return Err(ParetoError::SplitNeedsReferencePoint);
+        }
+        self.hosted = hosted;
+        Ok(())
+    }
+
+    /// The islands this archipelago runs, in increasing order.
+    pub fn hosted_islands(&self) -> Vec<u32> {
+        listed(&self.hosted)
+    }
+
+    /// The islands run elsewhere that send migrants to a hosted island.
+    pub fn needed_sources(&self) -> Vec<u32> {
+        needed_sources(&self.topology, &self.hosted)
     }
 
     pub fn islands(&self) -> &[Nsga2] {
@@ -277,8 +335,12 @@ impl ParetoArchipelago {
                 requests: Vec::new(),
                 sources: Vec::with_capacity(self.islands.len()),
             };
-            for island in &mut self.islands {
+            for (island, &hosted) in self.islands.iter_mut().zip(&self.hosted) {
                 let mut sources = Vec::new();
+                if !hosted {
+                    pending.sources.push(sources);
+                    continue;
+                }
                 for request in island.begin_generation() {
                     let next = pending.requests.len();
                     let source = match &mut self.cache {
@@ -320,6 +382,17 @@ impl ParetoArchipelago {
         &mut self,
         evaluations: &[Evaluation],
     ) -> Result<&ParetoRecord, ParetoError> {
+        self.finish_generation_with(evaluations, &mut NoExchange)
+    }
+
+    /// As [`finish_generation`](Self::finish_generation), for a run split over processes: at a
+    /// migration the hosted islands' emigrants go to `exchange`, which returns those of the
+    /// islands hosted elsewhere that send to them.
+    pub fn finish_generation_with(
+        &mut self,
+        evaluations: &[Evaluation],
+        exchange: &mut dyn MigrantExchange,
+    ) -> Result<&ParetoRecord, ParetoError> {
         let pending = self.pending.as_ref().ok_or(ParetoError::NothingPending)?;
         if evaluations.len() != pending.requests.len() {
             return Err(ParetoError::WrongCount {
@@ -330,7 +403,8 @@ impl ParetoArchipelago {
         let pending = self.pending.take().ok_or(ParetoError::NothingPending)?;
         let mut records = Vec::with_capacity(self.islands.len());
         let mut fresh: Vec<&Evaluation> = Vec::new();
-        for (island, sources) in self.islands.iter_mut().zip(&pending.sources) {
+        let islands = self.islands.iter_mut().zip(&pending.sources).enumerate();
+        for (index, (island, sources)) in islands.filter(|(i, _)| self.hosted[*i]) {
             let (mut evaluated, mut hits, mut failures) = (0, 0, 0);
             let batch: Vec<Evaluation> = sources
                 .iter()
@@ -357,7 +431,7 @@ impl ParetoArchipelago {
             }
             records.push(ParetoIslandRecord {
                 generation: self.generation,
-                island: records.len() as u32,
+                island: index as u32,
                 front: 0,
                 hypervolume: 0.0,
                 diversity: 0.0,
@@ -389,9 +463,10 @@ impl ParetoArchipelago {
         self.stop = self.termination.check(&progress);
         let mut migrants = 0;
         if self.stop.is_none() && self.migrants > 0 && done.is_multiple_of(self.interval) {
-            migrants = self.migrate(&mut records);
+            migrants = self.migrate(&mut records, exchange)?;
         }
-        for (record, island) in records.iter_mut().zip(&self.islands) {
+        for record in &mut records {
+            let island = &self.islands[record.island as usize];
             record.front = island.front().len();
             record.hypervolume = self.reference.as_deref().map_or(0.0, |reference| {
                 island.hypervolume(reference).unwrap_or(0.0)
@@ -418,24 +493,49 @@ impl ParetoArchipelago {
         Ok(self.history.last().expect("just pushed"))
     }
 
-    /// Every island's emigrants are chosen before any island takes immigrants in; each island
-    /// then takes those of its sources, in increasing source order. Returns the immigrants that
-    /// stayed.
-    fn migrate(&mut self, records: &mut [ParetoIslandRecord]) -> u64 {
-        let chosen: Vec<Vec<Solution>> = self
+    /// Every hosted island's emigrants are chosen before any island takes immigrants in; those
+    /// of the islands hosted elsewhere come from `exchange`; each hosted island then takes those
+    /// of its sources, in increasing source order. Returns the immigrants that stayed.
+    fn migrate(
+        &mut self,
+        records: &mut [ParetoIslandRecord],
+        exchange: &mut dyn MigrantExchange,
+    ) -> Result<u64, ParetoError> {
+        let mut chosen: Vec<Vec<Solution>> = self
             .islands
             .iter()
             .enumerate()
             .map(|(i, island)| {
-                if self.topology.destinations(i).is_empty() {
+                if !self.hosted[i] || self.topology.destinations(i).is_empty() {
                     Vec::new()
                 } else {
                     island.migrants(self.migrants)
                 }
             })
             .collect();
+        let outgoing: Vec<Emigrants> = (0..self.islands.len())
+            .filter(|&i| self.hosted[i] && sends_elsewhere(&self.topology, &self.hosted, i))
+            .map(|i| self.emigrants(i as u32, &chosen[i]))
+            .collect();
+        let needed = self.needed_sources();
+        if !outgoing.is_empty() || !needed.is_empty() {
+            for e in exchange.exchange(self.generation, &outgoing, &needed)? {
+                check_emigrants(&e, &needed, &self.emigrant_shape)?;
+                let solutions = self.solutions(e);
+                if let Some(cache) = &mut self.cache {
+                    // In one process every emigrant's genome is already in the cache (it was
+                    // evaluated on its island); knowing it here too keeps the hosted islands'
+                    // cache hits, and so their evaluation counts, those of the one-process run.
+                    for s in &solutions.1 {
+                        cache.insert_known(&s.member.genes, s.evaluation.clone());
+                    }
+                }
+                chosen[solutions.0 as usize] = solutions.1;
+            }
+        }
         let mut stayed = 0;
-        for (to, island) in self.islands.iter_mut().enumerate() {
+        for record in records.iter_mut() {
+            let to = record.island as usize;
             let incoming: Vec<Solution> = self
                 .topology
                 .sources(to)
@@ -445,11 +545,51 @@ impl ParetoArchipelago {
             if incoming.is_empty() {
                 continue;
             }
-            let kept = island.immigrate(&incoming) as u64;
-            records[to].immigrants = kept;
+            let kept = self.islands[to].immigrate(&incoming) as u64;
+            record.immigrants = kept;
             stayed += kept;
         }
-        stayed
+        Ok(stayed)
+    }
+
+    /// Island `island`'s emigrants as they travel: each evaluation flattened into the member's
+    /// fitness and the further values.
+    fn emigrants(&self, island: u32, chosen: &[Solution]) -> Emigrants {
+        let (members, further) = chosen
+            .iter()
+            .enumerate()
+            .map(|(k, s)| {
+                let (first, further) = s.evaluation.clone().into_values();
+                let member = Member {
+                    fitness: first,
+                    ..s.member.clone()
+                };
+                ((k, member), further)
+            })
+            .unzip();
+        Emigrants {
+            island,
+            generation: self.generation,
+            members,
+            further,
+        }
+    }
+
+    /// Emigrants from another process as the solutions they were there (checked already).
+    fn solutions(&self, e: Emigrants) -> (u32, Vec<Solution>) {
+        let solutions = e
+            .members
+            .into_iter()
+            .zip(&e.further)
+            .map(|((_, member), further)| Solution {
+                evaluation: Evaluation::from_values(self.objectives, member.fitness, further),
+                member: Member {
+                    fitness: f64::NAN,
+                    ..member
+                },
+            })
+            .collect();
+        (e.island, solutions)
     }
 
     /// The hypervolume of the archive's feasible designs (0 before there is a reference point).
@@ -472,13 +612,22 @@ impl ParetoArchipelago {
         &mut self,
         evaluator: &mut E,
     ) -> Result<&ParetoRecord, ParetoError> {
+        self.step_with(evaluator, &mut NoExchange)
+    }
+
+    /// One generation with `evaluator`, migrants to and from other processes through `exchange`.
+    pub fn step_with<E: BatchEvaluator<Evaluation> + ?Sized>(
+        &mut self,
+        evaluator: &mut E,
+        exchange: &mut dyn MigrantExchange,
+    ) -> Result<&ParetoRecord, ParetoError> {
         let batch = self.begin_generation()?;
         let evaluations = if batch.is_empty() {
             Vec::new()
         } else {
             evaluator.evaluate_batch(batch)
         };
-        self.finish_generation(&evaluations)
+        self.finish_generation_with(&evaluations, exchange)
     }
 
     /// Runs to a stopping criterion.
@@ -518,6 +667,7 @@ impl ParetoArchipelago {
             elapsed_seconds: self.started.map_or(0.0, |s| s.elapsed().as_secs_f64()),
             stop: self.stop,
             history: self.history.clone(),
+            hosted: self.hosted_islands(),
         })
     }
 
@@ -539,6 +689,13 @@ impl ParetoArchipelago {
                 "it has {} islands, this run {}",
                 checkpoint.islands.len(),
                 self.islands.len()
+            ));
+        }
+        if checkpoint.hosted != self.hosted_islands() {
+            return bad(format!(
+                "it runs islands {:?}, this process {:?} (resume each process with the islands it ran)",
+                checkpoint.hosted,
+                self.hosted_islands()
             ));
         }
         if checkpoint.generation != checkpoint.history.len() as u64 {
@@ -600,6 +757,7 @@ impl ParetoArchipelago {
             failures: self.failures,
             stop: self.stop.unwrap_or(StopReason::Stopped),
             history: self.history.clone(),
+            hosted: self.hosted_islands(),
         }
     }
 }

@@ -2,11 +2,16 @@
 //! exchanging emigrants through memory) gives every island exactly the history of the one-process
 //! run (populations, statistics, immigrants; only the split of offspring between evaluations and
 //! cache hits may differ), for several migration policies, including those that draw random
-//! numbers, and for the binary encoding.
+//! numbers, and for the binary encoding; and the same for NSGA-II islands (several objectives),
+//! whose two archives together hold the one-process run's front.
 
 use dlga_ga::migration::{Emigrants, ExchangeError, MigrantExchange};
+use dlga_ga::pareto::constrained_dominates;
+use dlga_ga::pareto_archipelago::{ParetoError, ParetoIslandRecord};
 use dlga_ga::problem;
-use dlga_ga::{Archipelago, IslandRecord, ThreadPoolEvaluator};
+use dlga_ga::problem::{MultiFunction, MultiFunctionProblem, MultiProblem};
+use dlga_ga::{Archipelago, GaConfig, IslandRecord, IslandsConfig, ParetoArchipelago};
+use dlga_ga::{ParetoResult, ThreadPoolEvaluator};
 use std::collections::HashMap;
 use std::sync::{Arc, Condvar, Mutex};
 
@@ -151,4 +156,135 @@ fn bad_host_lists_and_split_termination_are_refused() {
         ga.host_only(&[0, 1, 2, 3]).is_ok(),
         "hosting all is a one-process run"
     );
+}
+
+/// A ZDT1 run of NSGA-II islands (`text`: its `[ga]` and `[islands]`), hosting `hosted` only,
+/// against the reference point (1, 1).
+fn pareto_run(text: &str, hosted: Option<&[u32]>, board: Board) -> ParetoResult {
+    let doc: toml::Table = text.parse().unwrap();
+    let problem: Arc<dyn MultiProblem> = Arc::new(MultiFunctionProblem::new(MultiFunction::Zdt1));
+    let ga = GaConfig::from_document(&doc, None).unwrap();
+    let islands = IslandsConfig::from_document(&doc, ga.population).unwrap();
+    let mut run = ParetoArchipelago::new(
+        &ga,
+        &islands,
+        problem.variables(),
+        problem.objectives(),
+        Some(vec![1.0, 1.0]),
+    )
+    .unwrap();
+    if let Some(h) = hosted {
+        run.host_only(h).unwrap();
+    }
+    let mut pool = ThreadPoolEvaluator::multi(problem, 1);
+    let mut exchange = board;
+    while run.stop_reason().is_none() {
+        run.step_with(&mut pool, &mut exchange).unwrap();
+    }
+    run.result()
+}
+
+/// As [`without_counts`], for an NSGA-II island.
+fn pareto_without_counts(r: &ParetoIslandRecord) -> ParetoIslandRecord {
+    ParetoIslandRecord {
+        evaluations: 0,
+        cache_hits: 0,
+        ..r.clone()
+    }
+}
+
+/// The objective vectors (as bits) of the designs of `solutions` that no other one dominates.
+fn non_dominated(solutions: &[&dlga_ga::pareto::Solution]) -> std::collections::BTreeSet<Vec<u64>> {
+    solutions
+        .iter()
+        .filter(|s| {
+            !solutions
+                .iter()
+                .any(|o| constrained_dominates(&o.evaluation, &s.evaluation))
+        })
+        .map(|s| {
+            s.evaluation
+                .objectives
+                .iter()
+                .map(|x| x.to_bits())
+                .collect()
+        })
+        .collect()
+}
+
+const PARETO: &str = "[ga]\nalgorithm = \"nsga2\"\npopulation = 20\ngenerations = 30\nseed = 3\n\
+                      [islands]\ncount = 4\nmigration_interval = 5\nmigrants = 2\n";
+
+#[test]
+fn two_halves_of_nsga2_islands_give_the_one_process_islands_and_front() {
+    let whole = pareto_run(PARETO, None, Board::default());
+    let board = Board::default();
+    let (a, b) = std::thread::scope(|s| {
+        let ha = s.spawn(|| pareto_run(PARETO, Some(&[0, 1]), board.clone()));
+        let hb = s.spawn(|| pareto_run(PARETO, Some(&[2, 3]), board.clone()));
+        (ha.join().unwrap(), hb.join().unwrap())
+    });
+    assert_eq!(
+        (a.hosted.clone(), b.hosted.clone()),
+        (vec![0, 1], vec![2, 3])
+    );
+    for (g, w) in whole.history.iter().enumerate() {
+        let split: Vec<&ParetoIslandRecord> = a.history[g]
+            .islands
+            .iter()
+            .chain(&b.history[g].islands)
+            .collect();
+        assert_eq!(w.islands.len(), split.len());
+        for (w, s) in w.islands.iter().zip(split) {
+            assert_eq!(
+                pareto_without_counts(w),
+                pareto_without_counts(s),
+                "generation {g}"
+            );
+            assert_eq!(w.evaluations + w.cache_hits, s.evaluations + s.cache_hits);
+        }
+    }
+    assert!(
+        whole.history.iter().any(|g| g.migrants > 0),
+        "migration happened"
+    );
+    // Each process's archive holds its islands' non-dominated designs; together (what neither
+    // dominates) they are the one-process archive, which never had to drop a design for room.
+    assert!(whole.front.len() < 1000, "{}", whole.front.len());
+    let both: Vec<_> = a.front.iter().chain(&b.front).collect();
+    let one: Vec<_> = whole.front.iter().collect();
+    assert_eq!(non_dominated(&both), non_dominated(&one));
+    assert!(a.front.len() < whole.front.len() || b.front.len() < whole.front.len());
+}
+
+#[test]
+fn a_split_nsga2_run_needs_a_reference_point_and_generations_only() {
+    let doc: toml::Table = PARETO.parse().unwrap();
+    let ga = GaConfig::from_document(&doc, None).unwrap();
+    let islands = IslandsConfig::from_document(&doc, ga.population).unwrap();
+    let problem = MultiFunctionProblem::new(MultiFunction::Zdt1);
+    let build = |ga: &GaConfig, reference| {
+        ParetoArchipelago::new(ga, &islands, problem.variables(), 2, reference).unwrap()
+    };
+    let err = build(&ga, None).host_only(&[0, 1]).unwrap_err();
+    assert_eq!(err, ParetoError::SplitNeedsReferencePoint);
+    assert!(
+        err.to_string().contains("[problem] reference_point"),
+        "{err}"
+    );
+    // Hosting every island is no split: the point may be derived.
+    build(&ga, None).host_only(&[0, 1, 2, 3]).unwrap();
+    let err = build(&ga, Some(vec![1.0, 1.0]))
+        .host_only(&[4])
+        .unwrap_err();
+    assert!(err.to_string().contains("island 4 does not exist"), "{err}");
+    let doc: toml::Table = PARETO
+        .replace("seed = 3", "seed = 3\nmax_evaluations = 500")
+        .parse()
+        .unwrap();
+    let limited = GaConfig::from_document(&doc, None).unwrap();
+    let err = build(&limited, Some(vec![1.0, 1.0]))
+        .host_only(&[0])
+        .unwrap_err();
+    assert!(err.to_string().contains("[ga] generations only"), "{err}");
 }

@@ -25,6 +25,8 @@ fn emigrants(generation: u64, island: u32) -> Emigrants {
                 fitness: 2.0,
             },
         )],
+        // As a run of two objectives sends them: the second objective and the violation.
+        further: vec![vec![0.75, 0.0]],
     }
 }
 

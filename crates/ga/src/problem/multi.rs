@@ -59,6 +59,14 @@ impl Evaluation {
             _ => Evaluation::failed(objectives),
         }
     }
+
+    /// The evaluation as it travels between processes (the inverse of
+    /// [`Evaluation::from_values`]): the first objective, then the others and the violation.
+    pub fn into_values(self) -> (f64, Vec<f64>) {
+        let mut values = self.objectives.into_iter();
+        let fitness = values.next().unwrap_or(f64::NAN);
+        (fitness, values.chain([self.violation]).collect())
+    }
 }
 
 /// A [`MultiProblem`] seen as a [`Problem`], so that the evaluators that compute fitness for the
@@ -77,28 +85,20 @@ impl super::Problem for Flattened {
     }
 
     fn evaluate_values(&self, genes: &[f64]) -> (f64, Vec<f64>) {
-        flatten(self.0.evaluate(genes))
+        self.0.evaluate(genes).into_values()
     }
 
     fn evaluate_values_many(&self, genomes: &[&[f64]]) -> Vec<(f64, Vec<f64>)> {
         self.0
             .evaluate_many(genomes)
             .into_iter()
-            .map(flatten)
+            .map(Evaluation::into_values)
             .collect()
     }
 
     fn batch_size(&self) -> usize {
         self.0.batch_size()
     }
-}
-
-/// An evaluation as [`Flattened`] carries it: the first objective, then the others and the
-/// violation.
-fn flatten(e: Evaluation) -> (f64, Vec<f64>) {
-    let mut values = e.objectives.into_iter();
-    let fitness = values.next().unwrap_or(f64::NAN);
-    (fitness, values.chain([e.violation]).collect())
 }
 
 /// A multi-objective minimisation problem. `evaluate` is a pure function of the genes, as for
