@@ -349,35 +349,15 @@ async fn start_bus(
     options.dispatcher.lease_timeout = std::time::Duration::from_secs_f64(args.lease_timeout);
     options.dispatcher.verify_fraction = args.verify;
     options.dispatcher.verify_seed = args.verify_seed;
-    let mut exchange: Box<dyn MigrantExchange + Send> = Box::new(NoExchange);
-    if plan.hosted.len() < plan.archipelago.islands().len() {
-        if args.verify > 0.0 {
-            // A caught evaluator's earlier results are undone by replaying the run, which every
-            // process of a split run would have to do together.
-            bail!("--verify cannot be combined with --host-islands");
-        }
-        let hash = spec_hash(&plan.spec);
-        // Every process of a split run must optimise the same document: refuse to start next to
-        // one that serves another spec (a later mismatch is caught on the first migrants).
-        check_peer_specs(session, &args.run_id, hash).await?;
-        options.hosted_islands = Some(plan.hosted.clone());
-        // Evaluators ask every coordinator of the run at once and wait for all replies; one
-        // that has nothing to hand out (waiting for migrants) must not hold them up for long.
-        options.dispatcher.park_timeout = std::time::Duration::from_millis(100);
-        let mode = if args.async_migration {
-            MigrationMode::Asynchronous
-        } else {
-            MigrationMode::Synchronous
-        };
-        let timeout = args
-            .migration_timeout
-            .map(std::time::Duration::from_secs_f64);
-        exchange = Box::new(
-            MigrantBus::start(session.clone(), &args.run_id, hash, mode)
-                .await?
-                .give_up_after(timeout),
-        );
-    }
+    let split = plan.hosted.len() < plan.archipelago.islands().len();
+    let exchange = migrant_exchange(
+        args,
+        session,
+        &plan.spec,
+        split.then_some(&plan.hosted),
+        &mut options,
+    )
+    .await?;
     let local_problem: Arc<dyn Problem> = plan.problem.clone();
     options.local_builder = Some(Arc::new(move |_: &str| Ok(local_problem.clone())));
     let evaluator = ZenohEvaluator::start(session.clone(), options).await?;
@@ -385,6 +365,47 @@ async fn start_bus(
         say_waiting(args);
     }
     Ok((evaluator, exchange))
+}
+
+/// The exchange of migrants with the other processes of a run split over processes (`hosted`:
+/// this process's islands; `None` when it hosts them all, and nothing is exchanged), with the
+/// dispatcher's `options` set for a split run. Shared by the single- and multi-objective loops.
+pub(super) async fn migrant_exchange(
+    args: &Args,
+    session: &zenoh::Session,
+    spec: &str,
+    hosted: Option<&Vec<u32>>,
+    options: &mut CoordinatorOptions,
+) -> Result<Box<dyn MigrantExchange + Send>> {
+    let Some(hosted) = hosted else {
+        return Ok(Box::new(NoExchange));
+    };
+    if args.verify > 0.0 {
+        // A caught evaluator's earlier results are undone by replaying the run, which every
+        // process of a split run would have to do together.
+        bail!("--verify cannot be combined with --host-islands");
+    }
+    let hash = spec_hash(spec);
+    // Every process of a split run must optimise the same document: refuse to start next to one
+    // that serves another spec (a later mismatch is caught on the first migrants).
+    check_peer_specs(session, &args.run_id, hash).await?;
+    options.hosted_islands = Some(hosted.clone());
+    // Evaluators ask every coordinator of the run at once and wait for all replies; one that has
+    // nothing to hand out (waiting for migrants) must not hold them up for long.
+    options.dispatcher.park_timeout = std::time::Duration::from_millis(100);
+    let mode = if args.async_migration {
+        MigrationMode::Asynchronous
+    } else {
+        MigrationMode::Synchronous
+    };
+    let timeout = args
+        .migration_timeout
+        .map(std::time::Duration::from_secs_f64);
+    Ok(Box::new(
+        MigrantBus::start(session.clone(), &args.run_id, hash, mode)
+            .await?
+            .give_up_after(timeout),
+    ))
 }
 
 /// The generation loop (blocking): step, checkpoint, publish the status, show progress.

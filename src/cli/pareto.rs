@@ -10,8 +10,12 @@
 //! With `--verify`, a run whose closed generations used the values of an evaluator caught lying
 //! is replayed from its start without them, as a single-objective run is.
 //!
-//! Not yet for several objectives, and refused by name: `--host-islands` (the migrants of a split
-//! run carry one fitness) and `--dashboard` (the page shows one fitness).
+//! With `--host-islands` the process runs only those islands, as for one objective; its archive,
+//! front and hypervolume are those of its islands, and the run needs `[problem] reference_point`
+//! (each process would derive another).
+//!
+//! Not yet for several objectives, and refused by name: `--dashboard` (the page shows one
+//! fitness).
 
 use std::path::Path;
 use std::time::Instant;
@@ -20,8 +24,8 @@ use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use super::coordinator::{
-    must_replay, read_checkpoint, say_waiting, store_checkpoint, write_atomically, Args,
-    CHECKPOINT, RUN_SPEC,
+    migrant_exchange, must_replay, parse_host_islands, read_checkpoint, say_waiting,
+    store_checkpoint, write_atomically, Args, CHECKPOINT, RUN_SPEC,
 };
 use super::figures::front_figure;
 use super::run_status::problem_label;
@@ -29,6 +33,7 @@ use crate::bus::coordinator::MultiObjective;
 use crate::bus::status::StatusTracker;
 use crate::bus::wire::spec_hash;
 use crate::bus::{CoordinatorOptions, SessionOptions, ZenohEvaluator};
+use crate::ga::migration::MigrantExchange;
 use crate::ga::pareto::Solution;
 use crate::ga::{GaConfig, IslandsConfig, ParetoArchipelago, ParetoCheckpoint, ParetoResult};
 use crate::plot;
@@ -53,8 +58,20 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
         spec.reference_point().map(<[f64]>::to_vec),
     )
     .context("invalid [ga], [islands] or [problem]")?;
-    if let Some(dir) = &args.resume {
-        let checkpoint: ParetoCheckpoint = read_checkpoint(&dir.join(CHECKPOINT))?;
+    let checkpoint = match &args.resume {
+        Some(dir) => Some(read_checkpoint::<ParetoCheckpoint>(&dir.join(CHECKPOINT))?),
+        None => None,
+    };
+    // As for one objective: a resumed process hosts what it hosted before unless told otherwise.
+    let hosted = match (&args.host_islands, &checkpoint) {
+        (Some(value), _) => parse_host_islands(value, islands.count)?,
+        (None, Some(c)) => c.hosted.clone(),
+        (None, None) => (0..islands.count as u32).collect(),
+    };
+    archipelago
+        .host_only(&hosted)
+        .map_err(|e| anyhow::anyhow!("--host-islands: {e}"))?;
+    if let (Some(dir), Some(checkpoint)) = (&args.resume, checkpoint) {
         archipelago = archipelago
             .resume(checkpoint)
             .map_err(|e| anyhow::anyhow!("cannot resume from {}: {e}", dir.display()))?;
@@ -84,6 +101,8 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
         .evaluated_problem()
         .context("cannot build the problem")?;
     options.local_builder = Some(std::sync::Arc::new(move |_: &str| Ok(flattened.clone())));
+    let split = (hosted.len() < islands.count).then_some(&hosted);
+    let exchange = migrant_exchange(args, &session, &text, split, &mut options).await?;
     let evaluator = ZenohEvaluator::start(session.clone(), options).await?;
     if local == 0 && !args.quiet {
         say_waiting(args);
@@ -94,12 +113,11 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
     let checkpoints = out.map(Path::to_path_buf);
     // The status on the bus, as a single-objective run's: the run is listed before its first
     // generation.
-    let all: Vec<u32> = (0..islands.count as u32).collect();
     let mut tracker = StatusTracker::new(
         &problem_label(doc),
         Vec::new(),
         ga.termination.generations,
-        &all,
+        &hosted,
         islands.count as u32,
     );
     evaluator.publish_status(serde_json::to_value(tracker.status())?);
@@ -108,6 +126,7 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
         generations(
             archipelago,
             evaluator,
+            exchange,
             Progress {
                 objectives,
                 names: &status_names,
@@ -167,6 +186,7 @@ struct Progress<'a> {
 fn generations(
     mut archipelago: ParetoArchipelago,
     mut evaluator: ZenohEvaluator,
+    mut exchange: Box<dyn MigrantExchange + Send>,
     progress: Progress<'_>,
     checkpoints: Option<&Path>,
 ) -> Result<(ParetoArchipelago, ZenohEvaluator)> {
@@ -184,7 +204,7 @@ fn generations(
             objectives,
         };
         let record = archipelago
-            .step(&mut bus)
+            .step_with(&mut bus, exchange.as_mut())
             .map_err(|e| anyhow::anyhow!("generation failed: {e}"))?;
         if must_replay(&mut evaluator, record.generation) {
             archipelago = start.clone();
@@ -218,18 +238,11 @@ fn write_checkpoint(dir: &Path, archipelago: &ParetoArchipelago) -> Result<()> {
 
 /// What a run of several objectives cannot do yet.
 fn refuse_bus_flags(args: &Args) -> Result<()> {
-    let given = [
-        (
-            "--host-islands",
-            args.host_islands.is_some(),
-            "the migrants of a split run carry one fitness",
-        ),
-        (
-            "--dashboard",
-            args.dashboard.is_some(),
-            "the page shows one fitness",
-        ),
-    ];
+    let given = [(
+        "--dashboard",
+        args.dashboard.is_some(),
+        "the page shows one fitness",
+    )];
     if let Some((flag, _, why)) = given.iter().find(|(_, set, _)| *set) {
         bail!(
             "{flag} is not available for a run of several objectives ([ga] algorithm = \"nsga2\") yet: {why}; leave it out"
@@ -314,6 +327,7 @@ fn write_out(
         "generations": result.generations,
         "stop": result.stop,
         "seed": result.seed,
+        "hosted_islands": result.hosted,
         "config_hash": format!("{:016x}", spec_hash(spec)),
         "wall_time_s": wall,
     });

@@ -1,6 +1,8 @@
 //! Islands across processes: two `coordinator` processes hosting islands 0-1 and 2-3 of one run,
 //! exchanging migrants over Zenoh on loopback, give every island the history and the best of the
-//! one-process run (synchronous migration); `--async-migration` completes with a valid result.
+//! one-process run (synchronous migration), with one objective and with several (NSGA-II, whose
+//! two fronts together are the one-process front); `--async-migration` completes with a valid
+//! result.
 
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
@@ -177,6 +179,93 @@ fn two_processes_give_the_one_process_history() {
     assert_eq!(b["config_hash"], whole["config_hash"]);
     let best = |v: &serde_json::Value| v["best_fitness"].as_f64().unwrap();
     assert_eq!(best(&whole).to_bits(), best(&a).min(best(&b)).to_bits());
+}
+
+/// ZDT1 on NSGA-II islands, on a two-way ring (both processes need the other's emigrants),
+/// migration every 3 generations, against a given reference point (a split run needs one).
+const PARETO_PROJECT: &str = r#"
+[problem]
+kind = "zdt1"
+reference_point = [1.0, 1.0]
+
+[ga]
+algorithm = "nsga2"
+seed = 5
+population = 12
+generations = 14
+
+[islands]
+count = 4
+topology = "ring_two_way"
+migration_interval = 3
+migrants = 2
+"#;
+
+/// The objective vectors (as text) of a result.json's front that neither front dominates.
+fn joint_front(fronts: &[&serde_json::Value]) -> std::collections::BTreeSet<Vec<String>> {
+    let points: Vec<Vec<f64>> = fronts
+        .iter()
+        .flat_map(|r| r["front"].as_array().expect("a front").iter())
+        .map(|d| {
+            ["f1", "f2"]
+                .iter()
+                .map(|k| d["objectives"][k].as_f64().expect("an objective"))
+                .collect()
+        })
+        .collect();
+    let dominates = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| x <= y) && a != b;
+    points
+        .iter()
+        .filter(|p| !points.iter().any(|q| dominates(q, p)))
+        .map(|p| p.iter().map(|x| x.to_string()).collect())
+        .collect()
+}
+
+#[test]
+#[ignore = "system test (split runs): .ci/run runs it with --ignored"]
+fn two_processes_of_nsga2_islands_give_the_one_process_islands_and_front() {
+    let root = tempfile::tempdir().unwrap();
+    let config = root.path().join("zdt1.toml");
+    std::fs::write(&config, PARETO_PROJECT).unwrap();
+    let whole = root.path().join("whole");
+    finish(
+        coordinator(&config, &whole, "pareto-whole", &[]),
+        "the one-process run",
+    );
+    two_halves(&config, root.path(), "pareto-split", &[]);
+
+    let (header, whole_rows) = rows(&whole);
+    let (_, a_rows) = rows(&root.path().join("a"));
+    let (_, b_rows) = rows(&root.path().join("b"));
+    let mut split: Vec<Vec<String>> = a_rows.into_iter().chain(b_rows).collect();
+    let key = |r: &Vec<String>| (r[0].parse::<u64>().unwrap(), r[1].parse::<u32>().unwrap());
+    split.sort_by_key(key);
+    assert_eq!(whole_rows.len(), 14 * 4);
+    assert_eq!(split.len(), whole_rows.len());
+    // Every island's column bit for bit, except how its children divide into evaluations and
+    // cache hits (as for one objective) and the process's own archive (`run_*`: its islands').
+    let own = ["evaluations", "cache_hits", "run_front", "run_hypervolume"];
+    for (w, s) in whole_rows.iter().zip(&split) {
+        for (k, name) in header.iter().enumerate() {
+            if !own.contains(&name.as_str()) {
+                assert_eq!(w[k], s[k], "{name} of generation {}, island {}", w[0], w[1]);
+            }
+        }
+    }
+    let immigrants = header.iter().position(|h| h == "immigrants").unwrap();
+    assert!(
+        whole_rows.iter().filter(|r| r[immigrants] != "0").count() >= 4,
+        "migration happened several times"
+    );
+    let whole = result(&whole);
+    let (a, b) = (
+        result(&root.path().join("a")),
+        result(&root.path().join("b")),
+    );
+    assert_eq!(a["hosted_islands"], serde_json::json!([0, 1]));
+    assert_eq!(b["hosted_islands"], serde_json::json!([2, 3]));
+    // What neither half's front dominates is the one-process front.
+    assert_eq!(joint_front(&[&a, &b]), joint_front(&[&whole]));
 }
 
 #[test]

@@ -9,6 +9,8 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use crate::bus_common::checkpoint_generation;
+
 const COORDINATOR: &str = env!("CARGO_BIN_EXE_coordinator");
 const ZDT1: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/zdt1.toml");
 
@@ -44,13 +46,6 @@ fn result(dir: &Path) -> serde_json::Value {
         serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
     v.as_object_mut().unwrap().remove("wall_time_s");
     v
-}
-
-fn checkpoint_generation(dir: &Path) -> Option<u64> {
-    let bytes = std::fs::read(dir.join("checkpoint.bin")).ok()?;
-    let (checkpoint, _): (dlga::ga::ParetoCheckpoint, _) =
-        bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).ok()?;
-    Some(checkpoint.generation)
 }
 
 #[test]
@@ -308,14 +303,23 @@ fn a_lying_evaluator_is_caught_and_the_multi_objective_run_ends_as_in_process() 
 
 #[test]
 fn what_a_multi_objective_run_cannot_do_is_refused_by_name() {
-    let root = tempfile::tempdir().unwrap();
-    let mut c = zdt1(&root.path().join("x"), "3", "1");
-    c.args(["--host-islands", "0-1"]);
-    let out = c.output().unwrap();
+    // A split run of a derived reference point: each process would derive its own.
+    let out = Command::new(COORDINATOR)
+        .args([
+            "--config",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper-pareto.toml"),
+            "--host-islands",
+            "0-1",
+            "--local-evaluators",
+            "0",
+            "--quiet",
+        ])
+        .output()
+        .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(
-        err.contains("--host-islands is not available for a run of several objectives"),
+        err.contains("--host-islands") && err.contains("needs [problem] reference_point"),
         "{err}"
     );
     // NSGA-II on the paper's single objective.

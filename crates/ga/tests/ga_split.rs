@@ -3,7 +3,8 @@
 //! run (populations, statistics, immigrants; only the split of offspring between evaluations and
 //! cache hits may differ), for several migration policies, including those that draw random
 //! numbers, and for the binary encoding; and the same for NSGA-II islands (several objectives),
-//! whose two archives together hold the one-process run's front.
+//! a half resumed from its checkpoint midway included, whose two archives together hold the
+//! one-process run's front.
 
 use dlga_ga::migration::{Emigrants, ExchangeError, MigrantExchange};
 use dlga_ga::pareto::constrained_dominates;
@@ -159,27 +160,40 @@ fn bad_host_lists_and_split_termination_are_refused() {
 }
 
 /// A ZDT1 run of NSGA-II islands (`text`: its `[ga]` and `[islands]`), hosting `hosted` only,
-/// against the reference point (1, 1).
-fn pareto_run(text: &str, hosted: Option<&[u32]>, board: Board) -> ParetoResult {
+/// against the reference point (1, 1); with `restart`, taken as a checkpoint after that
+/// generation and resumed into a new archipelago, as a killed process is.
+fn pareto_run(
+    text: &str,
+    hosted: Option<&[u32]>,
+    board: Board,
+    restart: Option<u64>,
+) -> ParetoResult {
     let doc: toml::Table = text.parse().unwrap();
     let problem: Arc<dyn MultiProblem> = Arc::new(MultiFunctionProblem::new(MultiFunction::Zdt1));
     let ga = GaConfig::from_document(&doc, None).unwrap();
     let islands = IslandsConfig::from_document(&doc, ga.population).unwrap();
-    let mut run = ParetoArchipelago::new(
-        &ga,
-        &islands,
-        problem.variables(),
-        problem.objectives(),
-        Some(vec![1.0, 1.0]),
-    )
-    .unwrap();
-    if let Some(h) = hosted {
-        run.host_only(h).unwrap();
-    }
-    let mut pool = ThreadPoolEvaluator::multi(problem, 1);
+    let fresh = || {
+        let mut run = ParetoArchipelago::new(
+            &ga,
+            &islands,
+            problem.variables(),
+            problem.objectives(),
+            Some(vec![1.0, 1.0]),
+        )
+        .unwrap();
+        if let Some(h) = hosted {
+            run.host_only(h).unwrap();
+        }
+        run
+    };
+    let mut run = fresh();
+    let mut pool = ThreadPoolEvaluator::multi(problem.clone(), 1);
     let mut exchange = board;
     while run.stop_reason().is_none() {
         run.step_with(&mut pool, &mut exchange).unwrap();
+        if restart == Some(run.generation()) {
+            run = fresh().resume(run.checkpoint().unwrap()).unwrap();
+        }
     }
     run.result()
 }
@@ -216,12 +230,13 @@ const PARETO: &str = "[ga]\nalgorithm = \"nsga2\"\npopulation = 20\ngenerations 
                       [islands]\ncount = 4\nmigration_interval = 5\nmigrants = 2\n";
 
 #[test]
-fn two_halves_of_nsga2_islands_give_the_one_process_islands_and_front() {
-    let whole = pareto_run(PARETO, None, Board::default());
+fn two_halves_of_nsga2_islands_one_resumed_give_the_one_process_islands_and_front() {
+    let whole = pareto_run(PARETO, None, Board::default(), None);
     let board = Board::default();
+    // The first half is also checkpointed and resumed midway, between two migrations.
     let (a, b) = std::thread::scope(|s| {
-        let ha = s.spawn(|| pareto_run(PARETO, Some(&[0, 1]), board.clone()));
-        let hb = s.spawn(|| pareto_run(PARETO, Some(&[2, 3]), board.clone()));
+        let ha = s.spawn(|| pareto_run(PARETO, Some(&[0, 1]), board.clone(), Some(12)));
+        let hb = s.spawn(|| pareto_run(PARETO, Some(&[2, 3]), board.clone(), None));
         (ha.join().unwrap(), hb.join().unwrap())
     });
     assert_eq!(

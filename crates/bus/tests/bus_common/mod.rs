@@ -173,12 +173,17 @@ pub fn on_a_thread<T: Send + 'static>(
     rx
 }
 
-/// The generation of the last checkpoint a coordinator wrote into `dir`, if any yet.
+/// The generation of the last checkpoint a coordinator wrote into `dir`, if any yet (of a run of
+/// one objective or of several).
 pub fn checkpoint_generation(dir: &std::path::Path) -> Option<u64> {
     let bytes = std::fs::read(dir.join("checkpoint.bin")).ok()?;
-    let (checkpoint, _): (dlga_ga::Checkpoint, _) =
-        bincode::serde::decode_from_slice(&bytes, bincode::config::standard()).ok()?;
-    Some(checkpoint.generation)
+    let config = bincode::config::standard();
+    match bincode::serde::decode_from_slice::<dlga_ga::Checkpoint, _>(&bytes, config) {
+        Ok((checkpoint, _)) => Some(checkpoint.generation),
+        Err(_) => bincode::serde::decode_from_slice::<dlga_ga::ParetoCheckpoint, _>(&bytes, config)
+            .ok()
+            .map(|(checkpoint, _)| checkpoint.generation),
+    }
 }
 
 /// The repository's root: the crate that includes these helpers is either at the root or in
