@@ -475,7 +475,7 @@ pub(super) fn say_waiting(args: &Args) {
 
 /// How long a coordinator that serves its own dashboard waits, at the end, for its pages to be
 /// sent how the run ended.
-const DASHBOARD_SETTLE: std::time::Duration = std::time::Duration::from_secs(2);
+pub(super) const DASHBOARD_SETTLE: std::time::Duration = std::time::Duration::from_secs(2);
 
 /// In a run directory: the exact document the run optimises, and its last checkpoint.
 pub(super) const RUN_SPEC: &str = "run-spec.toml";

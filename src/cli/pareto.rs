@@ -6,10 +6,11 @@
 //! (genes by name and objectives of every design of the front), history.csv (per generation and
 //! island: front size, hypervolume, diversity, evaluations) and pareto.png (the 2-D front, or
 //! every pair of objectives, with the original design marked for the driveline).
+//! `--dashboard ADDR` serves the dashboard as for one objective: the page shows the front, its
+//! hypervolume per generation and the objectives instead of a best design.
 //!
 //! Not yet for several objectives, and refused by name: `--host-islands` (the migrants of a split
-//! run carry one fitness), `--verify` (its replay is the single-objective loop's) and
-//! `--dashboard` (the page shows one fitness).
+//! run carry one fitness) and `--verify` (its replay is the single-objective loop's).
 
 use std::path::Path;
 use std::time::Instant;
@@ -64,14 +65,18 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
     let local = args
         .local_evaluators
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let session = SessionOptions {
+    let session_options = SessionOptions {
         listen: args.listen.clone(),
         connect: args.connect.clone(),
         zenoh_config: args.zenoh_config.clone(),
         multicast_scouting: args.zenoh_config.is_none().then_some(false),
-    }
-    .open()
-    .await?;
+    };
+    // As for one objective: an address in use stops the run before its session opens, and the
+    // page follows the run from its first status.
+    let web =
+        super::dashboard::bind_for_coordinator(args.dashboard.as_deref(), &session_options).await?;
+    let session = session_options.open().await?;
+    let dashboard = super::dashboard::start_in_coordinator(web, &session, args.quiet).await?;
     let mut options = CoordinatorOptions::new(&args.run_id, &text, problem.variables().len());
     options.local_evaluators = local;
     options.dispatcher.lease_timeout = std::time::Duration::from_secs_f64(args.lease_timeout);
@@ -122,6 +127,10 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
         .publish_last_status(serde_json::to_value(tracker.status())?)
         .await?;
     let wall = started.elapsed().as_secs_f64();
+    if let Some(dashboard) = &dashboard {
+        let within = super::coordinator::DASHBOARD_SETTLE;
+        dashboard.settle(&args.run_id, within).await;
+    }
     let bus = evaluator.bus_status();
     evaluator.close().await;
     let _ = session.close().await;
@@ -178,8 +187,10 @@ fn generations(
         };
         let record = archipelago
             .step(&mut bus)
-            .map_err(|e| anyhow::anyhow!("generation failed: {e}"))?;
-        tracker.pareto_generation(record, names);
+            .map_err(|e| anyhow::anyhow!("generation failed: {e}"))?
+            .clone();
+        // The archive's designs too: the dashboard draws the front.
+        tracker.pareto_generation(&record, names, archipelago.archive());
         evaluator.publish_status(serde_json::to_value(tracker.status())?);
         bar.set_position(record.generation + 1);
         bar.set_message(format!(
@@ -209,11 +220,6 @@ fn refuse_bus_flags(args: &Args) -> Result<()> {
             "--verify",
             args.verify > 0.0,
             "the replay after a catch is the single-objective run's",
-        ),
-        (
-            "--dashboard",
-            args.dashboard.is_some(),
-            "the page shows one fitness",
         ),
     ];
     if let Some((flag, _, why)) = given.iter().find(|(_, set, _)| *set) {

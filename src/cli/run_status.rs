@@ -116,6 +116,10 @@ pub(super) fn problem_label(doc: &toml::Table) -> String {
             function,
             dimension,
         }) => format!("{} ({dimension} variables)", function.name()),
+        // Not "driveline: ...": the dashboard simulates a driveline run's designs.
+        Ok(ProblemSpec::MultiStandard { function, .. }) => {
+            format!("{} ({} variables)", function.name(), function.dimension())
+        }
         Ok(spec) => format!("driveline: {}", spec.objective_label()),
         Err(_) => String::new(),
     }

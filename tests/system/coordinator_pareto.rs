@@ -358,7 +358,24 @@ fn the_status_on_the_bus_carries_the_front_and_its_hypervolume() {
     runtime.block_on(async { session.close().await.unwrap() });
     let (ga, generations) = finished;
     let r = result(&out);
-    assert_eq!(ga.front, Some(r["front"].as_array().unwrap().len() as u64));
+    let front = r["front"].as_array().unwrap();
+    assert_eq!(ga.front, Some(front.len() as u64));
+    // The front's points, every design while there are at most 200.
+    let points: Vec<Vec<Option<f64>>> = front
+        .iter()
+        .map(|d| {
+            vec![
+                d["objectives"]["f1"].as_f64(),
+                d["objectives"]["f2"].as_f64(),
+            ]
+        })
+        .collect();
+    if front.len() <= dlga::bus::status::MAX_FRONT_POINTS {
+        assert_eq!(ga.front_points, points);
+    } else {
+        assert_eq!(ga.front_points.len(), dlga::bus::status::MAX_FRONT_POINTS);
+        assert!(ga.front_points.iter().all(|p| points.contains(p)));
+    }
     assert_eq!(ga.hypervolume, r["hypervolume"].as_f64());
     assert_eq!(ga.objectives, ["f1", "f2"]);
     assert_eq!(ga.generation, Some(11));

@@ -2,7 +2,8 @@
 //! in headless Chromium ([`crate::browser`]): a page that follows a run live and a page opened
 //! late that has every generation (from a dashboard started late too: the coordinator's history
 //! queryable); strings from the bus shown as text; malformed and oversized statuses counted; only
-//! its own files served; a split run as one run on a coordinator's own dashboard; an unreachable
+//! its own files served; a split run as one run on a coordinator's own dashboard; a run of several
+//! objectives with its front and hypervolume on a coordinator's own dashboard; an unreachable
 //! endpoint reported and retried; the ACL example's observer certificate; and its bad input
 //! (address in use, listening beyond loopback).
 
@@ -766,4 +767,142 @@ fn under_the_acl_example_a_dashboard_watches_with_the_observer_certificate() {
         assert_no_errors(board, "dashboard");
     }
     drop(evaluator);
+}
+
+/// What the page shows of a run of several objectives, read in one go.
+const READ_PARETO_PAGE: &str = r#"(() => {
+  const el = (id) => document.getElementById(id);
+  return {
+    state: el('run-state').textContent,
+    front: el('front-size').getAttribute('data-value'),
+    hypervolume: el('hypervolume').getAttribute('data-value'),
+    objectives: el('objective-names').textContent,
+    dots: document.querySelectorAll('#chart-front g.dots circle').length,
+    axes: Array.from(document.querySelectorAll('#chart-front text.axis-label')).map((t) => t.textContent),
+    curve: Number(document.querySelector('#chart-hypervolume path[data-series=hypervolume]').getAttribute('data-count')),
+    shown: ['card-front', 'card-hypervolume', 'figure-front', 'figure-hypervolume', 'figure-front-size'].every((id) => !el(id).hidden),
+    single_hidden: ['card-best', 'figure-best', 'figure-mean', 'genes-section', 'trace-section'].every((id) => el(id).hidden),
+  };
+})()"#;
+
+#[test]
+#[ignore = "system test (browser): .ci/run runs it with --ignored"]
+fn a_run_of_several_objectives_shows_its_front_and_hypervolume_on_the_coordinators_own_dashboard() {
+    const GENERATIONS: u64 = 12;
+    let dir = tempfile::tempdir().unwrap();
+    let endpoint = free_endpoint();
+    let address = free_address();
+    let out = dir.path().join("out");
+    // No local evaluators: the run waits for the evaluator, started once the page and the event
+    // stream follow the dashboard, so that they have every generation and the coordinator waits,
+    // at the end, for them to be sent how the run ended.
+    let mut command = Command::new(COORDINATOR);
+    command
+        .args(["--config", "configs/zdt1.toml", "--run-id", "front"])
+        .args(["--generations", &GENERATIONS.to_string()])
+        .args(["--listen", &endpoint, "--local-evaluators", "0", "--quiet"])
+        .args(["--dashboard", &address])
+        .arg("--out")
+        .arg(&out)
+        .current_dir(env!("CARGO_MANIFEST_DIR"));
+    let mut coordinator = Running::start("coordinator", &mut command, dir.path());
+    poll_until("the coordinator's dashboard to list the run", T, || {
+        TcpStream::connect(&address).is_ok() && run(&state(&address), "front").is_some()
+    });
+    let (following, followed) = std::sync::mpsc::channel();
+    let follower = std::thread::spawn({
+        let address = address.clone();
+        move || {
+            let mut last = Value::Null;
+            // (generation, hypervolume, front size) as the stream sent them.
+            let mut curve: Vec<(u64, Option<f64>, Option<u64>)> = Vec::new();
+            follow_events(&address, "front", |run, _| {
+                let _ = following.send(());
+                let history = &run["history"];
+                if history["reset"] == true {
+                    curve.clear();
+                }
+                let p = &history["pareto"];
+                for (k, g) in p["g"].as_array().unwrap().iter().enumerate() {
+                    let hypervolume = p["hypervolume"][k].as_f64();
+                    curve.push((g.as_u64().unwrap(), hypervolume, p["front"][k].as_u64()));
+                }
+                last = run.clone();
+                run["state"] == "finished"
+            });
+            (last, curve)
+        }
+    });
+    followed
+        .recv_timeout(T)
+        .expect("the event stream's first update");
+    let mut browser = Browser::launch("the page's part of the several objectives test");
+    let page = browser.as_mut().map(|browser| {
+        let page = browser.open(&format!("http://{address}/"));
+        let following = "document.getElementById('run-id').textContent === 'front' \
+                         && document.getElementById('live').textContent === 'live'";
+        browser.wait_for(&page, "the page to follow the run", T, following);
+        page
+    });
+    let evaluator = evaluator(dir.path(), &endpoint, "front", &[]);
+
+    let (last, curve) = follower
+        .join()
+        .expect("the event stream reached the run's end");
+    assert!(coordinator.wait(T).success(), "{}", coordinator.log());
+    drop(evaluator);
+    let result: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("result.json")).unwrap()).unwrap();
+    let front = result["front"].as_array().unwrap();
+    assert_eq!(last["objectives"], json!(["f1", "f2"]), "{last}");
+    assert_eq!(
+        (last["problem"].clone(), last["driveline"].clone()),
+        (json!("zdt1 (30 variables)"), json!(false))
+    );
+    assert_eq!(last["front"], front.len(), "{last}");
+    assert_eq!(last["hypervolume"], result["hypervolume"], "{last}");
+    assert_eq!(last["best_fitness"], Value::Null, "{last}");
+    assert_eq!(last["generation"], GENERATIONS - 1, "{last}");
+    // The front's points: every design when it is small, else an even choice of them.
+    let designs: Vec<Value> = front
+        .iter()
+        .map(|d| json!([d["objectives"]["f1"], d["objectives"]["f2"]]))
+        .collect();
+    let points = last["front_points"].as_array().unwrap();
+    assert_eq!(points.len(), front.len().min(200), "{last}");
+    for p in points {
+        assert!(
+            designs.contains(p),
+            "{p} is not a design of result.json's front"
+        );
+    }
+    // The curve: every generation's hypervolume and front size, as history.csv has them.
+    let mut csv = csv::Reader::from_path(out.join("history.csv")).unwrap();
+    let mut expected: Vec<(u64, Option<f64>, Option<u64>)> = csv
+        .records()
+        .map(|r| {
+            let r = r.unwrap();
+            (r[0].parse().unwrap(), r[10].parse().ok(), r[9].parse().ok())
+        })
+        .collect();
+    expected.dedup_by_key(|row| row.0);
+    assert_eq!(expected.len() as u64, GENERATIONS);
+    assert_eq!(curve, expected);
+
+    if let (Some(browser), Some(page)) = (browser.as_mut(), &page) {
+        let ended = "document.getElementById('run-state').textContent === 'finished'";
+        browser.wait_for(page, "the run's end on the page", T, ended);
+        let seen = browser.eval(page, READ_PARETO_PAGE);
+        assert_eq!(seen["dots"], points.len(), "{seen}");
+        assert_eq!(seen["axes"], json!(["f1", "f2"]), "{seen}");
+        assert_eq!(seen["objectives"], "f1, f2", "{seen}");
+        assert_eq!(seen["front"], front.len().to_string(), "{seen}");
+        assert_eq!(number(&seen["hypervolume"]), result["hypervolume"].as_f64());
+        assert_eq!(seen["curve"], GENERATIONS, "{seen}");
+        assert_eq!(
+            (seen["shown"].clone(), seen["single_hidden"].clone()),
+            (json!(true), json!(true)),
+            "{seen}"
+        );
+    }
 }

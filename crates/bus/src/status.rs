@@ -11,7 +11,12 @@ use std::time::{Instant, SystemTime, UNIX_EPOCH};
 use serde::{Deserialize, Serialize};
 
 use super::dispatcher::Caught;
+use dlga_ga::pareto::Solution;
 use dlga_ga::{GenerationRecord, ParetoRecord, StopReason};
+
+/// Most designs of a front a status carries ([`GaStatus::front_points`]): enough to draw it, and
+/// a status of a few kilobytes whatever `[ga] archive` is.
+pub const MAX_FRONT_POINTS: usize = 200;
 
 /// Where a run is.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -82,6 +87,10 @@ pub struct GaStatus {
     pub objectives: Vec<String>,
     pub front: Option<u64>,
     pub hypervolume: Option<f64>,
+    /// The objective vectors of the archive's designs, at most [`MAX_FRONT_POINTS`] of them:
+    /// a larger archive is thinned evenly along the first objective (both ends kept), so the
+    /// drawn front keeps its extent. A value that is not finite is `null`.
+    pub front_points: Vec<Vec<Option<f64>>>,
 }
 
 /// What a coordinator process knows of one evaluator, for the status's `roster`.
@@ -234,12 +243,19 @@ impl StatusTracker {
         self.after(record.generation, totals, islands);
     }
 
-    /// After a generation of a run of the several objectives `objectives`.
-    pub fn pareto_generation(&mut self, record: &ParetoRecord, objectives: &[String]) {
+    /// After a generation of a run of the several objectives `objectives`, whose archive is now
+    /// `archive`.
+    pub fn pareto_generation(
+        &mut self,
+        record: &ParetoRecord,
+        objectives: &[String],
+        archive: &[Solution],
+    ) {
         let s = &mut self.status;
         s.objectives = objectives.to_vec();
         s.front = Some(record.front as u64);
         s.hypervolume = finite(record.hypervolume);
+        s.front_points = thinned_front(archive, MAX_FRONT_POINTS);
         let islands = record
             .islands
             .iter()
@@ -284,6 +300,31 @@ impl StatusTracker {
         self.status.eta_s = None;
         self.status.error = Some(error.to_string());
     }
+}
+
+/// The objective vectors of `archive`, at most `max` of them: when there are more, `max` taken
+/// at even steps along the first objective, from its least value to its largest.
+fn thinned_front(archive: &[Solution], max: usize) -> Vec<Vec<Option<f64>>> {
+    let mut points: Vec<&[f64]> = archive
+        .iter()
+        .map(|s| s.evaluation.objectives.as_slice())
+        .collect();
+    if points.len() > max {
+        let first = |p: &[f64]| p.first().copied().unwrap_or(f64::NAN);
+        points.sort_by(|a, b| first(a).total_cmp(&first(b)));
+        let last = points.len() - 1;
+        points = match max {
+            0 => Vec::new(),
+            1 => vec![points[0]],
+            _ => (0..max)
+                .map(|k| points[(k * last + (max - 1) / 2) / (max - 1)])
+                .collect(),
+        };
+    }
+    points
+        .iter()
+        .map(|p| p.iter().map(|&x| finite(x)).collect())
+        .collect()
 }
 
 #[cfg(test)]
@@ -366,7 +407,8 @@ mod tests {
             failures: 0,
             migrants: 0,
         };
-        t.pareto_generation(&record, &["a".into(), "b".into()]);
+        let archive = [design(&[0.25, 0.5]), design(&[f64::INFINITY, 0.0])];
+        t.pareto_generation(&record, &["a".into(), "b".into()], &archive);
         let json = serde_json::json!({"ga": t.status()}).to_string();
         let ga = serde_json::from_str::<StatusView>(&json)
             .unwrap()
@@ -376,11 +418,54 @@ mod tests {
         // Not finite: written as null, read as None.
         assert_eq!(ga.hypervolume, None);
         assert_eq!(ga.objectives, ["a", "b"]);
+        assert_eq!(
+            ga.front_points,
+            [vec![Some(0.25), Some(0.5)], vec![None, Some(0.0)]]
+        );
         assert_eq!((ga.generation, ga.evaluations), (Some(3), 80));
         assert_eq!(ga.best_fitness, None);
         assert!(ga.best_genes.is_empty());
         assert_eq!(ga.islands[0].diversity, Some(0.2));
         assert!(ga.eta_s.unwrap() >= 0.0);
+    }
+
+    /// A design of the front with objectives `objectives`.
+    fn design(objectives: &[f64]) -> Solution {
+        Solution {
+            member: dlga_ga::island::Member {
+                genes: Vec::new(),
+                bits: Vec::new(),
+                fitness: f64::NAN,
+            },
+            evaluation: dlga_ga::problem::Evaluation {
+                objectives: objectives.to_vec(),
+                violation: 0.0,
+            },
+        }
+    }
+
+    #[test]
+    fn a_large_front_is_thinned_evenly_along_the_first_objective_with_both_ends() {
+        // 1000 designs in reverse order of the first objective.
+        let archive: Vec<Solution> = (0..1000)
+            .rev()
+            .map(|i| design(&[f64::from(i), 1000.0 - f64::from(i)]))
+            .collect();
+        let points = thinned_front(&archive, MAX_FRONT_POINTS);
+        assert_eq!(points.len(), MAX_FRONT_POINTS);
+        let firsts: Vec<f64> = points.iter().map(|p| p[0].unwrap()).collect();
+        assert_eq!((firsts[0], firsts[MAX_FRONT_POINTS - 1]), (0.0, 999.0));
+        // Even steps: 999 / 199 is about 5.02, rounded to 5 or 6.
+        assert!(
+            firsts.windows(2).all(|w| matches!(w[1] - w[0], 5.0 | 6.0)),
+            "{firsts:?}"
+        );
+        // A front that fits is kept whole, in the archive's order.
+        assert_eq!(thinned_front(&archive[..3], MAX_FRONT_POINTS).len(), 3);
+        assert_eq!(
+            thinned_front(&archive[..3], 1),
+            [vec![Some(997.0), Some(3.0)]]
+        );
     }
 
     #[test]

@@ -6,6 +6,10 @@
 //! too large, not JSON of the expected shape, or on a key whose ids are not plain ids; strings are
 //! clipped and lists capped before they are kept; at most [`MAX_RUNS`] runs and [`MAX_POINTS`]
 //! points of history per run are held. The page shows every string as text.
+//!
+//! A run of several objectives (its status names them) has no best design: its JSON carries the
+//! objectives, the front's size, hypervolume and points, and per generation the hypervolume and
+//! the front's size, which the page draws instead.
 
 use std::collections::{BTreeMap, HashMap};
 
@@ -13,12 +17,14 @@ use serde_json::{json, Value};
 
 use crate::bus::history::HistoryReply;
 use crate::bus::keys::{check_id, run_and_process_of};
-use crate::bus::status::{CounterView, EvaluatorFigures, GaStatus, RunState, StatusView};
+use crate::bus::status::{
+    CounterView, EvaluatorFigures, GaStatus, RunState, StatusView, MAX_FRONT_POINTS,
+};
 
 /// Runs held; beyond it the run heard from least recently is forgotten.
 pub const MAX_RUNS: usize = 32;
-/// Points (island x generation) of history held per run; later ones are dropped and the run is
-/// marked truncated.
+/// Points (island x generation, and generations of a run of several objectives) of history held
+/// per run; later ones are dropped and the run is marked truncated.
 pub const MAX_POINTS: usize = 200_000;
 /// Largest status message read (a status of 1,000 islands and 256 evaluators is far smaller).
 pub const MAX_STATUS_BYTES: usize = 1 << 20;
@@ -30,6 +36,9 @@ const MAX_ERROR: usize = 2000;
 /// Most islands, genes and evaluators kept from one status.
 const MAX_ISLANDS: usize = 1024;
 const MAX_GENES: usize = 256;
+/// Most objectives kept from one status (of a run of several objectives; far more than a front
+/// that can be drawn or understood has).
+const MAX_OBJECTIVES: usize = 16;
 const MAX_ROSTER: usize = crate::bus::roster::MAX_LISTED;
 
 /// One island's figures at one generation.
@@ -38,6 +47,13 @@ struct Point {
     best: Option<f64>,
     mean: Option<f64>,
     diversity: Option<f64>,
+}
+
+/// A run of several objectives at one generation.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct ParetoPoint {
+    hypervolume: Option<f64>,
+    front: Option<u64>,
 }
 
 #[derive(Debug, Default)]
@@ -52,6 +68,8 @@ struct Run {
     processes: BTreeMap<String, Process>,
     /// Island -> generation -> figures.
     history: BTreeMap<u32, BTreeMap<u64, Point>>,
+    /// A run of several objectives: generation -> the run's figures (counted in `points` too).
+    pareto: BTreeMap<u64, ParetoPoint>,
     points: usize,
     truncated: bool,
     /// The board's version when this run last changed.
@@ -82,8 +100,18 @@ pub struct Cursor {
     /// Nothing sent yet.
     started: bool,
     version: u64,
-    /// Per run: its version, history epoch and last generation sent per island.
-    runs: HashMap<String, (u64, u64, BTreeMap<u32, u64>)>,
+    runs: HashMap<String, Sent>,
+}
+
+/// What one page has been sent of one run.
+#[derive(Debug, Default)]
+struct Sent {
+    /// The run's version and history epoch.
+    version: u64,
+    epoch: u64,
+    /// The last generation sent per island, and of the run's figures of several objectives.
+    islands: BTreeMap<u32, u64>,
+    pareto: Option<u64>,
 }
 
 /// Every run on the bus.
@@ -190,6 +218,13 @@ impl Board {
         }
         if let Some(ga) = &view.ga {
             if let Some(generation) = ga.generation {
+                if !ga.objectives.is_empty() {
+                    let point = ParetoPoint {
+                        hypervolume: ga.hypervolume,
+                        front: ga.front,
+                    };
+                    run.add_pareto_point(generation, point);
+                }
                 for i in &ga.islands {
                     let point = Point {
                         best: i.best,
@@ -317,16 +352,17 @@ impl Board {
         let mut runs = Vec::new();
         for (id, run) in &self.runs {
             let sent = cursor.runs.entry(id.clone()).or_default();
-            if sent.0 == run.version && sent.0 != 0 {
+            if sent.version == run.version && sent.version != 0 {
                 continue;
             }
-            let reset = sent.1 != run.epoch || sent.0 == 0;
+            let reset = sent.epoch != run.epoch || sent.version == 0;
             if reset {
-                sent.2.clear();
+                sent.islands.clear();
+                sent.pareto = None;
             }
-            sent.0 = run.version;
-            sent.1 = run.epoch;
-            let history = history_json(run, &mut sent.2, reset);
+            sent.version = run.version;
+            sent.epoch = run.epoch;
+            let history = history_json(run, sent, reset);
             let mut summary = run_json(id, run);
             summary["history"] = history;
             runs.push(summary);
@@ -416,6 +452,26 @@ impl Run {
         series.insert(generation, point);
         self.points += 1;
     }
+
+    /// As [`Run::add_point`], for the run's figures of several objectives.
+    fn add_pareto_point(&mut self, generation: u64, point: ParetoPoint) {
+        if self.pareto.contains_key(&generation) {
+            return;
+        }
+        if self.points >= MAX_POINTS {
+            self.truncated = true;
+            return;
+        }
+        if self
+            .pareto
+            .last_key_value()
+            .is_some_and(|(last, _)| *last > generation)
+        {
+            self.epoch += 1;
+        }
+        self.pareto.insert(generation, point);
+        self.points += 1;
+    }
 }
 
 /// Strings clipped, lists capped.
@@ -447,6 +503,17 @@ fn sanitise(view: &mut StatusView) {
             clip(&mut gene.name, MAX_TEXT);
             clip(&mut gene.unit, MAX_TEXT);
         }
+        ga.objectives.truncate(MAX_OBJECTIVES);
+        for name in &mut ga.objectives {
+            clip(name, MAX_TEXT);
+        }
+        ga.hypervolume = ga.hypervolume.filter(|h| h.is_finite());
+        // Only points the page can draw: one finite value per objective named.
+        let dimension = ga.objectives.len();
+        ga.front_points
+            .retain(|p| p.len() == dimension && p.iter().all(|x| x.is_some_and(f64::is_finite)));
+        ga.front_points.truncate(MAX_FRONT_POINTS);
+        ga.front_points.shrink_to_fit();
     }
 }
 
@@ -556,6 +623,8 @@ fn run_json(id: &str, run: &Run) -> Value {
         .map(|g| g.problem.as_str())
         .find(|p| !p.is_empty());
     let first_error = parts.iter().find_map(|g| g.error.as_deref());
+    // A run of several objectives has one process (split runs take one objective).
+    let pareto = parts.iter().find(|g| !g.objectives.is_empty());
     let stop_reason = parts.iter().find_map(|g| g.stop_reason.as_deref());
     let processes: Vec<Value> = run
         .processes
@@ -586,6 +655,11 @@ fn run_json(id: &str, run: &Run) -> Value {
         "best_fitness": best.and_then(|b| b.best_fitness),
         "best_island": best.and_then(|b| b.best_island),
         "best_genes": best.map(|b| b.best_genes.iter().map(|g| json!({"name": g.name, "value": g.value, "unit": g.unit})).collect::<Vec<_>>()).unwrap_or_default(),
+        // Empty for one objective.
+        "objectives": pareto.map(|g| g.objectives.clone()).unwrap_or_default(),
+        "front": pareto.and_then(|g| g.front),
+        "hypervolume": pareto.and_then(|g| g.hypervolume),
+        "front_points": pareto.map(|g| g.front_points.clone()).unwrap_or_default(),
         "evaluations": sum(|g| g.evaluations),
         "cache_hits": sum(|g| g.cache_hits),
         "failures": sum(|g| g.failures),
@@ -650,20 +724,21 @@ fn merged_roster(views: &[&StatusView]) -> Vec<EvaluatorFigures> {
     list
 }
 
-/// The run's history for a page that has `sent` (last generation per island), which moves on:
-/// columns of generations and figures per island.
-fn history_json(run: &Run, sent: &mut BTreeMap<u32, u64>, reset: bool) -> Value {
+/// The run's history for a page that has been sent `sent` (last generations), which moves on:
+/// columns of generations and figures per island, and of the run's figures of several
+/// objectives.
+fn history_json(run: &Run, sent: &mut Sent, reset: bool) -> Value {
     let islands: Vec<Value> = run
         .history
         .iter()
         .filter_map(|(island, series)| {
-            let after = sent.get(island).copied();
+            let after = sent.islands.get(island).copied();
             let new: Vec<(&u64, &Point)> = match after {
                 Some(last) => series.range(last + 1..).collect(),
                 None => series.iter().collect(),
             };
             let (last, _) = new.last()?;
-            sent.insert(*island, **last);
+            sent.islands.insert(*island, **last);
             Some(json!({
                 "island": island,
                 "g": new.iter().map(|(g, _)| **g).collect::<Vec<_>>(),
@@ -673,7 +748,19 @@ fn history_json(run: &Run, sent: &mut BTreeMap<u32, u64>, reset: bool) -> Value 
             }))
         })
         .collect();
-    json!({"reset": reset, "islands": islands})
+    let new: Vec<(&u64, &ParetoPoint)> = match sent.pareto {
+        Some(last) => run.pareto.range(last + 1..).collect(),
+        None => run.pareto.iter().collect(),
+    };
+    if let Some((last, _)) = new.last() {
+        sent.pareto = Some(**last);
+    }
+    let pareto = json!({
+        "g": new.iter().map(|(g, _)| **g).collect::<Vec<_>>(),
+        "hypervolume": new.iter().map(|(_, p)| p.hypervolume).collect::<Vec<_>>(),
+        "front": new.iter().map(|(_, p)| p.front).collect::<Vec<_>>(),
+    });
+    json!({"reset": reset, "islands": islands, "pareto": pareto})
 }
 
 #[cfg(test)]
@@ -832,6 +919,156 @@ mod tests {
         let ignored = board.ignored().clone();
         assert_eq!((ignored.malformed, ignored.oversized), (4, 1));
         assert_eq!(full(&board)["run_ids"], json!([]));
+    }
+
+    /// A status of a run of the objectives `f1` and `f2` after `generation`.
+    fn pareto_status(generation: u64, elapsed: f64, points: Vec<Vec<Option<f64>>>) -> StatusView {
+        let ga = GaStatus {
+            problem: "zdt1".into(),
+            generation: Some(generation),
+            generations: 10,
+            objectives: vec!["f1".into(), "f2".into()],
+            front: Some(3 + generation),
+            hypervolume: Some(0.25 * (generation + 1) as f64),
+            front_points: points,
+            islands: vec![IslandStatus {
+                island: 0,
+                diversity: Some(0.5),
+                ..IslandStatus::default()
+            }],
+            ..GaStatus::default()
+        };
+        StatusView {
+            elapsed_s: elapsed,
+            ga: Some(ga),
+            ..StatusView::default()
+        }
+    }
+
+    #[test]
+    fn a_run_of_several_objectives_carries_its_front_and_hypervolume_per_generation() {
+        let mut board = Board::default();
+        let mut cursor = Cursor::default();
+        let front = || {
+            vec![
+                vec![Some(0.0), Some(1.0)],
+                vec![Some(0.5), Some(0.25)],
+                vec![Some(1.0), Some(0.0)],
+            ]
+        };
+        for g in 0..3 {
+            let status = serde_json::to_vec(&pareto_status(g, g as f64, front())).unwrap();
+            assert!(board.take_status("dlga/z/status/p", &status).is_some());
+        }
+        let update = board.update_since(&mut cursor).unwrap();
+        let run = &update["runs"][0];
+        assert_eq!(run["objectives"], json!(["f1", "f2"]));
+        assert_eq!(
+            (run["front"].clone(), run["hypervolume"].clone()),
+            (json!(5), json!(0.75))
+        );
+        assert_eq!(
+            run["front_points"],
+            json!([[0.0, 1.0], [0.5, 0.25], [1.0, 0.0]])
+        );
+        assert_eq!(run["best_fitness"], Value::Null);
+        let pareto = &run["history"]["pareto"];
+        assert_eq!(pareto["g"], json!([0, 1, 2]));
+        assert_eq!(pareto["hypervolume"], json!([0.25, 0.5, 0.75]));
+        assert_eq!(pareto["front"], json!([3, 4, 5]));
+        // The diversity of its islands is drawn as for one objective.
+        assert_eq!(run["history"]["islands"][0]["g"], json!([0, 1, 2]));
+        // Then only what is new.
+        let next = serde_json::to_vec(&pareto_status(3, 3.0, front())).unwrap();
+        board.take_status("dlga/z/status/p", &next);
+        let update = board.update_since(&mut cursor).unwrap();
+        let history = &update["runs"][0]["history"];
+        assert_eq!(history["reset"], false);
+        assert_eq!(history["pareto"]["g"], json!([3]));
+        assert_eq!(history["pareto"]["hypervolume"], json!([1.0]));
+        // A run of one objective has none of it.
+        board.take_status("dlga/r/status/p", &status(1, &[0], 1.0));
+        let one = full(&board)["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["id"] == "r")
+            .cloned()
+            .unwrap();
+        assert_eq!(
+            (one["objectives"].clone(), one["front"].clone()),
+            (json!([]), Value::Null)
+        );
+        assert_eq!(one["history"]["pareto"]["g"], json!([]));
+    }
+
+    #[test]
+    fn a_hostile_front_is_bounded_and_sanitised() {
+        // In memory (past the size limit a message never gets here): a million points, a NaN in
+        // every seventh, one of the wrong dimension, and a hypervolume that is not finite.
+        let mut board = Board::default();
+        let mut points: Vec<Vec<Option<f64>>> = (0..1_000_000)
+            .map(|i| {
+                let x = f64::from(i);
+                vec![Some(if i % 7 == 0 { f64::NAN } else { x }), Some(-x)]
+            })
+            .collect();
+        points[1] = vec![Some(1.0), Some(2.0), Some(3.0)];
+        points[2][1] = None;
+        let mut view = pareto_status(0, 1.0, points);
+        view.ga.as_mut().unwrap().hypervolume = Some(f64::NAN);
+        assert!(board.apply_status("h", "p", view));
+        let run = &full(&board)["runs"][0];
+        let kept = run["front_points"].as_array().unwrap();
+        assert_eq!(kept.len(), MAX_FRONT_POINTS);
+        assert!(kept.iter().all(|p| {
+            let p = p.as_array().unwrap();
+            p.len() == 2 && p.iter().all(|x| x.as_f64().is_some_and(f64::is_finite))
+        }));
+        assert_eq!(kept[0], json!([3.0, -3.0]), "the bad ones are dropped");
+        assert_eq!(run["hypervolume"], Value::Null);
+        assert_eq!(run["history"]["pareto"]["hypervolume"], json!([null]));
+
+        // Too many objectives, with long names: capped and clipped, and points of the original
+        // dimension no longer match.
+        let mut view = pareto_status(0, 1.0, vec![vec![Some(1.0); 40]]);
+        view.ga.as_mut().unwrap().objectives = vec!["<b>".repeat(1000); 40];
+        board.apply_status("many", "p", view);
+        let run = full(&board)["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["id"] == "many")
+            .cloned()
+            .unwrap();
+        let names = run["objectives"].as_array().unwrap();
+        assert_eq!(names.len(), MAX_OBJECTIVES);
+        assert_eq!(names[0].as_str().unwrap().chars().count(), MAX_TEXT + 1);
+        assert_eq!(run["front_points"], json!([]));
+
+        // From the bus: a status of many points under the size limit is taken and bounded, one
+        // of a million points is refused for its size.
+        let many = |n: usize| {
+            let view = pareto_status(0, 1.0, vec![vec![Some(1.0), Some(2.0)]; n]);
+            serde_json::to_vec(&view).unwrap()
+        };
+        let under = many(50_000);
+        assert!(under.len() < MAX_STATUS_BYTES);
+        assert!(board.take_status("dlga/u/status/p", &under).is_some());
+        let over = many(1_000_000);
+        assert!(board.take_status("dlga/o/status/p", &over).is_none());
+        assert_eq!(board.ignored().oversized, 1);
+        let state = full(&board);
+        let u = state["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["id"] == "u")
+            .unwrap();
+        assert_eq!(
+            u["front_points"].as_array().unwrap().len(),
+            MAX_FRONT_POINTS
+        );
     }
 
     #[test]

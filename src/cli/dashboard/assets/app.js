@@ -10,7 +10,8 @@
   const SVG = 'http://www.w3.org/2000/svg';
   const COLOURS = ['#0969da', '#cf222e', '#1a7f37', '#9a6700', '#8250df', '#bf3989', '#1b7c83', '#953800'];
 
-  const runs = new Map(); // run id -> { summary, history: Map(island -> { g, best, mean, diversity }) }
+  // run id -> { summary, history: Map(island -> { g, best, mean, diversity }), pareto: { g, hypervolume, front } }
+  const runs = new Map();
   let connection = null;
   let ignored = null;
   let live = false;
@@ -30,11 +31,22 @@
       delete summary.history;
       let run = runs.get(summary.id);
       if (!run) {
-        run = { summary: null, history: new Map() };
+        run = { summary: null, history: new Map(), pareto: emptyPareto() };
         runs.set(summary.id, run);
       }
       run.summary = summary;
-      if (history.reset) run.history = new Map();
+      if (history.reset) {
+        run.history = new Map();
+        run.pareto = emptyPareto();
+      }
+      // A run of several objectives: the run's hypervolume and front size per generation.
+      const p = history.pareto;
+      for (let k = 0; k < p.g.length; k++) {
+        if (run.pareto.g.length && p.g[k] <= run.pareto.g[run.pareto.g.length - 1]) continue;
+        run.pareto.g.push(p.g[k]);
+        run.pareto.hypervolume.push(p.hypervolume[k]);
+        run.pareto.front.push(p.front[k]);
+      }
       for (const s of history.islands) {
         let series = run.history.get(s.island);
         if (!series) {
@@ -51,6 +63,10 @@
         }
       }
     }
+  }
+
+  function emptyPareto() {
+    return { g: [], hypervolume: [], front: [] };
   }
 
   function selectedId() {
@@ -140,12 +156,15 @@
 
   // ---- charts, drawn by hand ----
 
-  // Lines of (x, y) on one plot; y may hold nulls (a gap). `lines`: [{ label, x, y, colour, attrs }].
-  // With `opts.log`, y is drawn on a log scale when it is positive and spans three decades.
+  // Lines of (x, y) on one plot; y may hold nulls (a gap). `lines`: [{ label, x, y, colour, attrs,
+  // dots }], drawn as a path, or with `dots` as a dot per point (a scatter).
+  // With `opts.log`, y is drawn on a log scale when it is positive and spans three decades;
+  // `opts.xlabel` and `opts.ylabel` name the axes.
   function chart(id, lines, opts) {
     const el = $(id);
     const [, , W, H] = el.getAttribute('viewBox').split(' ').map(Number);
-    const m = { l: 62, r: 12, t: 10, b: 26 };
+    // Room for the axes' names when there are any.
+    const m = { l: opts.ylabel ? 76 : 62, r: 12, t: 10, b: opts.xlabel ? 40 : 26 };
     // Loops, not Math.min(...xs): a long history would overflow the argument list.
     let x0 = Infinity, x1 = -Infinity, y0 = Infinity, y1 = -Infinity;
     for (const line of lines) {
@@ -189,12 +208,30 @@
       if (log) children.push(svg('text', { x: m.l + 4, y: m.t + 10, class: 'tick' }, 'log scale'));
       for (let i = 0; i <= 4; i++) {
         const x = x0 + ((x1 - x0) * i) / 4;
-        children.push(svg('text', { x: px(x), y: H - 8, 'text-anchor': 'middle', class: 'tick' }, opts.xfmt(x)));
+        children.push(svg('text', { x: px(x), y: H - m.b + 18, 'text-anchor': 'middle', class: 'tick' }, opts.xfmt(x)));
+      }
+      if (opts.xlabel) {
+        children.push(svg('text', { x: (m.l + W - m.r) / 2, y: H - 5, 'text-anchor': 'middle', class: 'axis-label', 'data-axis': 'x' }, opts.xlabel));
+      }
+      if (opts.ylabel) {
+        const yc = (m.t + H - m.b) / 2;
+        children.push(svg('text', { x: 12, y: yc, 'text-anchor': 'middle', transform: 'rotate(-90 12 ' + yc + ')', class: 'axis-label', 'data-axis': 'y' }, opts.ylabel));
       }
       children.push(svg('line', { x1: m.l, x2: m.l, y1: m.t, y2: H - m.b, class: 'axis' }));
       children.push(svg('line', { x1: m.l, x2: W - m.r, y1: H - m.b, y2: H - m.b, class: 'axis' }));
     }
     lines.forEach((line, n) => {
+      const legend = svg('text', { x: W - m.r - 4, y: m.t + 12 + 13 * n, 'text-anchor': 'end', class: 'legend', fill: line.colour }, line.label);
+      if (line.dots) {
+        const g = svg('g', Object.assign({ class: 'dots', fill: line.colour }, line.attrs || {}));
+        for (let k = 0; k < line.x.length; k++) {
+          const y = line.y[k];
+          if (y === null || !Number.isFinite(y) || !Number.isFinite(line.x[k])) continue;
+          g.appendChild(svg('circle', { cx: px(line.x[k]).toFixed(1), cy: py(y).toFixed(1), r: 2.5 }));
+        }
+        children.push(g, legend);
+        return;
+      }
       let d = '';
       let pen = false;
       for (let k = 0; k < line.x.length; k++) {
@@ -207,8 +244,7 @@
         pen = true;
       }
       const attrs = Object.assign({ d: d || 'M0 0', class: 'series', stroke: line.colour }, line.attrs || {});
-      children.push(svg('path', attrs));
-      children.push(svg('text', { x: W - m.r - 4, y: m.t + 12 + 13 * n, 'text-anchor': 'end', class: 'legend', fill: line.colour }, line.label));
+      children.push(svg('path', attrs), legend);
     });
     el.replaceChildren(...children);
   }
@@ -231,6 +267,37 @@
       };
     });
     chart(id, lines, { xfmt: (x) => String(Math.round(x)), log: figure !== 'diversity' });
+  }
+
+  // ---- a run of several objectives: no best design, its front instead ----
+
+  function drawPareto(run) {
+    const s = run.summary;
+    const names = s.objectives;
+    const p = run.pareto;
+    const byGeneration = { xfmt: (x) => String(Math.round(x)), xlabel: 'generation' };
+    chart('chart-hypervolume', [
+      { label: 'hypervolume', x: p.g, y: p.hypervolume, colour: COLOURS[0], attrs: { 'data-count': p.g.length, 'data-series': 'hypervolume' } },
+    ], byGeneration);
+    chart('chart-front-size', [
+      { label: 'designs in the front', x: p.g, y: p.front, colour: COLOURS[2], attrs: { 'data-count': p.g.length, 'data-series': 'front' } },
+    ], byGeneration);
+    // The first two objectives, each minimised.
+    const points = s.front_points;
+    chart('chart-front', [{
+      label: points.length + ' designs',
+      x: points.map((q) => q[0]),
+      y: points.map((q) => q[1]),
+      colour: COLOURS[1],
+      dots: true,
+      attrs: { 'data-count': points.length },
+    }], { xfmt: tick, xlabel: names[0], ylabel: names[1] || '' });
+    let caption = 'the front: ' + (names[1] || '') + ' against ' + names[0];
+    if (names.length > 2) caption += ' (the first two of ' + names.length + ' objectives)';
+    if (s.front !== null && points.length < s.front) {
+      caption += '; ' + points.length + ' of its ' + count(s.front) + ' designs, evenly along ' + names[0];
+    }
+    setText('front-caption', caption);
   }
 
   // ---- the driveline time history, computed by the dashboard on demand ----
@@ -319,7 +386,7 @@
         cell(s.generation === null ? '\u2014' : s.generation + (s.generations ? ' / ' + s.generations : ''), 'num generation'),
         cell(s.state, 'state'),
         cell(s.stop_reason || '', 'stop-reason'),
-        cell(fmt(s.best_fitness), 'num best'),
+        cell(s.objectives.length ? 'hypervolume ' + fmt(s.hypervolume) : fmt(s.best_fitness), 'num best'),
       ], { 'data-run': s.id });
       if (s.id === current) tr.className = 'selected';
       tr.addEventListener('click', () => { window.location.hash = '#run=' + encodeURIComponent(s.id); });
@@ -338,6 +405,18 @@
     setText('run-problem', s.problem);
     setText('generation', s.generation === null ? '\u2014' : String(s.generation));
     setText('generations', s.generations ? 'of ' + s.generations + ' (0 to ' + (s.generations - 1) + ')' : '');
+    // A run of several objectives shows its front, hypervolume and objectives instead of a best
+    // design (it has none), and no time history of one.
+    const multi = s.objectives.length > 0;
+    for (const id of ['card-best', 'figure-best', 'figure-mean', 'genes-section']) $(id).hidden = multi;
+    for (const id of ['card-front', 'card-hypervolume', 'figure-front', 'figure-hypervolume', 'figure-front-size']) $(id).hidden = !multi;
+    const front = $('front-size');
+    front.textContent = count(s.front);
+    front.setAttribute('data-value', s.front === null ? '' : String(s.front));
+    setText('objective-names', s.objectives.join(', '));
+    const hv = $('hypervolume');
+    hv.textContent = fmt(s.hypervolume);
+    hv.setAttribute('data-value', s.hypervolume === null ? '' : String(s.hypervolume));
     const best = $('best-fitness');
     best.textContent = fmt(s.best_fitness);
     best.setAttribute('data-value', s.best_fitness === null ? '' : String(s.best_fitness));
@@ -358,8 +437,12 @@
     tr.hidden = !s.truncated;
     tr.textContent = s.truncated ? 'History truncated at ' + count(s.points) + ' points: later generations are not drawn.' : '';
 
-    islandChart('chart-best', run, 'best');
-    islandChart('chart-mean', run, 'mean');
+    if (multi) {
+      drawPareto(run);
+    } else {
+      islandChart('chart-best', run, 'best');
+      islandChart('chart-mean', run, 'mean');
+    }
     islandChart('chart-diversity', run, 'diversity');
 
     fill('genes', s.best_genes.map((g) => row([cell(g.name), cell(fmt(g.value), 'num'), cell(g.unit)], { 'data-gene': g.name })));
@@ -386,8 +469,8 @@
       cell(p.state || 'waiting'), cell(p.alive ? 'up' : 'gone'),
     ], { 'data-process': p.id })));
 
-    $('trace-section').hidden = !s.driveline;
-    if (s.driveline && s.best_genes.length) maybeFetchTrace(s);
+    $('trace-section').hidden = !s.driveline || multi;
+    if (s.driveline && !multi && s.best_genes.length) maybeFetchTrace(s);
   }
 
   // ---- wiring ----
