@@ -6,6 +6,8 @@
 //! (genes by name and objectives of every design of the front), history.csv (per generation and
 //! island: front size, hypervolume, diversity, evaluations) and pareto.png (the 2-D front, or
 //! every pair of objectives, with the original design marked for the driveline).
+//! `--dashboard ADDR` serves the dashboard as for one objective: the page shows the front, its
+//! hypervolume per generation and the objectives instead of a best design.
 //!
 //! With `--verify`, a run whose closed generations used the values of an evaluator caught lying
 //! is replayed from its start without them, as a single-objective run is.
@@ -13,14 +15,11 @@
 //! With `--host-islands` the process runs only those islands, as for one objective; its archive,
 //! front and hypervolume are those of its islands, and the run needs `[problem] reference_point`
 //! (each process would derive another).
-//!
-//! Not yet for several objectives, and refused by name: `--dashboard` (the page shows one
-//! fitness).
 
 use std::path::Path;
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use super::coordinator::{
@@ -43,7 +42,6 @@ use crate::project::Project;
 /// Runs the multi-objective optimisation of `project` (read by the coordinator command from
 /// `config`) to the end, writing into `out`.
 pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Project) -> Result<()> {
-    refuse_bus_flags(args)?;
     let doc = &project.doc;
     let spec = ProblemSpec::from_document(doc).context("invalid [problem]")?;
     let names = spec.objective_names().unwrap_or_default();
@@ -84,14 +82,18 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
     let local = args
         .local_evaluators
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let session = SessionOptions {
+    let session_options = SessionOptions {
         listen: args.listen.clone(),
         connect: args.connect.clone(),
         zenoh_config: args.zenoh_config.clone(),
         multicast_scouting: args.zenoh_config.is_none().then_some(false),
-    }
-    .open()
-    .await?;
+    };
+    // As for one objective: an address in use stops the run before its session opens, and the
+    // page follows the run from its first status.
+    let web =
+        super::dashboard::bind_for_coordinator(args.dashboard.as_deref(), &session_options).await?;
+    let session = session_options.open().await?;
+    let dashboard = super::dashboard::start_in_coordinator(web, &session, args.quiet).await?;
     let mut options = CoordinatorOptions::new(&args.run_id, &text, problem.variables().len());
     options.local_evaluators = local;
     options.dispatcher.lease_timeout = std::time::Duration::from_secs_f64(args.lease_timeout);
@@ -146,6 +148,10 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
         .publish_last_status(serde_json::to_value(tracker.status())?)
         .await?;
     let wall = started.elapsed().as_secs_f64();
+    if let Some(dashboard) = &dashboard {
+        let within = super::coordinator::DASHBOARD_SETTLE;
+        dashboard.settle(&args.run_id, within).await;
+    }
     let bus = evaluator.bus_status();
     evaluator.close().await;
     let _ = session.close().await;
@@ -205,7 +211,8 @@ fn generations(
         };
         let record = archipelago
             .step_with(&mut bus, exchange.as_mut())
-            .map_err(|e| anyhow::anyhow!("generation failed: {e}"))?;
+            .map_err(|e| anyhow::anyhow!("generation failed: {e}"))?
+            .clone();
         if must_replay(&mut evaluator, record.generation) {
             archipelago = start.clone();
             if let Some(dir) = checkpoints {
@@ -213,7 +220,8 @@ fn generations(
             }
             continue;
         }
-        tracker.pareto_generation(record, names);
+        // The archive's designs too: the dashboard draws the front.
+        tracker.pareto_generation(&record, names, archipelago.archive());
         evaluator.publish_status(serde_json::to_value(tracker.status())?);
         bar.set_position(record.generation + 1);
         bar.set_message(format!(
@@ -234,21 +242,6 @@ fn write_checkpoint(dir: &Path, archipelago: &ParetoArchipelago) -> Result<()> {
         .checkpoint()
         .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
     store_checkpoint(dir, &checkpoint)
-}
-
-/// What a run of several objectives cannot do yet.
-fn refuse_bus_flags(args: &Args) -> Result<()> {
-    let given = [(
-        "--dashboard",
-        args.dashboard.is_some(),
-        "the page shows one fitness",
-    )];
-    if let Some((flag, _, why)) = given.iter().find(|(_, set, _)| *set) {
-        bail!(
-            "{flag} is not available for a run of several objectives ([ga] algorithm = \"nsga2\") yet: {why}; leave it out"
-        );
-    }
-    Ok(())
 }
 
 fn progress(generations: u64, names: &[String], quiet: bool) -> ProgressBar {

@@ -2,8 +2,8 @@
 //! its outputs (result.json with the front, pareto.csv, history.csv, pareto.png) agree with each
 //! other, a run is the same bit for bit with one or two evaluator threads and with two
 //! evaluator processes over the bus, a run killed with SIGKILL resumes to the uninterrupted
-//! result, an evaluator caught lying by `--verify` leaves the in-process front, and what it
-//! cannot do yet is refused by name.
+//! result, an evaluator caught lying by `--verify` leaves the in-process front, and settings that
+//! do not fit several objectives are refused with the field and what is allowed.
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -302,7 +302,7 @@ fn a_lying_evaluator_is_caught_and_the_multi_objective_run_ends_as_in_process() 
 }
 
 #[test]
-fn what_a_multi_objective_run_cannot_do_is_refused_by_name() {
+fn settings_that_do_not_fit_several_objectives_are_refused_with_what_is_allowed() {
     // A split run of a derived reference point: each process would derive its own.
     let out = Command::new(COORDINATOR)
         .args([
@@ -437,7 +437,24 @@ fn the_status_on_the_bus_carries_the_front_and_its_hypervolume() {
     runtime.block_on(async { session.close().await.unwrap() });
     let (ga, generations) = finished;
     let r = result(&out);
-    assert_eq!(ga.front, Some(r["front"].as_array().unwrap().len() as u64));
+    let front = r["front"].as_array().unwrap();
+    assert_eq!(ga.front, Some(front.len() as u64));
+    // The front's points, every design while there are at most 200.
+    let points: Vec<Vec<Option<f64>>> = front
+        .iter()
+        .map(|d| {
+            vec![
+                d["objectives"]["f1"].as_f64(),
+                d["objectives"]["f2"].as_f64(),
+            ]
+        })
+        .collect();
+    if front.len() <= dlga::bus::status::MAX_FRONT_POINTS {
+        assert_eq!(ga.front_points, points);
+    } else {
+        assert_eq!(ga.front_points.len(), dlga::bus::status::MAX_FRONT_POINTS);
+        assert!(ga.front_points.iter().all(|p| points.contains(p)));
+    }
     assert_eq!(ga.hypervolume, r["hypervolume"].as_f64());
     assert_eq!(ga.objectives, ["f1", "f2"]);
     assert_eq!(ga.generation, Some(11));
