@@ -453,3 +453,86 @@ fn an_evaluator_wrong_for_one_percent_of_its_items_is_caught_and_the_history_is_
     assert!(line.contains("host="), "{line}");
     runtime.block_on(liar.stop());
 }
+
+#[test]
+#[ignore = "system test (processes, TLS): .ci/run runs it with --ignored"]
+fn an_evaluator_certificate_that_expires_during_a_run_closes_its_link_and_it_says_so() {
+    // An evaluator's certificate of the test CA valid for 15 s from now, the examples' mTLS
+    // configs (which close a link when the other end's certificate expires).
+    let pki = crate::bus_common::Pki::with(&["--expiring", "15"]);
+    let coordinator_config = pki.example("zenoh-mtls-coordinator.json5", "coordinator.json5", &[]);
+    let evaluator_config = pki.example(
+        "zenoh-mtls-evaluator.json5",
+        "evaluator.json5",
+        &[
+            ("certs/evaluator.pem", "certs/expiring.pem"),
+            ("certs/evaluator.key", "certs/expiring.key"),
+        ],
+    );
+    let tmp = tempfile::tempdir().unwrap();
+    let endpoint = free_endpoint().replace("tcp/", "tls/");
+    // The paper's problem, so that the link carries little traffic (one simulation an item) and
+    // the run outlasts the certificate.
+    let mut coordinator = Proc(
+        Command::new(env!("CARGO_BIN_EXE_coordinator"))
+            .args([
+                "--config",
+                concat!(env!("CARGO_MANIFEST_DIR"), "/configs/paper.toml"),
+                "--quiet",
+                "--run-id",
+                "expiry",
+                "--generations",
+                "100000",
+                "--local-evaluators",
+                "0",
+                "--zenoh-config",
+            ])
+            .arg(&coordinator_config)
+            .args(["--listen", &endpoint, "--out"])
+            .arg(tmp.path())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start the coordinator binary"),
+    );
+    let coordinator_log = lines_of(coordinator.0.stderr.take().unwrap());
+    let mut evaluator = evaluator_with(
+        &endpoint,
+        "expiry",
+        &["--zenoh-config", &evaluator_config.display().to_string()],
+        Stdio::piped(),
+    );
+    let evaluator_log = lines_of(evaluator.0.stderr.take().unwrap());
+    // It joins and computes: generations close, with no evaluator of the coordinator's own.
+    poll_until(
+        "a generation computed by the evaluator",
+        Duration::from_secs(60),
+        || checkpoint_generation(tmp.path()).is_some(),
+    );
+    // When its certificate expires, the coordinator closes the link and the evaluator says why.
+    expect_line(&coordinator_log, &["remote certificate chain expired"]);
+    let line = expect_line(&evaluator_log, &["TLS certificate has expired"]);
+    assert!(
+        line.contains("expiring.pem") && line.contains("renew"),
+        "{line}"
+    );
+    // Started again with it, it is refused at once, with the same reason.
+    let out = Command::new(env!("CARGO_BIN_EXE_evaluator"))
+        .args([
+            "--connect",
+            &endpoint,
+            "--run-id",
+            "expiry",
+            "--zenoh-config",
+        ])
+        .arg(&evaluator_config)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("expiring.pem") && err.contains("expired at"),
+        "{err}"
+    );
+    drop(coordinator);
+}

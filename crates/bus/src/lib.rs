@@ -5,7 +5,8 @@
 //! - [`wire`]: versioned, size-limited bincode messages and the spec content hash.
 //! - [`dispatcher`]: the coordinator's lease state machine (no sockets, no clock; tested in memory).
 //! - [`discovery`]: the runs a session can reach (coordinators' liveliness tokens).
-//! - [`session`]: opening a Zenoh session from endpoints and an optional Zenoh config file.
+//! - [`session`]: opening a Zenoh session from endpoints and an optional Zenoh config file;
+//!   `certificate`: when this process's own TLS certificate expires (refused before, said when).
 //! - [`evaluator`]: the evaluator node: pull work, evaluate on K threads, publish fitness.
 //! - [`coordinator`]: [`ZenohEvaluator`], the GA's `BatchEvaluator` over the bus; `local`: its own
 //!   evaluator threads, restarted if they stop.
@@ -20,6 +21,7 @@
 //! and a fast one gets more; they publish results with `CongestionControl::Block`; their
 //! liveliness tokens tell the coordinator when one is gone.
 
+mod certificate;
 pub mod coordinator;
 pub mod discovery;
 pub mod dispatcher;

@@ -7,6 +7,7 @@
 
 use std::path::PathBuf;
 
+use super::certificate::OwnCertificate;
 use super::BusError;
 
 /// How to open a session.
@@ -73,14 +74,19 @@ impl SessionOptions {
         Ok(config)
     }
 
-    /// Opens the session.
+    /// Opens the session; refuses a TLS certificate of its own that has expired, and says in the
+    /// log when one expires later.
     pub async fn open(&self) -> Result<zenoh::Session, BusError> {
         let config = self.to_config()?;
+        let certificates = OwnCertificate::of(&config)?;
+        for certificate in &certificates {
+            certificate.check_valid(std::time::SystemTime::now())?;
+        }
         let mode = config
             .get_json("mode")
             .map(|m| m.trim_matches('"').to_string())
             .unwrap_or_else(|_| "peer".into());
-        zenoh::open(config).await.map_err(|e| {
+        let session = zenoh::open(config).await.map_err(|e| {
             BusError::Zenoh(if mode == "client" {
                 format!(
                     "cannot open the Zenoh session as a client of a router (connect {:?}): {e}; check that a router listens there (router --listen tcp/0.0.0.0:7447 on that host) and that every process of the run uses the same mode",
@@ -92,7 +98,11 @@ impl SessionOptions {
                     self.listen, self.connect
                 )
             })
-        })
+        })?;
+        for certificate in certificates {
+            certificate.watch();
+        }
+        Ok(session)
     }
 }
 

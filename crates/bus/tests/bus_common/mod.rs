@@ -202,11 +202,17 @@ pub struct Pki {
 
 impl Pki {
     pub fn new() -> Self {
+        Self::with(&[])
+    }
+
+    /// The PKI with further options of the script (e.g. `--expiring 10`).
+    pub fn with(options: &[&str]) -> Self {
         let dir = tempfile::tempdir().expect("create a temporary directory");
         let script = repository().join("scripts/make-test-certs.sh");
         let out = Command::new("bash")
             .arg(&script)
             .arg(dir.path().join("certs"))
+            .args(options)
             .output()
             .unwrap_or_else(|e| panic!("cannot run bash {}: {e}", script.display()));
         assert!(
