@@ -194,6 +194,24 @@ fn in_lanes<const L: usize>(
 
 /// Runs the window, handing every whole step to `sink`.
 fn run(stepper: &mut Stepper<'_>, steps: usize, sink: &mut impl Sink) -> Result<(), Fault> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, just checked.
+        return unsafe { run_avx2(stepper, steps, sink) };
+    }
+    run_here(stepper, steps, sink)
+}
+
+/// [`run`] in 256-bit registers where the compiler finds them: a row's sums of the exact step's
+/// product side by side. AVX2 without FMA, as [`lanes`], so the bits are those of SSE2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn run_avx2(stepper: &mut Stepper<'_>, steps: usize, sink: &mut impl Sink) -> Result<(), Fault> {
+    run_here(stepper, steps, sink)
+}
+
+#[inline(always)]
+fn run_here(stepper: &mut Stepper<'_>, steps: usize, sink: &mut impl Sink) -> Result<(), Fault> {
     let mut state = Box::new(stepper.initial());
     let mut work = [state.clone(), state.clone()];
     stepper.load(&state);

@@ -516,6 +516,7 @@ impl<'d> Stepper<'d> {
     /// Advances the current whole step by one exact step and returns true, unless a corner of
     /// the input torque lies inside the step or a lash leaves its mode during it: then returns
     /// false with the current step untouched, to be taken in sub-steps ([`Stepper::substeps`]).
+    #[inline(always)]
     pub fn exact_step(&mut self) -> Result<bool, Fault> {
         let whole = self.position;
         // The quadratic hold cannot follow a corner of the input torque.
