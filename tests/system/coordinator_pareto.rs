@@ -98,7 +98,7 @@ fn the_outputs_of_a_zdt1_run_agree_and_do_not_depend_on_the_threads() {
     assert_eq!(rows.len(), 30 * 4);
     let last: f64 = rows[rows.len() - 1][10].parse().unwrap();
     assert_eq!(last, r["hypervolume"].as_f64().unwrap());
-    // After 30 generations the front is still well above ZDT1's (0.088 of 2/3, measured), and
+    // After 30 generations the front is still well above ZDT1's (0.150 of 2/3, measured), and
     // better than after the first.
     let first: f64 = rows[3][10].parse().unwrap();
     assert!(first < last && last < 2.0 / 3.0, "{first} {last}");

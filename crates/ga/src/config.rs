@@ -7,7 +7,9 @@
 //! (4 islands x 20 x 100 generations): tournament of 4, three-point gene exchange (the paper's
 //! crossover with more cross-sites) with Pc 0.9, polynomial mutation with eta 20 and Pm = 1/n,
 //! elitism 1, reflection at the bounds. Gene exchange suits problems whose variables act fairly
-//! independently; SBX and BLX-alpha are there for strongly coupled ones.
+//! independently; SBX and BLX-alpha are there for strongly coupled ones. With `algorithm =
+//! "nsga2"` two defaults differ, measured on ZDT1-3 and DTLZ2 (4 islands x 20 x 250
+//! generations): seven cross-sites instead of three and Pc 1 instead of 0.9.
 
 use super::bounds::BoundsPolicy;
 use super::crossover::{BinaryCrossover, RealCrossover};
@@ -76,8 +78,11 @@ pub struct GaConfig {
     /// The `elitism` best members of each island survive a generation intact.
     pub elitism: usize,
     pub selection: Selection,
+    /// By default three-point gene exchange for real genes (seven points with NSGA-II), uniform
+    /// exchange for bits.
     pub crossover: CrossoverConfig,
-    /// Probability that a pair of parents is crossed (else the children are copies).
+    /// Probability that a pair of parents is crossed (else the children are copies); by default
+    /// 0.9, and 1 with NSGA-II.
     pub crossover_rate: f64,
     pub mutation: MutationConfig,
     /// Probability per gene (real) or per bit (binary); `None`: one over the number of genes or bits.
@@ -170,7 +175,16 @@ impl GaConfig {
             other => other,
         };
 
-        let points = f.usize_or("crossover_points", 3, 1, 1_000_000)?;
+        // NSGA-II's own defaults (benchmarks.md, "NSGA-II against pygmo and DEAP"): its
+        // environmental selection keeps the parents anyway, so an uncrossed pair only adds near
+        // copies of them (Pc 1); seven cross-sites mix the genes more than three, and an odd
+        // number exchanges half of them on average (an even number p only about p / (2p + 2),
+        // as both ends stay with their parent), which measured better on every problem.
+        let (default_points, default_rate) = match algorithm {
+            Algorithm::Nsga2 => (7, 1.0),
+            Algorithm::Generational => (3, 0.9),
+        };
+        let points = f.usize_or("crossover_points", default_points, 1, 1_000_000)?;
         let alpha = f.f64_or("blx_alpha", 0.5, 0.0, 10.0)?;
         let sbx_eta = f.f64_or("sbx_eta", 15.0, 0.0, 1000.0)?;
         let crossover = if binary {
@@ -198,7 +212,7 @@ impl GaConfig {
                 },
             )
         };
-        let crossover_rate = f.f64_or("crossover_rate", 0.9, 0.0, 1.0)?;
+        let crossover_rate = f.f64_or("crossover_rate", default_rate, 0.0, 1.0)?;
 
         let sigma = f.opt_f64_above("gaussian_sigma", 0.0, 10.0)?.unwrap_or(0.1);
         let b = f.opt_f64_above("non_uniform_b", 0.0, 100.0)?.unwrap_or(5.0);

@@ -146,7 +146,9 @@ impl Breeding {
             let mut c2 = pair[1].clone();
             if rng.random::<f64>() < self.crossover_rate {
                 match self.crossover {
-                    CrossoverConfig::Real(x) => x.cross(&mut c1.genes, &mut c2.genes, rng),
+                    CrossoverConfig::Real(x) => {
+                        x.cross(&mut c1.genes, &mut c2.genes, &self.variables, rng)
+                    }
                     CrossoverConfig::Binary(x) => x.cross(&mut c1.bits, &mut c2.bits, rng),
                 }
             }

@@ -99,6 +99,22 @@ fn defaults_are_the_tuned_real_coded_settings() {
         (ga.crossover_rate, ga.mutation_rate, ga.failure_penalty),
         (0.9, None, f64::INFINITY)
     );
+    let multi = GaConfig::from_document(&doc("[ga]\nalgorithm = \"nsga2\""), None).unwrap();
+    assert_eq!(
+        (multi.crossover, multi.crossover_rate),
+        (
+            CrossoverConfig::Real(RealCrossover::MultiPoint { points: 7 }),
+            1.0
+        ),
+        "NSGA-II's own defaults"
+    );
+    let pinned = "[ga]\nalgorithm = \"nsga2\"\ncrossover_points = 3\ncrossover_rate = 0.9";
+    let pinned = GaConfig::from_document(&doc(pinned), None).unwrap();
+    assert_eq!(
+        (pinned.crossover, pinned.crossover_rate),
+        (ga.crossover, ga.crossover_rate),
+        "and set values override them"
+    );
     let small = GaConfig::from_document(&doc("[ga]\npopulation = 3"), None).unwrap();
     assert_eq!(
         small.selection,

@@ -1,5 +1,5 @@
 //! Operator properties with fixed seeds: children inside the bounds, bit-flip rate, SBX spread
-//! factor distribution, binary decoding round trip.
+//! factor distribution (unbounded and bounded), binary decoding round trip.
 
 use dlga_ga::bounds::BoundsPolicy;
 use dlga_ga::crossover::{BinaryCrossover, RealCrossover};
@@ -70,7 +70,7 @@ fn real_operators_keep_children_within_bounds() {
                     let mut b = random_genes(&mut rng, &vars);
                     policy.repair_all(&mut a, &vars);
                     policy.repair_all(&mut b, &vars);
-                    c.cross(&mut a, &mut b, &mut rng);
+                    c.cross(&mut a, &mut b, &vars, &mut rng);
                     let progress = rng.random::<f64>();
                     m.mutate(&mut a, &vars, 0.5, progress, &mut rng);
                     m.mutate(&mut b, &vars, 1.0, progress, &mut rng);
@@ -147,18 +147,36 @@ fn bit_flip_rate_matches_probability() {
     }
 }
 
-/// The SBX spread factor's distribution function: 0.5 b^(eta+1) up to 1, 1 - 0.5 b^-(eta+1) beyond.
-fn sbx_cdf(b: f64, eta: f64) -> f64 {
-    if b <= 1.0 {
-        0.5 * b.powf(eta + 1.0)
-    } else {
-        1.0 - 0.5 * b.powf(-(eta + 1.0))
-    }
+/// The SBX spread factor's distribution function: 0.5 b^(eta+1) up to 1, 1 - 0.5 b^-(eta+1)
+/// beyond; cut off at `limit` (infinite for no bound) and scaled to end at 1.
+fn sbx_cdf(b: f64, eta: f64, limit: f64) -> f64 {
+    let unbounded = |b: f64| {
+        if b <= 1.0 {
+            0.5 * b.powf(eta + 1.0)
+        } else {
+            1.0 - 0.5 * b.powf(-(eta + 1.0))
+        }
+    };
+    unbounded(b.min(limit)) / unbounded(limit)
+}
+
+/// Largest distance between the empirical distribution function of `xs` and `cdf`
+/// (Kolmogorov-Smirnov), against its 1 % critical value.
+fn assert_distributed(mut xs: Vec<f64>, cdf: impl Fn(f64) -> f64, what: &str) {
+    xs.sort_by(f64::total_cmp);
+    let n = xs.len() as f64;
+    let d = xs
+        .iter()
+        .enumerate()
+        .map(|(i, &x)| (cdf(x) - (i as f64 + 0.5) / n).abs())
+        .fold(0.0, f64::max);
+    assert!(d < 1.63 / n.sqrt() + 1.0 / n, "{what}: KS distance {d}");
 }
 
 #[test]
 fn sbx_spread_factor_follows_its_distribution() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let free = Variable::numbered(1, f64::NEG_INFINITY, f64::INFINITY);
     for eta in [1.0, 2.0, 15.0] {
         let (p1, p2) = (0.4, 0.6);
         let mut betas = Vec::new();
@@ -167,10 +185,10 @@ fn sbx_spread_factor_follows_its_distribution() {
         for _ in 0..trials {
             let mut a = [p1];
             let mut b = [p2];
-            RealCrossover::Sbx { eta }.cross(&mut a, &mut b, &mut rng);
+            RealCrossover::Sbx { eta }.cross(&mut a, &mut b, &free, &mut rng);
             assert!(
                 (a[0] + b[0] - (p1 + p2)).abs() < 1e-12,
-                "SBX keeps the parents' mean"
+                "unbounded SBX keeps the parents' mean"
             );
             if a[0] == p1 && b[0] == p2 {
                 untouched += 1;
@@ -184,15 +202,36 @@ fn sbx_spread_factor_follows_its_distribution() {
             (untouched as f64 - half).abs() < 5.0 * half.sqrt() / 1.4,
             "{untouched}"
         );
-        // Empirical distribution function against the analytic one (Kolmogorov-Smirnov style).
-        betas.sort_by(f64::total_cmp);
-        let n = betas.len() as f64;
-        let d = betas
-            .iter()
-            .enumerate()
-            .map(|(i, &b)| (sbx_cdf(b, eta) - (i as f64 + 0.5) / n).abs())
-            .fold(0.0, f64::max);
-        assert!(d < 1.63 / n.sqrt() + 1.0 / n, "eta {eta}: KS distance {d}");
+        assert_distributed(
+            betas,
+            |b| sbx_cdf(b, eta, f64::INFINITY),
+            &format!("eta {eta}"),
+        );
+    }
+}
+
+#[test]
+fn bounded_sbx_cuts_each_side_off_at_its_bound() {
+    // Parents 0.1 and 0.3 in [0, 1]: the lower child may spread to at most 2 half-distances
+    // below the middle (onto 0), the upper one to 8 above it (onto 1), each side's spread
+    // following the unbounded distribution cut off there.
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let vars = Variable::numbered(1, 0.0, 1.0);
+    let (p1, p2) = (0.1, 0.3);
+    let (mid, half) = (0.2, 0.1);
+    for eta in [0.0, 2.0, 15.0] {
+        let (mut below, mut above) = (Vec::new(), Vec::new());
+        for _ in 0..100_000 {
+            let mut a = [p1];
+            let mut b = [p2];
+            RealCrossover::Sbx { eta }.cross(&mut a, &mut b, &vars, &mut rng);
+            if a[0] != p1 {
+                below.push((mid - a[0].min(b[0])) / half);
+                above.push((a[0].max(b[0]) - mid) / half);
+            }
+        }
+        assert_distributed(below, |b| sbx_cdf(b, eta, 2.0), &format!("eta {eta} below"));
+        assert_distributed(above, |b| sbx_cdf(b, eta, 8.0), &format!("eta {eta} above"));
     }
 }
 

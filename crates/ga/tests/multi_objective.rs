@@ -518,11 +518,12 @@ fn nsga2_on_zdt1_reaches_the_analytic_hypervolume() {
     assert_eq!(r.evaluations, 25_000);
     assert_eq!((r.front.len(), r.archive.len()), (100, 100));
     let last = r.hypervolume[249];
-    // Measured with the [ga] defaults (three-point gene exchange, polynomial mutation): 0.660288
-    // for this seed, 0.66029 to 0.66102 over seeds 1 to 20. No front of 100 points reaches 2/3:
-    // an optimised placement of 100 points on the true front gives 0.66173, 0.0049 short, so the
-    // bound is 1.5 times that floor. After 100 generations this run is 0.025 short (0.641222),
-    // and BLX-alpha (0.013 short) or SBX (over 0.19) with the same budget fail it.
+    // Measured with the single-objective [ga] defaults (three-point gene exchange, Pc 0.9,
+    // polynomial mutation): 0.660288 for this seed, 0.66029 to 0.66102 over seeds 1 to 20. No
+    // front of 100 points reaches 2/3: an optimised placement of 100 points on the true front
+    // gives 0.66173, 0.0049 short, so the bound is 1.5 times that floor. After 100 generations
+    // this run is 0.025 short (0.641222); with the same budget BLX-alpha (0.013 short) fails it
+    // and SBX only just meets it (0.659260, 0.0074 short).
     assert!(
         (2.0 / 3.0 - last) < 0.0075 && last < 2.0 / 3.0,
         "hypervolume {last}"

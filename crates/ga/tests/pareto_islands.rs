@@ -68,7 +68,7 @@ fn four_islands_of_twenty_reach_zdt1s_front_and_exchange_non_dominated_members()
     assert_eq!(r.evaluations + r.cache_hits, 4 * 20 * 250);
     let last = r.history.last().expect("history").hypervolume;
     // 2/3 is the whole area under ZDT1's front; the archive (up to 1,000 designs) of four
-    // 20-member islands comes within 0.0075 of it (measured 0.66146 with 210 designs for this
+    // 20-member islands comes within 0.0075 of it (measured 0.66266 with 261 designs for this
     // seed), the bound a single population of 100 meets with the same number of evaluations.
     assert!(
         last < 2.0 / 3.0 && 2.0 / 3.0 - last < 0.0075,
