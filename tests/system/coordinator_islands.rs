@@ -121,27 +121,38 @@ fn two_halves(config: &Path, root: &Path, run_id: &str, extra: &[&str]) {
     finish(second, "the coordinator hosting islands 2-3");
 }
 
-#[test]
-#[ignore = "system test (split runs): .ci/run runs it with --ignored"]
-fn two_processes_give_the_one_process_history() {
+/// history.csv rows of both halves of `project` (into `a` and `b` of the returned directory,
+/// run id `NAME-split`) beside those of the one-process run (`whole`, `NAME-whole`): the header,
+/// the whole run's rows and the halves' in the same (generation, island) order.
+fn whole_and_split(project: &str, name: &str) -> (tempfile::TempDir, Vec<String>, Rows, Rows) {
     let root = tempfile::tempdir().unwrap();
     let config = root.path().join("project.toml");
-    std::fs::write(&config, PROJECT).unwrap();
+    std::fs::write(&config, project).unwrap();
     let whole = root.path().join("whole");
     finish(
-        coordinator(&config, &whole, "islands-whole", &[]),
+        coordinator(&config, &whole, &format!("{name}-whole"), &[]),
         "the one-process run",
     );
-    two_halves(&config, root.path(), "islands-split", &[]);
-
+    two_halves(&config, root.path(), &format!("{name}-split"), &[]);
     let (header, whole_rows) = rows(&whole);
     let (_, a_rows) = rows(&root.path().join("a"));
     let (_, b_rows) = rows(&root.path().join("b"));
     assert!(a_rows.iter().all(|r| r[1] == "0" || r[1] == "1"));
     assert!(b_rows.iter().all(|r| r[1] == "2" || r[1] == "3"));
-    let mut split: Vec<Vec<String>> = a_rows.into_iter().chain(b_rows).collect();
+    let mut split: Rows = a_rows.into_iter().chain(b_rows).collect();
     let key = |r: &Vec<String>| (r[0].parse::<u64>().unwrap(), r[1].parse::<u32>().unwrap());
     split.sort_by_key(key);
+    (root, header, whole_rows, split)
+}
+
+/// history.csv rows, split into fields.
+type Rows = Vec<Vec<String>>;
+
+#[test]
+#[ignore = "system test (split runs): .ci/run runs it with --ignored"]
+fn two_processes_give_the_one_process_history() {
+    let (root, header, whole_rows, split) = whole_and_split(PROJECT, "islands");
+    let whole = root.path().join("whole");
     assert_eq!(whole_rows.len(), 14 * 4);
     assert_eq!(split.len(), whole_rows.len());
     let column = |name: &str| header.iter().position(|h| h == name).unwrap();
@@ -224,22 +235,8 @@ fn joint_front(fronts: &[&serde_json::Value]) -> std::collections::BTreeSet<Vec<
 #[test]
 #[ignore = "system test (split runs): .ci/run runs it with --ignored"]
 fn two_processes_of_nsga2_islands_give_the_one_process_islands_and_front() {
-    let root = tempfile::tempdir().unwrap();
-    let config = root.path().join("zdt1.toml");
-    std::fs::write(&config, PARETO_PROJECT).unwrap();
+    let (root, header, whole_rows, split) = whole_and_split(PARETO_PROJECT, "pareto");
     let whole = root.path().join("whole");
-    finish(
-        coordinator(&config, &whole, "pareto-whole", &[]),
-        "the one-process run",
-    );
-    two_halves(&config, root.path(), "pareto-split", &[]);
-
-    let (header, whole_rows) = rows(&whole);
-    let (_, a_rows) = rows(&root.path().join("a"));
-    let (_, b_rows) = rows(&root.path().join("b"));
-    let mut split: Vec<Vec<String>> = a_rows.into_iter().chain(b_rows).collect();
-    let key = |r: &Vec<String>| (r[0].parse::<u64>().unwrap(), r[1].parse::<u32>().unwrap());
-    split.sort_by_key(key);
     assert_eq!(whole_rows.len(), 14 * 4);
     assert_eq!(split.len(), whole_rows.len());
     // Every island's column bit for bit, except how its children divide into evaluations and
