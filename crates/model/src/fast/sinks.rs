@@ -295,7 +295,7 @@ impl Sink for ObjectiveSink {
 
 impl ObjectiveSink {
     /// Feeds the trackers from `view`; `load` holds the net torques when a term needs them.
-    #[inline]
+    #[inline(always)]
     pub fn track(&mut self, n: usize, stepper: &Stepper<'_>, view: &impl View, load: &[f64]) {
         let h = self.step;
         let net = &stepper.net;
