@@ -18,6 +18,11 @@
 //!
 //! Between generations the whole state can be taken as a [`ParetoCheckpoint`] and a run resumed
 //! from it with the same configuration, continuing exactly as the original would have.
+//!
+//! A process may run only some of the islands ([`ParetoArchipelago::host_only`]): emigrants to
+//! and from the others cross through a [`MigrantExchange`], each with its evaluation flattened
+//! as it travels, and every hosted island has the history it has in one process. The archive
+//! (and so the front and the run's hypervolume) is then of the hosted islands' children.
 
 use crate::archipelago::{
     check_emigrants, hosted_set, listed, needed_sources, sends_elsewhere, EmigrantError,
