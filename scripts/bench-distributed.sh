@@ -3,11 +3,13 @@
 # evaluator processes (one thread each, over loopback TCP) against the same run evaluated by two
 # in-process threads. Same config and seed, so both runs evaluate the same individuals.
 #
-#   scripts/bench-distributed.sh [GENERATIONS]     (default 5; 2 islands x 20 members)
+#   scripts/bench-distributed.sh [GENERATIONS [ISLANDS]]     (default 5 generations of 2 islands
+#                                                            x 20 members)
 #
 # Binaries come from target/release (cargo build --release), or set BIN_DIR.
 set -euo pipefail
 generations=${1:-5}
+islands=${2:-2}
 bin_dir=${BIN_DIR:-$(dirname "$0")/../target/release}
 config=$(dirname "$0")/../configs/paper.toml
 work=$(mktemp -d)
@@ -18,7 +20,7 @@ cleanup() {
   rm -rf "$work"
 }
 trap cleanup EXIT
-common=(--config "$config" --islands 2 --generations "$generations" --seed 1 --quiet)
+common=(--config "$config" --islands "$islands" --generations "$generations" --seed 1 --quiet)
 # A free port on loopback: one that no one answers on (bash's /dev/tcp connects), below Linux's
 # range of ephemeral ports (32768 and up), so that no outgoing connection takes it meanwhile.
 free_port() {

@@ -158,6 +158,7 @@ async fn flood_requests() {
                     threads: 1,
                     capacity: u32::MAX,
                     host: "elsewhere".into(),
+                    grain: 1,
                 })
                 .unwrap()
             })

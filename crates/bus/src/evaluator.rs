@@ -42,6 +42,7 @@ use zenoh::qos::CongestionControl;
 use zenoh::query::{ConsolidationMode, QueryTarget};
 use zenoh::Session;
 
+use super::dispatcher::whole_grains;
 use super::keys::RunKeys;
 use super::wire::{
     self, Header, Refusal, ResultBatch, ResultItem, SpecReply, WorkBatch, WorkItem, WorkRequest,
@@ -581,6 +582,8 @@ impl Fetcher {
                 return;
             }
             let want = target - self.local.outstanding.load(Ordering::Acquire).min(target);
+            // Whole batches of what its threads evaluate together, where there is room for one.
+            let want = whole_grains(want, self.grain());
             let round = tokio::select! {
                 round = self.fetch(want) => round,
                 _ = stop.changed() => return,
@@ -677,6 +680,15 @@ impl Fetcher {
         Ok(rx)
     }
 
+    /// Items a thread evaluates together: the largest batch of the problems built so far (1
+    /// before the first).
+    fn grain(&self) -> usize {
+        (self.problems.values().flatten())
+            .map(|p| p.batch_size().max(1))
+            .max()
+            .unwrap_or(1)
+    }
+
     /// One work query to every queryable of the work key; queues the work that came.
     async fn fetch(&mut self, want: usize) -> Round {
         let mut round = Round::default();
@@ -688,6 +700,7 @@ impl Fetcher {
             threads: u32::try_from(self.options.threads).unwrap_or(u32::MAX),
             capacity: u32::try_from(capacity).unwrap_or(u32::MAX),
             host: self.host.clone(),
+            grain: u32::try_from(self.grain()).unwrap_or(u32::MAX),
         };
         let payload = match wire::encode(&request) {
             Ok(payload) => payload,

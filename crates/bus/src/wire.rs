@@ -98,6 +98,10 @@ pub struct WorkRequest {
     pub capacity: u32,
     /// The host it runs on, as it says (for the log and the status only; nothing checks it).
     pub host: String,
+    /// Items one of its threads evaluates together (the problem's batch size, 1 before it knows
+    /// the problem): the coordinator leases whole multiples of it while the queue allows, so
+    /// that designs stepped together in lanes come in full groups.
+    pub grain: u32,
 }
 
 /// The key of one individual: results are matched, and duplicates dropped, by it.

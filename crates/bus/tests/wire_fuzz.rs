@@ -110,6 +110,7 @@ fn decoders() -> Vec<Decoder> {
         threads: 1,
         capacity: 2,
         host: "a-host".into(),
+        grain: 1,
     };
     let work = |n: u32| WorkBatch {
         header: header(),

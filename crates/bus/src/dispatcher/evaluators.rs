@@ -19,6 +19,19 @@ const MAX_EXPECTED: usize = 1024;
 /// Longest host name kept from a work request (it is self-declared and only shown).
 const MAX_HOST_CHARS: usize = 64;
 
+/// Largest grain taken from a work request: a problem's batches are a few designs (4 lanes), and
+/// a made-up one must not make every lease of a queue a single huge one.
+const MAX_GRAIN: usize = 64;
+
+/// What an evaluator says of itself in each work request.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Declared<'a> {
+    pub threads: u32,
+    pub capacity: u32,
+    pub grain: u32,
+    pub host: &'a str,
+}
+
 /// One evaluator with a liveliness token.
 #[derive(Debug)]
 pub(super) struct Evaluator {
@@ -26,6 +39,8 @@ pub(super) struct Evaluator {
     pub threads: u32,
     /// Items it may hold at once, as declared (threads x prefetch).
     pub capacity: usize,
+    /// Items a thread of it evaluates together, as declared (bounded: see `MAX_GRAIN`).
+    pub grain: usize,
     pub host: String,
     /// The key of the MAC its result batches carry; sent only in replies to its own queries.
     pub ticket: u128,
@@ -170,6 +185,7 @@ impl Evaluators {
             Evaluator {
                 threads: 0,
                 capacity: 1,
+                grain: 1,
                 host: String::new(),
                 // Unpredictable (the thread RNG is seeded from the OS): a session that never
                 // received this evaluator's work reply cannot guess it.
@@ -233,11 +249,18 @@ impl Evaluators {
     }
 
     /// Records what a request declared, and when it came.
-    pub fn declare(&mut self, id: &str, threads: u32, capacity: u32, host: &str, now: Instant) {
+    pub fn declare(&mut self, id: &str, declared: Declared<'_>, now: Instant) {
         if let Some(e) = self.live.get_mut(id) {
+            let Declared {
+                threads,
+                capacity,
+                grain,
+                host,
+            } = declared;
             e.last_request = Some(now);
             e.threads = threads;
             e.capacity = (capacity as usize).max(1);
+            e.grain = (grain as usize).clamp(1, MAX_GRAIN);
             if e.host.is_empty() {
                 e.host = host.chars().take(MAX_HOST_CHARS).collect();
             }

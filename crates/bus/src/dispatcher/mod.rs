@@ -51,7 +51,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 pub use evaluators::{session_of, Caught, KnownIds};
-use evaluators::{Evaluators, Joined};
+use evaluators::{Declared, Evaluators, Joined};
 
 use super::wire::{
     self, Header, ItemKey, Refusal, RefusalReason, ResultBatch, WorkBatch, WorkItem, WorkRequest,
@@ -529,8 +529,13 @@ impl<T> Dispatcher<T> {
         if first && self.newcomers.len() < self.config.max_evaluators {
             self.newcomers.push(evaluator.clone());
         }
-        self.evaluators
-            .declare(id, request.threads, request.capacity, &request.host, now);
+        let declared = Declared {
+            threads: request.threads,
+            capacity: request.capacity,
+            grain: request.grain,
+            host: &request.host,
+        };
+        self.evaluators.declare(id, declared, now);
         let max_items = request.max_items.max(1) as usize;
         let items = self.lease(&evaluator, max_items, now);
         if !items.is_empty() {
@@ -939,7 +944,10 @@ impl<T> Dispatcher<T> {
     }
 
     /// How many items `evaluator` may be granted now: what it asks, what its declared capacity
-    /// leaves, its guided share of the queue and its share of the unfinished items.
+    /// leaves, its guided share of the queue and its share of the unfinished items, both counted
+    /// in its grains (the items a thread of it evaluates together), and whole grains of that
+    /// while it may have more than one: an evaluator that steps designs in lanes of 4 and gets 3
+    /// runs two lanes and one alone, at about 1.7 times the cost of each in a full group.
     fn allowance(&self, evaluator: &Arc<str>, max_items: usize, now: Instant) -> usize {
         let Some(e) = self.evaluators.get(evaluator) else {
             return 0;
@@ -950,13 +958,15 @@ impl<T> Dispatcher<T> {
             return 0;
         }
         let active = self.evaluators.active(now, self.config.park_timeout).max(1);
-        let guided = self.queue.len().div_ceil(2 * active).max(1);
-        let fair = self.remaining.div_ceil(active).max(1);
-        max_items
+        let grain = e.grain;
+        let guided = self.queue.len().div_ceil(2 * active * grain).max(1) * grain;
+        let fair = self.remaining.div_ceil(active * grain).max(1) * grain;
+        let n = max_items
             .min(e.capacity.saturating_sub(e.held))
             .min(fair.saturating_sub(e.held))
             .min(guided)
-            .min(self.config.max_items_per_lease)
+            .min(self.config.max_items_per_lease);
+        whole_grains(n, grain)
     }
 
     fn lease(&mut self, evaluator: &Arc<str>, max_items: usize, now: Instant) -> Vec<WorkItem> {
@@ -1067,5 +1077,14 @@ impl<T> Dispatcher<T> {
             }
         };
         Answer::Refused(Refusal::new(&self.run_id, reason, text))
+    }
+}
+
+/// `n` rounded down to whole grains while that leaves at least one (a smaller `n` stays).
+pub(crate) fn whole_grains(n: usize, grain: usize) -> usize {
+    if n > grain {
+        n - n % grain
+    } else {
+        n
     }
 }

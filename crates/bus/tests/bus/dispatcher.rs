@@ -50,6 +50,11 @@ fn request(evaluator: &str, max_items: u32) -> Vec<u8> {
 
 /// A work request of an evaluator that holds at most `capacity` items.
 fn request_of(evaluator: &str, max_items: u32, capacity: u32) -> Vec<u8> {
+    request_in_grains(evaluator, max_items, capacity, 1)
+}
+
+/// The same, of an evaluator whose threads evaluate `grain` items together.
+fn request_in_grains(evaluator: &str, max_items: u32, capacity: u32, grain: u32) -> Vec<u8> {
     wire::encode(&WorkRequest {
         header: Header::new(RUN),
         evaluator: evaluator.into(),
@@ -57,6 +62,7 @@ fn request_of(evaluator: &str, max_items: u32, capacity: u32) -> Vec<u8> {
         threads: 1,
         capacity,
         host: format!("host-of-{evaluator}"),
+        grain,
     })
     .unwrap()
 }
@@ -152,6 +158,48 @@ fn shares_shrink_so_every_evaluator_gets_work() {
     // 80 queued, 4 active evaluators: a share is 80 / 8 = 10 even if 1000 are asked for; then
     // ceil(70 / 8) = 9; c asks for 3; ceil(58 / 8) = 8.
     assert_eq!(sizes, vec![10, 9, 3, 8]);
+}
+
+/// The sizes of the leases two evaluators of `grain` (holding 8 items each, asking for what they
+/// have room for) get while they complete a batch of 67 items, answering each lease at once.
+fn lease_sizes(grain: u32) -> Vec<usize> {
+    let t0 = Instant::now();
+    let mut d = dispatcher();
+    d.on_evaluator_joined("a");
+    d.on_evaluator_joined("b");
+    assert!(d.submit(&batch(67), t0).unwrap().is_empty());
+    let mut sizes = Vec::new();
+    let mut token = 0;
+    while !d.is_complete() {
+        for e in ["a", "b"] {
+            token += 1;
+            let replies = d.on_work_request(token, &request_in_grains(e, 8, 8, grain), t0);
+            for (_, answer) in replies {
+                let work = work_of(answer);
+                if !work.items.is_empty() {
+                    sizes.push(work.items.len());
+                    d.on_results(&results_of(e, &work), t0);
+                }
+            }
+        }
+    }
+    assert_eq!(d.take_results().unwrap(), expected(67));
+    sizes
+}
+
+#[test]
+fn leases_come_in_whole_grains_while_the_queue_allows() {
+    // Threads that step 4 designs together get whole groups of 4: only the 3 left over of 67
+    // come in a smaller lease.
+    let sizes = lease_sizes(4);
+    let split: usize = sizes.iter().filter(|&&n| n % 4 != 0).sum();
+    assert!(split <= 3, "{sizes:?}");
+    assert!(sizes.iter().all(|&n| n <= 8), "{sizes:?}");
+    // Without a grain the guided shares shrink one item at a time, to leases that are not
+    // whole groups.
+    let ungrained = lease_sizes(1);
+    let split: usize = ungrained.iter().filter(|&&n| n % 4 != 0).sum();
+    assert!(split > 3, "{ungrained:?}");
 }
 
 #[test]
@@ -282,6 +330,7 @@ fn bad_messages_are_refused_and_counted() {
         threads: 1,
         capacity: 1,
         host: String::new(),
+        grain: 1,
     })
     .unwrap();
     let oversized = vec![0u8; wire::MAX_MESSAGE_BYTES + 1];

@@ -175,6 +175,7 @@ fn request(evaluator: &str, max_items: u32) -> Vec<u8> {
         threads: 1,
         capacity: u32::MAX,
         host: "elsewhere".into(),
+        grain: 1,
     })
     .unwrap()
 }
@@ -306,6 +307,7 @@ async fn a_hog_cannot_hold_a_run_still() {
                 threads: u32::MAX,
                 capacity: u32::MAX,
                 host: "hog".into(),
+                grain: 1,
             })
             .unwrap();
             tokio::spawn(async move {

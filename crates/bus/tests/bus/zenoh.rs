@@ -195,6 +195,7 @@ async fn evaluator_closed_mid_batch_loses_nothing() {
                 threads: 1,
                 capacity: 50,
                 host: "thief-host".into(),
+                grain: 1,
             })
             .unwrap();
             let replies = thief
@@ -407,6 +408,7 @@ async fn other_protocol_version_is_refused_with_both_versions_named() {
         threads: 1,
         capacity: 4,
         host: String::new(),
+        grain: 1,
     };
     request.header.version = wire::PROTOCOL_VERSION + 1;
     let payload = wire::encode(&request).unwrap();
