@@ -122,6 +122,7 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
         &hosted,
         islands.count as u32,
     );
+    tracker.several_objectives(&names);
     evaluator.publish_status(serde_json::to_value(tracker.status())?);
     let status_names = names.clone();
     let (archipelago, evaluator, mut tracker) = tokio::task::spawn_blocking(move || {

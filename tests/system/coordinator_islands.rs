@@ -37,20 +37,49 @@ replacement = "random"
 
 const TIMEOUT: Duration = Duration::from_secs(120);
 
-fn coordinator(config: &Path, out: &Path, run_id: &str, extra: &[&str]) -> Child {
-    Command::new(COORDINATOR)
-        .args(["--config", &config.display().to_string()])
-        .args(["--out", &out.display().to_string()])
-        .args(["--run-id", run_id, "--quiet", "--local-evaluators", "1"])
-        .args(extra)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start the coordinator")
+/// A coordinator process, killed when dropped unless it has ended: a test that fails while it
+/// runs leaves nothing running.
+struct Running(Child);
+
+impl std::ops::Deref for Running {
+    type Target = Child;
+    fn deref(&self) -> &Child {
+        &self.0
+    }
 }
 
-/// Waits for the process to end (killing it after the timeout) and checks it succeeded.
-fn finish(mut child: Child, what: &str) {
+impl std::ops::DerefMut for Running {
+    fn deref_mut(&mut self) -> &mut Child {
+        &mut self.0
+    }
+}
+
+impl Drop for Running {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
+fn coordinator(config: &Path, out: &Path, run_id: &str, extra: &[&str]) -> Running {
+    Running(
+        Command::new(COORDINATOR)
+            .args(["--config", &config.display().to_string()])
+            .args(["--out", &out.display().to_string()])
+            .args(["--run-id", run_id, "--quiet", "--local-evaluators", "1"])
+            .args(extra)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start the coordinator"),
+    )
+}
+
+/// Waits for the process to end (killed if it has not after the timeout, when the test fails) and
+/// checks it succeeded.
+fn finish(mut child: Running, what: &str) {
     let mut status = None;
     poll_until(&format!("{what} to finish"), TIMEOUT, || {
         status = child.try_wait().expect("wait for the coordinator");
@@ -108,16 +137,15 @@ fn two_halves(config: &Path, root: &Path, run_id: &str, extra: &[&str]) {
     let (a, b) = (root.join("a"), root.join("b"));
     let mut first = vec!["--host-islands", "0-1", "--listen", &endpoint];
     first.extend_from_slice(extra);
-    let first = coordinator(config, &a, run_id, &first);
-    let mut child = Some(first);
+    let mut first = coordinator(config, &a, run_id, &first);
     poll_until("the first half to reach generation 2", TIMEOUT, || {
-        let exited = child.as_mut().unwrap().try_wait().unwrap().is_some();
+        let exited = first.try_wait().unwrap().is_some();
         exited || checkpoint_generation(&a).is_some_and(|g| g >= 2)
     });
     let mut second = vec!["--host-islands", "2-3", "--connect", &endpoint];
     second.extend_from_slice(extra);
     let second = coordinator(config, &b, run_id, &second);
-    finish(child.take().unwrap(), "the coordinator hosting islands 0-1");
+    finish(first, "the coordinator hosting islands 0-1");
     finish(second, "the coordinator hosting islands 2-3");
 }
 
@@ -364,14 +392,16 @@ fn resume_beside_the_other_half(
     whole: &Path,
 ) {
     let [a, b] = halves;
-    let resumed = Command::new(COORDINATOR)
-        .args(["--resume", &a.display().to_string()])
-        .args(["--run-id", run_id, "--quiet", "--local-evaluators", "1"])
-        .args(["--listen", endpoint])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let resumed = Running(
+        Command::new(COORDINATOR)
+            .args(["--resume", &a.display().to_string()])
+            .args(["--run-id", run_id, "--quiet", "--local-evaluators", "1"])
+            .args(["--listen", endpoint])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
     let second = coordinator(
         config,
         b,

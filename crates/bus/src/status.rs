@@ -243,6 +243,12 @@ impl StatusTracker {
         self.after(record.generation, totals, islands);
     }
 
+    /// A run of the several objectives `objectives`, named from its start: a page then shows its
+    /// layout (front, hypervolume) before generation 0 too.
+    pub fn several_objectives(&mut self, objectives: &[String]) {
+        self.status.objectives = objectives.to_vec();
+    }
+
     /// After a generation of a run of the several objectives `objectives`, whose archive is now
     /// `archive`.
     pub fn pareto_generation(
