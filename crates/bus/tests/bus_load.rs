@@ -7,8 +7,10 @@
 //! its last two thirds, to the same size a 150 s run ends at). Every batch must come back complete and
 //! equal to direct evaluation, every item with exactly one fitness, and the process's memory
 //! must stay flat: resident memory at the end within a fixed margin of what it was after the
-//! first third of the run (Zenoh's link buffers and our tables reach their working size in
-//! the first few seconds).
+//! first third of the measured run, which follows [`WARM_UP`] of the same load. (Zenoh's link
+//! buffers and our tables reach their working size in the first seconds, most of the time: in
+//! one CI run the 32 sessions' process was at 89 MiB after the first third of a minute with no
+//! warm-up and at 99 MiB at its end, peaking at 100, where the run before was at 101 and 101.)
 //!
 //! The measurement runs in a child process with one malloc arena: glibc's per-thread arenas
 //! (the process has some 80 threads) otherwise grow by fragmentation for minutes, which would
@@ -32,6 +34,8 @@ const T: Duration = Duration::from_secs(120);
 /// times the allocator's noise.
 const RSS_MARGIN_KIB: u64 = 8 * 1024;
 const CHILD: &str = "DLGA_LOAD_CHILD";
+/// The load before the measured run, not measured: the working size is reached by then.
+const WARM_UP: Duration = Duration::from_secs(30);
 
 /// A field of /proc/self/status in KiB (VmRSS: now; VmHWM: the peak so far).
 fn status_kib(field: &str) -> u64 {
@@ -156,25 +160,29 @@ async fn load(sessions: usize, bus: Bus, default_seconds: u64) {
             let mut ev = ev.lock().unwrap();
             let mut rss_start = 0;
             let begun = Instant::now();
+            let measured = Duration::from_secs(seconds);
             let mut generation = 0u64;
             loop {
                 let requests = batch(generation, BATCH);
                 let got = ev.evaluate_batch(&requests);
                 assert_eq!(got, direct(&requests), "batch {generation}");
                 generation += 1;
-                if rss_start == 0 && begun.elapsed() >= Duration::from_secs(seconds) / 3 {
+                if rss_start == 0 && begun.elapsed() >= WARM_UP + measured / 3 {
                     rss_start = status_kib("VmRSS:");
                 }
-                if begun.elapsed() >= Duration::from_secs(seconds) {
+                if begun.elapsed() >= WARM_UP + measured {
                     break (generation, rss_start, begun.elapsed());
                 }
             }
         }
     });
-    let (batches, rss_start, elapsed) =
-        within("the load run", Duration::from_secs(seconds) + T, run)
-            .await
-            .unwrap();
+    let (batches, rss_start, elapsed) = within(
+        "the load run",
+        WARM_UP + Duration::from_secs(seconds) + T,
+        run,
+    )
+    .await
+    .unwrap();
     let rss_end = status_kib("VmRSS:");
     let peak = status_kib("VmHWM:");
     let counters = monitor.counters();
@@ -188,9 +196,10 @@ async fn load(sessions: usize, bus: Bus, default_seconds: u64) {
         ""
     };
     eprintln!(
-        "{sessions} sessions{how}, {:.0} s: {items} items in {batches} batches of {BATCH} ({:.0} items/s); \
-         duplicates dropped {}, re-issued {}; RSS {} MiB after a third of the run, {} MiB at the end, peak {} MiB",
+        "{sessions} sessions{how}, {:.0} s ({} s of warm-up): {items} items in {batches} batches of {BATCH} ({:.0} items/s); \
+         duplicates dropped {}, re-issued {}; RSS {} MiB after a third of the measured run, {} MiB at the end, peak {} MiB",
         elapsed.as_secs_f64(),
+        WARM_UP.as_secs(),
         items as f64 / elapsed.as_secs_f64(),
         counters.duplicates,
         counters.reissued_expired + counters.reissued_lost,
