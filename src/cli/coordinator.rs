@@ -305,11 +305,7 @@ fn plan(args: &Args, config_path: PathBuf, out: Option<PathBuf>, project: Projec
     let n = archipelago.islands().len();
     // A resumed process hosts what it hosted before unless told otherwise (and the checkpoint
     // then refuses a different set).
-    let hosted = match (&args.host_islands, &checkpoint) {
-        (Some(value), _) => parse_host_islands(value, n)?,
-        (None, Some(c)) => c.hosted.clone(),
-        (None, None) => (0..n as u32).collect(),
-    };
+    let hosted = hosted_islands(args, checkpoint.as_ref().map(|c| c.hosted.as_slice()), n)?;
     archipelago
         .host_only(&hosted)
         .map_err(|e| anyhow::anyhow!("--host-islands: {e}"))?;
@@ -439,12 +435,12 @@ fn run_generations(
             archipelago = start.clone();
             report.replayed_from(archipelago.generation());
             if let Some(dir) = &checkpoint_dir {
-                write_checkpoint(dir, &archipelago)?;
+                store_checkpoint(dir, archipelago.checkpoint())?;
             }
             continue;
         }
         if let Some(dir) = &checkpoint_dir {
-            write_checkpoint(dir, &archipelago)?;
+            store_checkpoint(dir, archipelago.checkpoint())?;
         }
         let bus = monitor.bus_status();
         report.generation(&record);
@@ -477,16 +473,27 @@ pub(super) fn must_replay(evaluator: &mut ZenohEvaluator, generation: u64) -> bo
     true
 }
 
-/// Writes the run's state as its checkpoint.
-fn write_checkpoint(dir: &Path, archipelago: &Archipelago) -> Result<()> {
-    let checkpoint = archipelago
-        .checkpoint()
-        .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
-    store_checkpoint(dir, &checkpoint)
+/// The islands this process runs, of `n`: those of `--host-islands`, else those a resumed run's
+/// checkpoint ran (`checkpointed`), else all. Shared by the single- and multi-objective runs.
+pub(super) fn hosted_islands(
+    args: &Args,
+    checkpointed: Option<&[u32]>,
+    n: usize,
+) -> Result<Vec<u32>> {
+    Ok(match (&args.host_islands, checkpointed) {
+        (Some(value), _) => parse_host_islands(value, n)?,
+        (None, Some(hosted)) => hosted.to_vec(),
+        (None, None) => (0..n as u32).collect(),
+    })
 }
 
-/// Writes `checkpoint` (bincode, which keeps non-finite floats) as the run directory's.
-pub(super) fn store_checkpoint(dir: &Path, checkpoint: &impl serde::Serialize) -> Result<()> {
+/// Writes `checkpoint` (bincode, which keeps non-finite floats) as the run directory's, or says
+/// why the run could not give one.
+pub(super) fn store_checkpoint<C: serde::Serialize, E: std::fmt::Display>(
+    dir: &Path,
+    checkpoint: std::result::Result<C, E>,
+) -> Result<()> {
+    let checkpoint = checkpoint.map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
     let bytes = bincode::serde::encode_to_vec(checkpoint, bincode::config::standard())
         .context("cannot encode the checkpoint")?;
     write_atomically(&dir.join(CHECKPOINT), &bytes)

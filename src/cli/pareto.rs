@@ -23,8 +23,8 @@ use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use super::coordinator::{
-    migrant_exchange, must_replay, parse_host_islands, read_checkpoint, say_waiting,
-    store_checkpoint, write_atomically, Args, CHECKPOINT, RUN_SPEC,
+    hosted_islands, migrant_exchange, must_replay, read_checkpoint, say_waiting, store_checkpoint,
+    write_atomically, Args, CHECKPOINT, RUN_SPEC,
 };
 use super::figures::front_figure;
 use super::run_status::problem_label;
@@ -60,12 +60,8 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
         Some(dir) => Some(read_checkpoint::<ParetoCheckpoint>(&dir.join(CHECKPOINT))?),
         None => None,
     };
-    // As for one objective: a resumed process hosts what it hosted before unless told otherwise.
-    let hosted = match (&args.host_islands, &checkpoint) {
-        (Some(value), _) => parse_host_islands(value, islands.count)?,
-        (None, Some(c)) => c.hosted.clone(),
-        (None, None) => (0..islands.count as u32).collect(),
-    };
+    let checkpointed = checkpoint.as_ref().map(|c| c.hosted.as_slice());
+    let hosted = hosted_islands(args, checkpointed, islands.count)?;
     archipelago
         .host_only(&hosted)
         .map_err(|e| anyhow::anyhow!("--host-islands: {e}"))?;
@@ -124,7 +120,6 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
     );
     tracker.several_objectives(&names);
     evaluator.publish_status(serde_json::to_value(tracker.status())?);
-    let status_names = names.clone();
     let (archipelago, evaluator, mut tracker) = tokio::task::spawn_blocking(move || {
         generations(
             archipelago,
@@ -132,7 +127,6 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
             exchange,
             Progress {
                 objectives,
-                names: &status_names,
                 tracker: &mut tracker,
                 bar: &bar,
             },
@@ -180,9 +174,8 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
 
 /// What the generation loop reports after every generation.
 struct Progress<'a> {
-    /// How many objectives, and their names.
+    /// How many objectives.
     objectives: usize,
-    names: &'a [String],
     tracker: &'a mut StatusTracker,
     bar: &'a ProgressBar,
 }
@@ -199,7 +192,6 @@ fn generations(
 ) -> Result<(ParetoArchipelago, ZenohEvaluator)> {
     let Progress {
         objectives,
-        names,
         tracker,
         bar,
     } = progress;
@@ -217,12 +209,12 @@ fn generations(
         if must_replay(&mut evaluator, record.generation) {
             archipelago = start.clone();
             if let Some(dir) = checkpoints {
-                write_checkpoint(dir, &archipelago)?;
+                store_checkpoint(dir, archipelago.checkpoint())?;
             }
             continue;
         }
         // The archive's designs too: the dashboard draws the front.
-        tracker.pareto_generation(&record, names, archipelago.archive());
+        tracker.pareto_generation(&record, archipelago.archive());
         evaluator.publish_status(serde_json::to_value(tracker.status())?);
         bar.set_position(record.generation + 1);
         bar.set_message(format!(
@@ -230,19 +222,11 @@ fn generations(
             record.front, record.hypervolume
         ));
         if let Some(dir) = checkpoints {
-            write_checkpoint(dir, &archipelago)?;
+            store_checkpoint(dir, archipelago.checkpoint())?;
         }
     }
     bar.finish();
     Ok((archipelago, evaluator))
-}
-
-/// Writes the run's state as its checkpoint.
-fn write_checkpoint(dir: &Path, archipelago: &ParetoArchipelago) -> Result<()> {
-    let checkpoint = archipelago
-        .checkpoint()
-        .map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
-    store_checkpoint(dir, &checkpoint)
 }
 
 fn progress(generations: u64, names: &[String], quiet: bool) -> ProgressBar {

@@ -294,9 +294,9 @@ pub(crate) fn router_with(args: &[&str], endpoint: &str) -> Proc {
 /// once it has computed [`HONEST_FIRST`] of them: so that the generations before it is caught
 /// used its values and the run must be replayed without them (caught in generation 0, before
 /// any of its values were used, it would need no replay, and the test would not see one).
-pub(crate) struct OnePercentWrong(
-    pub std::sync::Arc<dyn dlga::problem::Problem>,
-    pub std::sync::atomic::AtomicU64,
+struct OnePercentWrong(
+    std::sync::Arc<dyn dlga::problem::Problem>,
+    std::sync::atomic::AtomicU64,
 );
 
 /// More than one generation of the test's problem (400 members).
@@ -324,6 +324,26 @@ impl dlga::problem::Problem for OnePercentWrong {
             (fitness, further)
         }
     }
+}
+
+/// An evaluator node of run `run_id` (2 threads) in this process, connected to `endpoint`, that
+/// computes the run's problem as an `evaluator` does but is [`OnePercentWrong`].
+pub(crate) fn start_liar(
+    runtime: &tokio::runtime::Runtime,
+    endpoint: &str,
+    run_id: &str,
+) -> dlga::bus::EvaluatorNode {
+    runtime.block_on(async {
+        let honest = dlga::cli::evaluator::project_builder();
+        let lying: dlga::bus::ProblemBuilder = std::sync::Arc::new(move |text: &str| {
+            Ok(std::sync::Arc::new(OnePercentWrong(honest(text)?, Default::default())) as _)
+        });
+        let mut options = dlga::bus::EvaluatorOptions::new(run_id, 2);
+        options.prefetch_per_thread = 8;
+        dlga::bus::EvaluatorNode::start(client_session(endpoint).await, options, lying)
+            .await
+            .unwrap()
+    })
 }
 
 #[test]
@@ -424,17 +444,7 @@ fn an_evaluator_wrong_for_one_percent_of_its_items_is_caught_and_the_history_is_
     let log = lines_of(c.0.stderr.take().unwrap());
     let _honest = evaluator(&endpoint, "v1");
     let runtime = tokio::runtime::Runtime::new().unwrap();
-    let liar = runtime.block_on(async {
-        let honest = dlga::cli::evaluator::project_builder();
-        let lying: dlga::bus::ProblemBuilder = std::sync::Arc::new(move |text: &str| {
-            Ok(std::sync::Arc::new(OnePercentWrong(honest(text)?, Default::default())) as _)
-        });
-        let mut options = dlga::bus::EvaluatorOptions::new("v1", 2);
-        options.prefetch_per_thread = 8;
-        dlga::bus::EvaluatorNode::start(client_session(&endpoint).await, options, lying)
-            .await
-            .unwrap()
-    });
+    let liar = start_liar(&runtime, &endpoint, "v1");
     let liar_id = liar.id().to_string();
     let line = expect_line(&log, &["returned a wrong fitness", &liar_id]);
     // Generations before the catch used its values: the run is replayed without them.

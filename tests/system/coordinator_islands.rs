@@ -149,10 +149,25 @@ fn two_halves(config: &Path, root: &Path, run_id: &str, extra: &[&str]) {
     finish(second, "the coordinator hosting islands 2-3");
 }
 
-/// history.csv rows of both halves of `project` (into `a` and `b` of the returned directory,
-/// run id `NAME-split`) beside those of the one-process run (`whole`, `NAME-whole`): the header,
-/// the whole run's rows and the halves' in the same (generation, island) order.
-fn whole_and_split(project: &str, name: &str) -> (tempfile::TempDir, Vec<String>, Rows, Rows) {
+/// A run of `project` in one process (run id `NAME-whole`) and in two halves hosting islands 0-1
+/// and 2-3 (`NAME-split`), 14 generations of 4 islands: history.csv's header and the whole
+/// run's rows, and the three result.json.
+struct Split {
+    header: Vec<String>,
+    whole_rows: Rows,
+    whole: serde_json::Value,
+    halves: [serde_json::Value; 2],
+}
+
+/// history.csv rows, split into fields.
+type Rows = Vec<Vec<String>>;
+
+/// Runs [`Split`] and checks what holds for every split run: each half's rows and
+/// `hosted_islands` are its islands', and every row is the one-process row bit for bit (the CSV
+/// prints floats round-trip) but for the columns `own` (and how the offspring divide into
+/// evaluations and cache hits: a genome bred independently on islands of both processes is
+/// evaluated by each, where one process evaluates it once).
+fn whole_and_split(project: &str, name: &str, own: &[&str]) -> Split {
     let root = tempfile::tempdir().unwrap();
     let config = root.path().join("project.toml");
     std::fs::write(&config, project).unwrap();
@@ -167,30 +182,16 @@ fn whole_and_split(project: &str, name: &str) -> (tempfile::TempDir, Vec<String>
     let (_, b_rows) = rows(&root.path().join("b"));
     assert!(a_rows.iter().all(|r| r[1] == "0" || r[1] == "1"));
     assert!(b_rows.iter().all(|r| r[1] == "2" || r[1] == "3"));
-    let mut split: Rows = a_rows.into_iter().chain(b_rows).collect();
+    let mut split_rows: Rows = a_rows.into_iter().chain(b_rows).collect();
     let key = |r: &Vec<String>| (r[0].parse::<u64>().unwrap(), r[1].parse::<u32>().unwrap());
-    split.sort_by_key(key);
-    (root, header, whole_rows, split)
-}
-
-/// history.csv rows, split into fields.
-type Rows = Vec<Vec<String>>;
-
-#[test]
-#[ignore = "system test (split runs): .ci/run runs it with --ignored"]
-fn two_processes_give_the_one_process_history() {
-    let (root, header, whole_rows, split) = whole_and_split(PROJECT, "islands");
-    let whole = root.path().join("whole");
+    split_rows.sort_by_key(key);
     assert_eq!(whole_rows.len(), 14 * 4);
-    assert_eq!(split.len(), whole_rows.len());
+    assert_eq!(split_rows.len(), whole_rows.len());
     let column = |name: &str| header.iter().position(|h| h == name).unwrap();
     let (evaluations, hits) = (column("evaluations"), column("cache_hits"));
-    for (w, s) in whole_rows.iter().zip(&split) {
-        // Every field bit for bit (the CSV prints floats round-trip), except how the offspring
-        // divide into evaluations and cache hits: a genome bred independently on islands of both
-        // processes is evaluated by each, where one process evaluates it once.
+    for (w, s) in whole_rows.iter().zip(&split_rows) {
         for (k, name) in header.iter().enumerate() {
-            if k != evaluations && k != hits {
+            if k != evaluations && k != hits && !own.contains(&name.as_str()) {
                 assert_eq!(w[k], s[k], "{name} of generation {}, island {}", w[0], w[1]);
             }
         }
@@ -199,25 +200,41 @@ fn two_processes_give_the_one_process_history() {
         };
         assert_eq!(offspring(w), offspring(s));
     }
-    let immigrants = column("immigrants");
-    assert!(
-        whole_rows.iter().filter(|r| r[immigrants] != "0").count() >= 8,
-        "migration happened several times"
-    );
-
-    let whole = result(&whole);
-    let (a, b) = (
+    let halves = [
         result(&root.path().join("a")),
         result(&root.path().join("b")),
+    ];
+    assert_eq!(halves[0]["hosted_islands"], serde_json::json!([0, 1]));
+    assert_eq!(halves[1]["hosted_islands"], serde_json::json!([2, 3]));
+    Split {
+        header,
+        whole_rows,
+        whole: result(&whole),
+        halves,
+    }
+}
+
+/// Rows of `rows` whose column `name` is not "0".
+fn nonzero(split: &Split, name: &str) -> usize {
+    let k = split.header.iter().position(|h| h == name).unwrap();
+    split.whole_rows.iter().filter(|r| r[k] != "0").count()
+}
+
+#[test]
+#[ignore = "system test (split runs): .ci/run runs it with --ignored"]
+fn two_processes_give_the_one_process_history() {
+    let split = whole_and_split(PROJECT, "islands", &[]);
+    assert!(
+        nonzero(&split, "immigrants") >= 8,
+        "migration happened several times"
     );
-    assert_eq!(a["hosted_islands"], serde_json::json!([0, 1]));
-    assert_eq!(b["hosted_islands"], serde_json::json!([2, 3]));
-    let split_bests: Vec<u64> = bests(&a).into_iter().chain(bests(&b)).collect();
-    assert_eq!(bests(&whole), split_bests, "per-island bests, bit for bit");
+    let (whole, [a, b]) = (&split.whole, &split.halves);
+    let split_bests: Vec<u64> = bests(a).into_iter().chain(bests(b)).collect();
+    assert_eq!(bests(whole), split_bests, "per-island bests, bit for bit");
     assert_eq!(a["config_hash"], whole["config_hash"]);
     assert_eq!(b["config_hash"], whole["config_hash"]);
     let best = |v: &serde_json::Value| v["best_fitness"].as_f64().unwrap();
-    assert_eq!(best(&whole).to_bits(), best(&a).min(best(&b)).to_bits());
+    assert_eq!(best(whole).to_bits(), best(a).min(best(b)).to_bits());
 }
 
 /// ZDT1 on NSGA-II islands, on a two-way ring (both processes need the other's emigrants),
@@ -263,34 +280,15 @@ fn joint_front(fronts: &[&serde_json::Value]) -> std::collections::BTreeSet<Vec<
 #[test]
 #[ignore = "system test (split runs): .ci/run runs it with --ignored"]
 fn two_processes_of_nsga2_islands_give_the_one_process_islands_and_front() {
-    let (root, header, whole_rows, split) = whole_and_split(PARETO_PROJECT, "pareto");
-    let whole = root.path().join("whole");
-    assert_eq!(whole_rows.len(), 14 * 4);
-    assert_eq!(split.len(), whole_rows.len());
-    // Every island's column bit for bit, except how its children divide into evaluations and
-    // cache hits (as for one objective) and the process's own archive (`run_*`: its islands').
-    let own = ["evaluations", "cache_hits", "run_front", "run_hypervolume"];
-    for (w, s) in whole_rows.iter().zip(&split) {
-        for (k, name) in header.iter().enumerate() {
-            if !own.contains(&name.as_str()) {
-                assert_eq!(w[k], s[k], "{name} of generation {}, island {}", w[0], w[1]);
-            }
-        }
-    }
-    let immigrants = header.iter().position(|h| h == "immigrants").unwrap();
+    // Beside evaluations and cache hits, the process's own archive (`run_*`: its islands').
+    let split = whole_and_split(PARETO_PROJECT, "pareto", &["run_front", "run_hypervolume"]);
     assert!(
-        whole_rows.iter().filter(|r| r[immigrants] != "0").count() >= 4,
+        nonzero(&split, "immigrants") >= 4,
         "migration happened several times"
     );
-    let whole = result(&whole);
-    let (a, b) = (
-        result(&root.path().join("a")),
-        result(&root.path().join("b")),
-    );
-    assert_eq!(a["hosted_islands"], serde_json::json!([0, 1]));
-    assert_eq!(b["hosted_islands"], serde_json::json!([2, 3]));
+    let (whole, [a, b]) = (&split.whole, &split.halves);
     // What neither half's front dominates is the one-process front.
-    assert_eq!(joint_front(&[&a, &b]), joint_front(&[&whole]));
+    assert_eq!(joint_front(&[a, b]), joint_front(&[whole]));
 }
 
 #[test]

@@ -230,7 +230,7 @@ fn a_killed_multi_objective_run_resumes_to_the_uninterrupted_result() {
 #[test]
 #[ignore = "system test (processes): .ci/run runs it with --ignored"]
 fn a_lying_evaluator_is_caught_and_the_multi_objective_run_ends_as_in_process() {
-    use crate::bus_cluster::{expect_line, lines_of, OnePercentWrong};
+    use crate::bus_cluster::{evaluator_with, expect_line, lines_of, start_liar};
     let root = tempfile::tempdir().unwrap();
     let (local, verified) = (root.path().join("local"), root.path().join("verified"));
     // 4 islands x 100 x 100 generations: some 40,000 evaluations, of which the liar takes the
@@ -253,27 +253,9 @@ fn a_lying_evaluator_is_caught_and_the_multi_objective_run_ends_as_in_process() 
     ]);
     let mut coordinator = Killed(c.spawn().unwrap());
     let log = lines_of(coordinator.0.stderr.take().unwrap());
-    let _honest = Killed(
-        Command::new(env!("CARGO_BIN_EXE_evaluator"))
-            .args(["--connect", &endpoint, "--run-id", "pv", "--threads", "1"])
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
+    let _honest = evaluator_with(&endpoint, "pv", &[], Stdio::inherit());
     let runtime = tokio::runtime::Runtime::new().unwrap();
-    let liar = runtime.block_on(async {
-        let honest = dlga::cli::evaluator::project_builder();
-        let lying: dlga::bus::ProblemBuilder = std::sync::Arc::new(move |text: &str| {
-            Ok(std::sync::Arc::new(OnePercentWrong(honest(text)?, Default::default())) as _)
-        });
-        let mut options = dlga::bus::EvaluatorOptions::new("pv", 2);
-        options.prefetch_per_thread = 8;
-        let session = crate::bus_common::client_session(&endpoint).await;
-        dlga::bus::EvaluatorNode::start(session, options, lying)
-            .await
-            .unwrap()
-    });
+    let liar = start_liar(&runtime, &endpoint, "pv");
     let liar_id = liar.id().to_string();
     expect_line(&log, &["returned a wrong fitness", &liar_id]);
     // Generations before the catch used its values: the run is replayed without them.

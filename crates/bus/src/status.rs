@@ -249,16 +249,10 @@ impl StatusTracker {
         self.status.objectives = objectives.to_vec();
     }
 
-    /// After a generation of a run of the several objectives `objectives`, whose archive is now
-    /// `archive`.
-    pub fn pareto_generation(
-        &mut self,
-        record: &ParetoRecord,
-        objectives: &[String],
-        archive: &[Solution],
-    ) {
+    /// After a generation of a run of several objectives ([`StatusTracker::several_objectives`]),
+    /// whose archive is now `archive`.
+    pub fn pareto_generation(&mut self, record: &ParetoRecord, archive: &[Solution]) {
         let s = &mut self.status;
-        s.objectives = objectives.to_vec();
         s.front = Some(record.front as u64);
         s.hypervolume = finite(record.hypervolume);
         s.front_points = thinned_front(archive, MAX_FRONT_POINTS);
@@ -414,7 +408,8 @@ mod tests {
             migrants: 0,
         };
         let archive = [design(&[0.25, 0.5]), design(&[f64::INFINITY, 0.0])];
-        t.pareto_generation(&record, &["a".into(), "b".into()], &archive);
+        t.several_objectives(&["a".into(), "b".into()]);
+        t.pareto_generation(&record, &archive);
         let json = serde_json::json!({"ga": t.status()}).to_string();
         let ga = serde_json::from_str::<StatusView>(&json)
             .unwrap()

@@ -68,8 +68,9 @@ struct Run {
     processes: BTreeMap<String, Process>,
     /// Island -> generation -> figures.
     history: BTreeMap<u32, BTreeMap<u64, Point>>,
-    /// A run of several objectives: generation -> the run's figures (counted in `points` too).
-    pareto: BTreeMap<u64, ParetoPoint>,
+    /// A run of several objectives: per process, generation -> its figures (counted in
+    /// `points` too); the page is sent those of [`Run::front_process`].
+    pareto: BTreeMap<String, BTreeMap<u64, ParetoPoint>>,
     points: usize,
     truncated: bool,
     /// The board's version when this run last changed.
@@ -223,7 +224,7 @@ impl Board {
                         hypervolume: ga.hypervolume,
                         front: ga.front,
                     };
-                    run.add_pareto_point(generation, point);
+                    run.add_pareto_point(process_id, generation, point);
                 }
                 for i in &ga.islands {
                     let point = Point {
@@ -235,10 +236,15 @@ impl Board {
                 }
             }
         }
+        let shown = run.front_process().map(str::to_string);
         run.processes
             .get_mut(process_id)
             .expect("inserted above")
             .status = Some(view);
+        // Another process's front shown from now on: pages draw its curve from the start.
+        if run.front_process() != shown.as_deref() {
+            run.epoch += 1;
+        }
         true
     }
 
@@ -436,41 +442,62 @@ impl SharedBoard {
 impl Run {
     fn add_point(&mut self, island: u32, generation: u64, point: Point) {
         let series = self.history.entry(island).or_default();
-        if series.contains_key(&generation) {
-            return;
-        }
-        if self.points >= MAX_POINTS {
-            self.truncated = true;
-            return;
-        }
-        if series
-            .last_key_value()
-            .is_some_and(|(last, _)| *last > generation)
-        {
-            self.epoch += 1;
-        }
-        series.insert(generation, point);
-        self.points += 1;
+        let budget = (&mut self.points, &mut self.truncated, &mut self.epoch);
+        add_to_series(series, generation, point, budget);
     }
 
-    /// As [`Run::add_point`], for the run's figures of several objectives.
-    fn add_pareto_point(&mut self, generation: u64, point: ParetoPoint) {
-        if self.pareto.contains_key(&generation) {
-            return;
-        }
-        if self.points >= MAX_POINTS {
-            self.truncated = true;
-            return;
-        }
-        if self
-            .pareto
-            .last_key_value()
-            .is_some_and(|(last, _)| *last > generation)
-        {
-            self.epoch += 1;
-        }
-        self.pareto.insert(generation, point);
-        self.points += 1;
+    /// As [`Run::add_point`], for a process's figures of several objectives.
+    fn add_pareto_point(&mut self, process: &str, generation: u64, point: ParetoPoint) {
+        let series = self.pareto.entry(process.to_string()).or_default();
+        let budget = (&mut self.points, &mut self.truncated, &mut self.epoch);
+        add_to_series(series, generation, point, budget);
+    }
+
+    /// The process whose front the page shows, for a run of several objectives: the first by
+    /// key whose status names them (in a split run each process has the front of its own
+    /// islands, and one is shown).
+    fn front_process(&self) -> Option<&str> {
+        self.processes
+            .iter()
+            .find(|(_, p)| {
+                (p.status.as_ref().and_then(|s| s.ga.as_ref()))
+                    .is_some_and(|g| !g.objectives.is_empty())
+            })
+            .map(|(name, _)| name.as_str())
+    }
+}
+
+/// Adds `point` at `generation` to `series` unless it holds one there: counted in the run's
+/// `points`, none kept once [`MAX_POINTS`] are (the run is then `truncated`), and a new history
+/// `epoch` when it comes before the series' last (the run was replayed or resumed earlier).
+fn add_to_series<P>(
+    series: &mut BTreeMap<u64, P>,
+    generation: u64,
+    point: P,
+    (points, truncated, epoch): (&mut usize, &mut bool, &mut u64),
+) {
+    if series.contains_key(&generation) {
+        return;
+    }
+    if *points >= MAX_POINTS {
+        *truncated = true;
+        return;
+    }
+    if series
+        .last_key_value()
+        .is_some_and(|(last, _)| *last > generation)
+    {
+        *epoch += 1;
+    }
+    series.insert(generation, point);
+    *points += 1;
+}
+
+/// The points of `series` after generation `after` (all of them without one).
+fn since<P>(series: &BTreeMap<u64, P>, after: Option<u64>) -> Vec<(&u64, &P)> {
+    match after {
+        Some(last) => series.range(last + 1..).collect(),
+        None => series.iter().collect(),
     }
 }
 
@@ -623,8 +650,8 @@ fn run_json(id: &str, run: &Run) -> Value {
         .map(|g| g.problem.as_str())
         .find(|p| !p.is_empty());
     let first_error = parts.iter().find_map(|g| g.error.as_deref());
-    // A run of several objectives has one process (split runs take one objective).
-    let pareto = parts.iter().find(|g| !g.objectives.is_empty());
+    let pareto =
+        (run.front_process()).and_then(|name| run.processes[name].status.as_ref()?.ga.as_ref());
     let stop_reason = parts.iter().find_map(|g| g.stop_reason.as_deref());
     let processes: Vec<Value> = run
         .processes
@@ -732,11 +759,7 @@ fn history_json(run: &Run, sent: &mut Sent, reset: bool) -> Value {
         .history
         .iter()
         .filter_map(|(island, series)| {
-            let after = sent.islands.get(island).copied();
-            let new: Vec<(&u64, &Point)> = match after {
-                Some(last) => series.range(last + 1..).collect(),
-                None => series.iter().collect(),
-            };
+            let new = since(series, sent.islands.get(island).copied());
             let (last, _) = new.last()?;
             sent.islands.insert(*island, **last);
             Some(json!({
@@ -748,10 +771,9 @@ fn history_json(run: &Run, sent: &mut Sent, reset: bool) -> Value {
             }))
         })
         .collect();
-    let new: Vec<(&u64, &ParetoPoint)> = match sent.pareto {
-        Some(last) => run.pareto.range(last + 1..).collect(),
-        None => run.pareto.iter().collect(),
-    };
+    let empty = BTreeMap::new();
+    let series = (run.front_process()).and_then(|name| run.pareto.get(name));
+    let new = since(series.unwrap_or(&empty), sent.pareto);
     if let Some((last, _)) = new.last() {
         sent.pareto = Some(**last);
     }
@@ -1000,6 +1022,39 @@ mod tests {
             (json!([]), Value::Null)
         );
         assert_eq!(one["history"]["pareto"]["g"], json!([]));
+    }
+
+    #[test]
+    fn a_split_run_of_several_objectives_shows_one_process_front_and_curve() {
+        // Two processes of one run, each with the front of its own islands: the page shows the
+        // first's, and its hypervolume curve is the first's at every generation, whichever
+        // process's status came first.
+        let mut board = Board::default();
+        for g in 0..3 {
+            let mut second = pareto_status(g, g as f64, Vec::new());
+            let ga = second.ga.as_mut().unwrap();
+            ga.hypervolume = Some(100.0 + g as f64);
+            ga.front = Some(99);
+            let first = pareto_status(g, g as f64, Vec::new());
+            let (p0, p1) = (serde_json::to_vec(&first), serde_json::to_vec(&second));
+            if g == 1 {
+                board.take_status("dlga/z/status/p0", &p0.unwrap());
+                board.take_status("dlga/z/status/p1", &p1.unwrap());
+            } else {
+                board.take_status("dlga/z/status/p1", &p1.unwrap());
+                board.take_status("dlga/z/status/p0", &p0.unwrap());
+            }
+        }
+        let update = full(&board);
+        let run = &update["runs"][0];
+        assert_eq!(
+            (run["front"].clone(), run["hypervolume"].clone()),
+            (json!(5), json!(0.75))
+        );
+        assert_eq!(
+            run["history"]["pareto"]["hypervolume"],
+            json!([0.25, 0.5, 0.75])
+        );
     }
 
     #[test]
