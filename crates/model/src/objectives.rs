@@ -55,6 +55,10 @@ pub struct Running {
     peak: f64,
     /// Largest |x| so far, ignoring NaN: the running maximum of the first-peak rule.
     running: f64,
+    /// (1 - drop) x running, and whether a fall below it is recorded already: kept with the
+    /// running maximum so that a sample costs a comparison or two.
+    fall_below: f64,
+    fallen: bool,
     /// The running maximum at each first fall of `drop` below it, in time order (non-decreasing):
     /// the first peak is the first of these above the floor, which is known only at the end.
     falls: Vec<f64>,
@@ -68,6 +72,8 @@ impl Running {
             drop,
             peak: 0.0,
             running: 0.0,
+            fall_below: 0.0,
+            fallen: false,
             falls: Vec::new(),
             sum_of_squares: 0.0,
             count: 0,
@@ -84,10 +90,11 @@ impl Running {
         let magnitude = x.abs();
         if magnitude > self.running {
             self.running = magnitude;
-        } else if magnitude < (1.0 - self.drop) * self.running
-            && self.falls.last() != Some(&self.running)
-        {
+            self.fall_below = (1.0 - self.drop) * magnitude;
+            self.fallen = false;
+        } else if magnitude < self.fall_below && !self.fallen {
             self.falls.push(self.running);
+            self.fallen = true;
         }
         self.sum_of_squares += x * x;
         self.count += 1;

@@ -605,13 +605,17 @@ fn product_fixed<const R: usize, const L: usize>(
     }
 }
 
-/// e^M of a small dense matrix: scaling and squaring of a Taylor series.
+/// e^M of a small dense matrix: scaling and squaring of the degree-18 Taylor polynomial,
+/// evaluated in Paterson and Stockmeyer's way (powers up to M^4, then Horner's rule in M^4): 7
+/// products instead of 18, and a norm of 1 before squaring (the bound of Fasi and Higham's
+/// degree-18 Taylor approximation in double precision) instead of 1/4, two squarings fewer.
 fn expm(mut m: Vec<f64>, n: usize) -> Vec<f64> {
+    const DEGREE: usize = 18;
     let norm = (0..n)
         .map(|r| (0..n).map(|c| m[r * n + c].abs()).sum::<f64>())
         .fold(0.0, f64::max);
-    let squarings = if norm > 0.25 {
-        (norm / 0.25).log2().ceil() as i32
+    let squarings = if norm > 1.0 {
+        norm.log2().ceil() as i32
     } else {
         0
     };
@@ -631,18 +635,39 @@ fn expm(mut m: Vec<f64>, n: usize) -> Vec<f64> {
         }
         out
     };
-    let mut result = vec![0.0; n * n];
-    let mut term = vec![0.0; n * n];
+    let mut identity = vec![0.0; n * n];
     for i in 0..n {
-        result[i * n + i] = 1.0;
-        term[i * n + i] = 1.0;
+        identity[i * n + i] = 1.0;
     }
-    // ||M|| <= 1/4: after 13 terms the remainder is below 0.25^14 / 14! = 4e-18.
-    for k in 1..=13 {
-        term = multiply(&term, &m);
-        let f = 1.0 / k as f64;
-        term.iter_mut().for_each(|x| *x *= f);
-        result.iter_mut().zip(&term).for_each(|(r, t)| *r += t);
+    let m2 = multiply(&m, &m);
+    let m3 = multiply(&m2, &m);
+    let m4 = multiply(&m3, &m);
+    let powers = [&identity, &m, &m2, &m3];
+    let mut factorial = 1.0;
+    let coefficients: Vec<f64> = (0..=DEGREE)
+        .map(|k| {
+            if k > 0 {
+                factorial *= k as f64;
+            }
+            1.0 / factorial
+        })
+        .collect();
+    // The block of terms 4 j .. 4 j + 3 as a combination of I, M, M^2, M^3.
+    let block = |j: usize| {
+        let mut b = vec![0.0; n * n];
+        for (i, power) in powers.iter().enumerate() {
+            if let Some(&c) = coefficients.get(4 * j + i) {
+                b.iter_mut()
+                    .zip(power.iter())
+                    .for_each(|(b, p)| *b += c * p);
+            }
+        }
+        b
+    };
+    let mut result = block(DEGREE / 4);
+    for j in (0..DEGREE / 4).rev() {
+        result = multiply(&m4, &result);
+        result.iter_mut().zip(block(j)).for_each(|(r, b)| *r += b);
     }
     for _ in 0..squarings {
         result = multiply(&result, &result);

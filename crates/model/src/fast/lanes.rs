@@ -16,9 +16,10 @@
 //! the caller runs that design alone.
 
 use super::exponential::{MapView, Sparse};
+use super::network::{Mode, Twist};
 use super::sinks::ObjectiveSink;
 use super::stepper::{
-    emit_waves, lash_kept, relative_speed, FrameView, LineLanes, Ring, State, StateView, Stepper,
+    emit_waves, lash_kept, FrameView, LineLanes, Ring, State, StateView, Stepper,
 };
 use crate::chain::Driveline;
 use crate::objectives::Term;
@@ -66,20 +67,23 @@ impl<const L: usize> LaneMap<L> {
     }
 }
 
-/// Where a lash's twist (per frame) and the speeds of its ends (per frame) sit in z, the same in
-/// every lane.
-struct LashPlaces {
+/// A lash in every lane: where its twist and the speeds of its ends sit in z (per frame, the
+/// same in every lane), and each lane's law and current mode, so that the check of a step reads
+/// nothing of the lanes' own steppers.
+struct LashLanes<const L: usize> {
     twist: usize,
     at: [usize; 2],
     left: [usize; 2],
     right: [usize; 2],
+    law: [Twist; L],
+    mode: [Mode; L],
 }
 
 /// L designs in lockstep: each one's own [`Stepper`] (for its maps, its sub-steps and its
 /// objectives) and the exact steps' vector and wave rings of all of them side by side.
 struct Lanes<'d, const L: usize> {
     steppers: Vec<Stepper<'d>>,
-    lashes: Vec<LashPlaces>,
+    lashes: Vec<LashLanes<L>>,
     z: Vec<[f64; L]>,
     rings: Vec<Ring<L>>,
     lines: Vec<LineLanes<L>>,
@@ -127,10 +131,10 @@ impl<'d, const L: usize> Lanes<'d, L> {
         if !steppers.iter().all(agree) {
             return None;
         }
-        let mut step = LaneMap::shaped_as(&first.program.step);
-        let mut output = LaneMap::shaped_as(&first.program.output);
+        let mut step = LaneMap::shaped_as(&first.program().step);
+        let mut output = LaneMap::shaped_as(&first.program().output);
         for (k, s) in steppers.iter().enumerate() {
-            if !step.set_lane(k, &s.program.step) || !output.set_lane(k, &s.program.output) {
+            if !step.set_lane(k, &s.program().step) || !output.set_lane(k, &s.program().output) {
                 return None;
             }
         }
@@ -149,11 +153,13 @@ impl<'d, const L: usize> Lanes<'d, L> {
         let lashes = (first.lashes.iter())
             .map(|&t| {
                 let twist = &first.net.twists[t];
-                LashPlaces {
+                LashLanes {
                     twist: t,
                     at: [0, 1].map(|f| first.twist_at[f][t]),
                     left: [0, 1].map(|f| first.speed_at[f][twist.left]),
                     right: [0, 1].map(|f| first.speed_at[f][twist.right]),
+                    law: std::array::from_fn(|k| steppers[k].net.twists[t].clone()),
+                    mode: std::array::from_fn(|k| steppers[k].modes[t]),
                 }
             })
             .collect();
@@ -184,9 +190,12 @@ impl<'d, const L: usize> Lanes<'d, L> {
             if self.alive[k] && !self.ready[k] {
                 let stepper = &mut self.steppers[k];
                 self.alive[k] = stepper.select_exact().is_ok()
-                    && self.step.set_lane(k, &stepper.program.step)
-                    && self.output.set_lane(k, &stepper.program.output);
+                    && self.step.set_lane(k, &stepper.program().step)
+                    && self.output.set_lane(k, &stepper.program().output);
                 self.ready[k] = true;
+                for lash in &mut self.lashes {
+                    lash.mode[k] = stepper.modes[lash.twist];
+                }
             }
         }
         let (from, to) = (self.current, 1 - self.current);
@@ -198,16 +207,9 @@ impl<'d, const L: usize> Lanes<'d, L> {
             let (before, after) = (z[lash.at[from]], z[lash.at[to]]);
             let (left, right) = (z[lash.left[to]], z[lash.right[to]]);
             for (k, kept) in kept.iter_mut().enumerate() {
-                let s = &self.steppers[k];
-                let twist = &s.net.twists[lash.twist];
-                let relative = relative_speed(twist, |slot| {
-                    if slot == twist.left {
-                        left[k]
-                    } else {
-                        right[k]
-                    }
-                });
-                *kept &= lash_kept(twist, s.modes[lash.twist], before[k], after[k], relative);
+                let twist = &lash.law[k];
+                let relative = twist.left_ratio * left[k] - twist.right_ratio * right[k];
+                *kept &= lash_kept(twist, lash.mode[k], before[k], after[k], relative);
             }
         }
         kept
@@ -261,6 +263,9 @@ impl<'d, const L: usize> Lanes<'d, L> {
         let s = &self.steppers[k];
         if own.state_is_current {
             own.sink.track(n, s, &StateView(&own.state), &[]);
+        } else if let Some(speeds) = &own.speeds {
+            let (z, places) = (&self.z, &speeds.places[self.current]);
+            own.sink.push_speeds(|i| speeds.ratios[i] * z[places[i]][k]);
         } else {
             let view = FrameView {
                 z: &self.z,
@@ -275,6 +280,13 @@ impl<'d, const L: usize> Lanes<'d, L> {
     }
 }
 
+/// Where in z (per frame) the speeds of a sink's [`ObjectiveSink::speed_columns`] are, and
+/// their ratios.
+struct Speeds {
+    places: [Vec<usize>; 2],
+    ratios: Vec<f64>,
+}
+
 /// What a lane keeps of its own: its state for sub-steps and its objectives.
 struct Own {
     state: Box<State>,
@@ -282,6 +294,9 @@ struct Own {
     /// Whether `state` holds the current whole step (after sub-steps), as in [`super::run`].
     state_is_current: bool,
     sink: ObjectiveSink,
+    /// The speeds its sink reads, when that is all it reads: a whole step in z is then tracked
+    /// without a [`FrameView`].
+    speeds: Option<Speeds>,
 }
 
 /// The objectives `terms` of L designs of one chain stepped together over `steps` steps of
@@ -327,11 +342,17 @@ fn evaluate_here<const L: usize>(
     let mut own: Vec<Own> = (steppers.iter())
         .map(|s| {
             let state = Box::new(s.initial());
+            let sink = ObjectiveSink::new(s, terms, s.driveline.spec.objectives.first_peak_drop);
+            let speeds = sink.speed_columns().map(|columns| Speeds {
+                places: [0, 1].map(|f| columns.iter().map(|c| s.speed_at[f][c.0]).collect()),
+                ratios: columns.iter().map(|c| c.1).collect(),
+            });
             Own {
                 work: [state.clone(), state.clone()],
                 state,
                 state_is_current: true,
-                sink: ObjectiveSink::new(s, terms, s.driveline.spec.objectives.first_peak_drop),
+                sink,
+                speeds,
             }
         })
         .collect();

@@ -115,6 +115,9 @@ pub fn evaluate_each(driveline: &Driveline, terms: &[Term]) -> Result<Vec<f64>, 
     let options = SimOptions::default();
     let (window, step) = window_and_step(driveline, &options, auto_step)?;
     let steps = (window / step).round() as usize;
+    if let Some([Some(values)]) = lanes::evaluate::<1>([driveline], step, steps, terms) {
+        return Ok(values);
+    }
     let drop = driveline.spec.objectives.first_peak_drop;
     let mut stepper = Stepper::new(driveline, step);
     let mut sink = ObjectiveSink::new(&stepper, terms, drop);

@@ -40,6 +40,7 @@ impl Mode {
 }
 
 /// A spring-damper or a lash: the twist state between two unknowns.
+#[derive(Clone)]
 pub(super) struct Twist {
     /// Unknown slots of the left and right nodes' groups (the zero slot for a ground) and the
     /// node speed ratios.

@@ -238,6 +238,29 @@ impl ObjectiveSink {
         self.loads
     }
 
+    /// When every term is a statistic of a speed (as the paper's objective), each term's
+    /// (unknown slot, node ratio): a step is then tracked by [`ObjectiveSink::push_speeds`]
+    /// from the speeds alone.
+    pub fn speed_columns(&self) -> Option<Vec<(usize, f64)>> {
+        (self.trackers.iter())
+            .map(|tracker| match tracker {
+                Tracker::Speed(column, _) => Some((column.slot, column.ratio)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Feeds term i the node speed `speed(i)` (its unknown's speed times its ratio, as
+    /// [`ObjectiveSink::track`] computes it), for a sink of [`ObjectiveSink::speed_columns`].
+    #[inline(always)]
+    pub fn push_speeds(&mut self, speed: impl Fn(usize) -> f64) {
+        for (i, tracker) in self.trackers.iter_mut().enumerate() {
+            if let Tracker::Speed(_, running) = tracker {
+                running.push(speed(i));
+            }
+        }
+    }
+
     /// Each term's value (unweighted), in the order of `terms`.
     pub fn finish_each(mut self, terms: &[Term]) -> Vec<f64> {
         let h = self.step;

@@ -274,13 +274,13 @@ pub(super) struct Stepper<'d> {
     layouts: Vec<Layout>,
     /// Exact steps per block, by lash-mode key.
     exact: Vec<Vec<(usize, Discrete)>>,
-    /// Whether `program` holds the exact steps in `modes` (not so before the first exact step
-    /// and after a step in sub-steps, which may change the modes).
+    /// Whether `program` is the exact step in `modes` (not so before the first exact step and
+    /// after a step in sub-steps, which may change the modes).
     program_ready: bool,
-    /// The exact steps of all blocks in those modes stacked into one map of z per frame, and
-    /// the modes they are for (none before the first).
-    pub program: Discrete,
-    program_modes: Option<Vec<Mode>>,
+    /// The exact steps of all blocks stacked into one map of z per frame, for every set of lash
+    /// modes met (a design goes back and forth between a few), and the one in use.
+    programs: Vec<(Vec<Mode>, Discrete)>,
+    program: usize,
     rhs: Vec<f64>,
     /// The exact steps' vector, its layout, and the frame that holds the current whole step.
     pub z: Vec<f64>,
@@ -391,8 +391,8 @@ impl<'d> Stepper<'d> {
             rhs: vec![0.0; net.unknowns + 1],
             exact: layouts.iter().map(|_| Vec::new()).collect(),
             program_ready: false,
-            program: Discrete::default(),
-            program_modes: None,
+            programs: Vec::new(),
+            program: 0,
             z,
             frame,
             current: 0,
@@ -530,7 +530,8 @@ impl<'d> Stepper<'d> {
         // z is taken out for the step, which reads the rest of the stepper.
         let mut z = std::mem::take(&mut self.z);
         let lanes = z.as_chunks_mut::<1>().0;
-        let maps = [&self.program.step[from], &self.program.output[from]].map(Sparse::view);
+        let program = self.program();
+        let maps = [&program.step[from], &program.output[from]].map(Sparse::view);
         self.advance(lanes, &self.rings, maps, whole, from);
         let kept = self.lashes.iter().all(|&t| {
             let relative = relative_speed(&self.net.twists[t], |slot| z[self.speed_at[to][slot]]);
@@ -572,8 +573,19 @@ impl<'d> Stepper<'d> {
     /// The input torque at the start, middle and end of the step from whole step `whole`,
     /// sampled just inside the step at both ends (as in the reference), so that a pulse edge on
     /// a step boundary is integrated exactly.
+    #[inline(always)]
     fn input_torques(&self, whole: f64) -> [f64; 3] {
         let (h, input) = (self.step, &self.driveline.spec.input);
+        // Most steps lie clear of the pulse or on its flat top, where the samples are 0 or the
+        // torque itself, as `torque_at` gives them (the margin keeps rounding out of it).
+        let margin = 1e-6;
+        let [start, top, fall, end] = self.corners;
+        if whole + 1.0 < start - margin || whole > end + margin {
+            return [0.0; 3];
+        }
+        if whole > top + margin && whole + 1.0 < fall - margin {
+            return [input.torque; 3];
+        }
         let (t0, inside) = (whole * h, 1e-9 * h);
         [
             input.torque_at(t0 + inside),
@@ -608,8 +620,8 @@ impl<'d> Stepper<'d> {
     /// Picks every block's exact step for the lash modes `modes`, computing those not met yet,
     /// and stacks them.
     pub fn select_exact(&mut self) -> Result<(), Fault> {
-        // Sub-steps often end in the modes they started from.
-        if self.program_modes.as_ref() == Some(&self.modes) {
+        if let Some(known) = self.programs.iter().position(|(m, _)| *m == self.modes) {
+            self.program = known;
             self.program_ready = true;
             return Ok(());
         }
@@ -652,10 +664,16 @@ impl<'d> Stepper<'d> {
             let parts = stacked(&|d| &d.output[f], &|l| l.algebraic_offset);
             Sparse::stack(&parts, algebraic, |p| frame.canonical(p, f))
         });
-        self.program = Discrete { step, output };
-        self.program_modes = Some(self.modes.clone());
+        self.programs
+            .push((self.modes.clone(), Discrete { step, output }));
+        self.program = self.programs.len() - 1;
         self.program_ready = true;
         Ok(())
+    }
+
+    /// The exact step in the current lash modes, once [`Stepper::select_exact`] has picked it.
+    pub fn program(&self) -> &Discrete {
+        &self.programs[self.program].1
     }
 
     /// Advances `state` (the current whole step, with its net torques) by one step in
