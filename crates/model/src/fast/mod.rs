@@ -115,6 +115,8 @@ pub fn evaluate_each(driveline: &Driveline, terms: &[Term]) -> Result<Vec<f64>, 
     let options = SimOptions::default();
     let (window, step) = window_and_step(driveline, &options, auto_step)?;
     let steps = (window / step).round() as usize;
+    // A lane of one: the lanes' loop reads only z and the lane's own copies of its laws (the
+    // loop below serves the objectives that need whole states, and designs that leave a lane).
     if let Some([Some(values)]) = lanes::evaluate::<1>([driveline], step, steps, terms) {
         return Ok(values);
     }
