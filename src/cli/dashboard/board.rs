@@ -824,6 +824,17 @@ mod tests {
         board.update_since(&mut Cursor::default()).unwrap()
     }
 
+    /// Run `id` of the whole board.
+    fn run_of(board: &Board, id: &str) -> Value {
+        full(board)["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["id"] == id)
+            .cloned()
+            .unwrap()
+    }
+
     #[test]
     fn a_late_history_fills_the_generations_before_the_first_status() {
         let mut board = Board::default();
@@ -1010,13 +1021,7 @@ mod tests {
         assert_eq!(history["pareto"]["hypervolume"], json!([1.0]));
         // A run of one objective has none of it.
         board.take_status("dlga/r/status/p", &status(1, &[0], 1.0));
-        let one = full(&board)["runs"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|r| r["id"] == "r")
-            .cloned()
-            .unwrap();
+        let one = run_of(&board, "r");
         assert_eq!(
             (one["objectives"].clone(), one["front"].clone()),
             (json!([]), Value::Null)
@@ -1089,13 +1094,7 @@ mod tests {
         let mut view = pareto_status(0, 1.0, vec![vec![Some(1.0); 40]]);
         view.ga.as_mut().unwrap().objectives = vec!["<b>".repeat(1000); 40];
         board.apply_status("many", "p", view);
-        let run = full(&board)["runs"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|r| r["id"] == "many")
-            .cloned()
-            .unwrap();
+        let run = run_of(&board, "many");
         let names = run["objectives"].as_array().unwrap();
         assert_eq!(names.len(), MAX_OBJECTIVES);
         assert_eq!(names[0].as_str().unwrap().chars().count(), MAX_TEXT + 1);
@@ -1113,13 +1112,7 @@ mod tests {
         let over = many(1_000_000);
         assert!(board.take_status("dlga/o/status/p", &over).is_none());
         assert_eq!(board.ignored().oversized, 1);
-        let state = full(&board);
-        let u = state["runs"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .find(|r| r["id"] == "u")
-            .unwrap();
+        let u = run_of(&board, "u");
         assert_eq!(
             u["front_points"].as_array().unwrap().len(),
             MAX_FRONT_POINTS

@@ -208,7 +208,7 @@ impl<'d, const L: usize> Lanes<'d, L> {
             let (left, right) = (z[lash.left[to]], z[lash.right[to]]);
             for (k, kept) in kept.iter_mut().enumerate() {
                 let twist = &lash.law[k];
-                let relative = twist.left_ratio * left[k] - twist.right_ratio * right[k];
+                let relative = twist.relative(left[k], right[k]);
                 *kept &= lash_kept(twist, lash.mode[k], before[k], after[k], relative);
             }
         }

@@ -56,6 +56,12 @@ pub(super) struct Twist {
 }
 
 impl Twist {
+    /// The relative speed (left minus right, through the ratios) of end speeds `left`, `right`.
+    #[inline]
+    pub fn relative(&self, left: f64, right: f64) -> f64 {
+        self.left_ratio * left - self.right_ratio * right
+    }
+
     /// The twist of the flank a lash bears on: the drive flank or the coast flank.
     #[inline]
     pub fn flank(&self, drive: bool) -> f64 {

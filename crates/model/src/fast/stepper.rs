@@ -233,7 +233,7 @@ impl<const L: usize> FrameView<'_, L> {
 /// The relative speed of a twist's ends (left minus right, through their ratios).
 #[inline]
 pub(super) fn relative_speed(twist: &Twist, speed: impl Fn(usize) -> f64) -> f64 {
-    twist.left_ratio * speed(twist.left) - twist.right_ratio * speed(twist.right)
+    twist.relative(speed(twist.left), speed(twist.right))
 }
 
 impl<const L: usize> View for FrameView<'_, L> {
