@@ -359,24 +359,10 @@ impl Layout {
                 }
             }
         }
-        // exp of [[A h, B h, 0, 0], [0, 0, I h, 0], [0, 0, 0, I h], [0, 0, 0, 0]] holds
+        // exp of [[A h, B h, 0, 0], [0, 0, I, 0], [0, 0, 0, I], [0, 0, 0, 0]] holds
         // Gamma_k = int_0^h e^{A (h - s)} B s^k / k! ds, scaled by h^k, in its top row.
         let m = nx + 3 * nu;
-        let mut aug = vec![0.0; m * m];
-        for r in 0..nx {
-            for c in 0..nx {
-                aug[r * m + c] = a[r * nx + c] * h;
-            }
-            for c in 0..nu {
-                aug[r * m + nx + c] = b[r * nu + c] * h;
-            }
-        }
-        for k in 0..2 {
-            for c in 0..nu {
-                aug[(nx + k * nu + c) * m + nx + (k + 1) * nu + c] = 1.0;
-            }
-        }
-        let e = expm(aug, m);
+        let e = hold_exponential(&a, &b, h, nx, nu);
         // With tau = s / h: x(h) = Phi x0 + h (Gamma0' p0 + Gamma1' p1 + Gamma2' p2) where the
         // hold is u = p0 + p1 tau + p2 tau^2, and Gamma_k' = e's blocks (already carrying h).
         // Through u0, um, u1 at tau = 0, 1/2, 1: p0 = u0, p1 = -3 u0 + 4 um - u1,
@@ -605,6 +591,141 @@ fn product_fixed<const R: usize, const L: usize>(
     }
 }
 
+/// The top `nx` rows (stride nx + 3 nu) of the exponential of
+/// [[X, Y, 0, 0], [0, 0, I, 0], [0, 0, 0, I], [0, 0, 0, 0]] with X = A h, Y = B h: the row
+/// [e^X, phi_1(X) Y, phi_2(X) Y, phi_3(X) Y], phi_p(X) = sum_k X^k / (k + p)!.
+///
+/// X is first balanced by a diagonal similarity of powers of two (exact in floating point): a
+/// lash in contact gives entries k h / J in the hundreds beside entries of order h, while the
+/// balanced matrix has a norm of order omega h. Within a norm of 1 the four series are then
+/// summed from the powers of the nx x nx matrix alone; beyond it the balanced augmented matrix
+/// goes through [`expm`].
+fn hold_exponential(a: &[f64], b: &[f64], h: f64, nx: usize, nu: usize) -> Vec<f64> {
+    let m = nx + 3 * nu;
+    let mut x: Vec<f64> = a.iter().map(|v| v * h).collect();
+    let scale = balance(&mut x, nx);
+    // Y's rows take the balance's D^-1.
+    let y: Vec<f64> = (0..nx * nu).map(|i| b[i] * h / scale[i / nu]).collect();
+    let norm = (0..nx)
+        .map(|r| x[r * nx..(r + 1) * nx].iter().map(|v| v.abs()).sum::<f64>())
+        .fold(0.0, f64::max);
+    let mut top = vec![0.0; nx * m];
+    if norm <= 1.0 {
+        let phis = phi_series(&x, nx, norm);
+        for r in 0..nx {
+            top[r * m..r * m + nx].copy_from_slice(&phis[0][r * nx..(r + 1) * nx]);
+            for (p, phi) in phis[1..].iter().enumerate() {
+                for c in 0..nu {
+                    top[r * m + nx + p * nu + c] =
+                        (0..nx).map(|k| phi[r * nx + k] * y[k * nu + c]).sum();
+                }
+            }
+        }
+    } else {
+        let mut aug = vec![0.0; m * m];
+        for r in 0..nx {
+            aug[r * m..r * m + nx].copy_from_slice(&x[r * nx..(r + 1) * nx]);
+            aug[r * m + nx..r * m + nx + nu].copy_from_slice(&y[r * nu..(r + 1) * nu]);
+        }
+        for k in 0..2 {
+            for c in 0..nu {
+                aug[(nx + k * nu + c) * m + nx + (k + 1) * nu + c] = 1.0;
+            }
+        }
+        top.copy_from_slice(&expm(aug, m)[..nx * m]);
+    }
+    // Undo the balance: e^X = D e^X~ D^-1, and the columns of Y already carry D^-1.
+    for r in 0..nx {
+        for c in 0..m {
+            let column = if c < nx { scale[c] } else { 1.0 };
+            top[r * m + c] *= scale[r] / column;
+        }
+    }
+    top
+}
+
+/// Balances the n x n matrix `x` in place by a diagonal similarity D^-1 X D of powers of two
+/// (Parlett and Reinsch's iteration, as LAPACK's dgebal), so that each row and column of the
+/// off-diagonal part have similar norms; returns D's diagonal.
+fn balance(x: &mut [f64], n: usize) -> Vec<f64> {
+    let mut scale = vec![1.0; n];
+    // Each sweep at least halves some imbalance; a bound keeps a pathological matrix finite.
+    for _ in 0..64 {
+        let mut converged = true;
+        for i in 0..n {
+            let column: f64 = (0..n).filter(|&j| j != i).map(|j| x[j * n + i].abs()).sum();
+            let row: f64 = (0..n).filter(|&j| j != i).map(|j| x[i * n + j].abs()).sum();
+            if column == 0.0 || row == 0.0 {
+                continue;
+            }
+            // c follows column x f^2: the comparison of the scaled column (x f) and row (/ f).
+            let (mut c, mut f) = (column, 1.0);
+            while c < row / 2.0 {
+                c *= 4.0;
+                f *= 2.0;
+            }
+            while c >= row * 2.0 {
+                c /= 4.0;
+                f /= 2.0;
+            }
+            if (c + row) / f < 0.95 * (column + row) {
+                converged = false;
+                scale[i] *= f;
+                for j in 0..n {
+                    x[i * n + j] /= f;
+                    x[j * n + i] *= f;
+                }
+            }
+        }
+        if converged {
+            break;
+        }
+    }
+    scale
+}
+
+/// phi_0 = e^X, phi_1, phi_2 and phi_3 of the n x n matrix `x` of norm `norm` <= 1, by their
+/// Taylor series sum_k X^k / (k + p)! to the term where norm^k / k! falls below 2^-56 of the
+/// leading term.
+fn phi_series(x: &[f64], n: usize, norm: f64) -> [Vec<f64>; 4] {
+    let mut phis: [Vec<f64>; 4] = std::array::from_fn(|_| vec![0.0; n * n]);
+    let mut power = vec![0.0; n * n];
+    for i in 0..n {
+        power[i * n + i] = 1.0;
+    }
+    // 1 / j! for the terms in use.
+    let mut inverse_factorial = vec![1.0];
+    let (mut k, mut bound) = (0, 1.0);
+    loop {
+        while inverse_factorial.len() < k + 4 {
+            let j = inverse_factorial.len() as f64;
+            let last = inverse_factorial[inverse_factorial.len() - 1];
+            inverse_factorial.push(last / j);
+        }
+        for (p, phi) in phis.iter_mut().enumerate() {
+            let c = inverse_factorial[k + p];
+            phi.iter_mut().zip(&power).for_each(|(f, v)| *f += c * v);
+        }
+        k += 1;
+        bound *= norm / k as f64;
+        if bound < f64::EPSILON / 16.0 {
+            break phis;
+        }
+        let mut next = vec![0.0; n * n];
+        for r in 0..n {
+            for j in 0..n {
+                let v = power[r * n + j];
+                if v != 0.0 {
+                    for c in 0..n {
+                        next[r * n + c] += v * x[j * n + c];
+                    }
+                }
+            }
+        }
+        power = next;
+    }
+}
+
 /// e^M of a small dense matrix: scaling and squaring of the degree-18 Taylor polynomial,
 /// evaluated in Paterson and Stockmeyer's way (powers up to M^4, then Horner's rule in M^4): 7
 /// products instead of 18, and a norm of 1 before squaring (the bound of Fasi and Higham's
@@ -673,4 +794,85 @@ fn expm(mut m: Vec<f64>, n: usize) -> Vec<f64> {
         result = multiply(&result, &result);
     }
     result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{expm, hold_exponential};
+
+    fn close(a: f64, b: f64, tolerance: f64) -> bool {
+        (a - b).abs() <= tolerance * b.abs().max(1e-300)
+    }
+
+    /// A lash in contact on the paper's gearbox: speed and twist of an undamped oscillator whose
+    /// entries k h / J are in the hundreds. Its exponential and the integral of a held torque
+    /// are known in closed form.
+    #[test]
+    fn a_stiff_oscillator_steps_as_its_closed_form() {
+        let (k, inertia, h): (f64, f64, f64) = (1.0e5, 0.0135, 3.15e-5);
+        let omega = (k / inertia).sqrt();
+        // x = (speed, twist): speed' = -(k / J) twist + torque / J, twist' = speed.
+        let a = [0.0, -k / inertia, 1.0, 0.0];
+        let b = [1.0 / inertia, 0.0];
+        let top = hold_exponential(&a, &b, h, 2, 1);
+        let (c, s) = ((omega * h).cos(), (omega * h).sin());
+        let m = 5;
+        let expected_phi = [c, -k / inertia / omega * s, s / omega, c];
+        for (i, &e) in expected_phi.iter().enumerate() {
+            assert!(close(top[(i / 2) * m + i % 2], e, 1e-14), "Phi {i}");
+        }
+        // A torque held constant over the step: speed gains sin / (omega J), twist
+        // (1 - cos) / (omega^2 J).
+        assert!(close(top[2], s / (omega * inertia), 1e-14));
+        assert!(close(top[m + 2], (1.0 - c) / (omega * omega * inertia), 1e-12));
+    }
+
+    /// A relaxation too fast for the series (a norm of 5) goes through the augmented matrix and
+    /// still gives e^x and the phi functions of x in closed form.
+    #[test]
+    fn a_fast_relaxation_takes_the_augmented_exponential() {
+        let x: f64 = -5.0;
+        let top = hold_exponential(&[x / 1e-4], &[1.0 / 1e-4], 1e-4, 1, 1);
+        let e = x.exp();
+        let phi = [
+            e,
+            (e - 1.0) / x,
+            (e - 1.0 - x) / (x * x),
+            (e - 1.0 - x - x * x / 2.0) / (x * x * x),
+        ];
+        for (p, &expected) in phi.iter().enumerate() {
+            assert!(close(top[p], expected, 1e-13), "phi_{p}: {} {expected}", top[p]);
+        }
+    }
+
+    /// The series of the balanced block against the plain exponential of the augmented matrix,
+    /// on a coupled, damped block of four states and two inputs.
+    #[test]
+    fn the_series_equal_the_augmented_exponential() {
+        let (nx, nu, h) = (4, 2, 0.1);
+        let a: Vec<f64> = (0..nx * nx)
+            .map(|i| ((i * 7 + 3) % 11) as f64 / 11.0 - 0.6)
+            .collect();
+        let b: Vec<f64> = (0..nx * nu).map(|i| ((i * 5 + 1) % 7) as f64 / 7.0).collect();
+        let m = nx + 3 * nu;
+        let mut aug = vec![0.0; m * m];
+        for r in 0..nx {
+            for c in 0..nx {
+                aug[r * m + c] = a[r * nx + c] * h;
+            }
+            for c in 0..nu {
+                aug[r * m + nx + c] = b[r * nu + c] * h;
+            }
+        }
+        for k in 0..2 {
+            for c in 0..nu {
+                aug[(nx + k * nu + c) * m + nx + (k + 1) * nu + c] = 1.0;
+            }
+        }
+        let plain = expm(aug, m);
+        let top = hold_exponential(&a, &b, h, nx, nu);
+        for i in 0..nx * m {
+            assert!((top[i] - plain[i]).abs() < 1e-15, "entry {i}: {} {}", top[i], plain[i]);
+        }
+    }
 }
