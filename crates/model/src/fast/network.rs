@@ -401,13 +401,44 @@ impl Network {
         rhs: &mut [f64],
     ) -> Result<(), Singular> {
         let len = self.blocks[block].len;
-        let inverse = invert(self.assemble(block, dt, modes), len)?;
-        let x: Vec<f64> = (0..len)
-            .map(|i| (0..len).map(|j| inverse[i * len + j] * rhs[j]).sum())
-            .collect();
-        rhs.copy_from_slice(&x);
-        Ok(())
+        eliminate(self.assemble(block, dt, modes), len, rhs)
     }
+}
+
+/// Solves the small dense system m x = rhs in place (Gaussian elimination with partial
+/// pivoting; singular as [`invert`] finds it): a partial step's matrix is used once, so it is
+/// not worth inverting.
+fn eliminate(mut m: Vec<f64>, n: usize, rhs: &mut [f64]) -> Result<(), Singular> {
+    let scale = m.iter().fold(0.0f64, |s, x| s.max(x.abs()));
+    for col in 0..n {
+        let pivot = (col..n)
+            .max_by(|&a, &b| m[a * n + col].abs().total_cmp(&m[b * n + col].abs()))
+            .unwrap_or(col);
+        let p = m[pivot * n + col];
+        if p.abs() <= 1e-300 * scale || !p.is_finite() {
+            return Err(Singular);
+        }
+        if pivot != col {
+            for j in col..n {
+                m.swap(pivot * n + j, col * n + j);
+            }
+            rhs.swap(pivot, col);
+        }
+        for row in col + 1..n {
+            let f = m[row * n + col] / p;
+            if f != 0.0 {
+                for j in col + 1..n {
+                    m[row * n + j] -= f * m[col * n + j];
+                }
+                rhs[row] -= f * rhs[col];
+            }
+        }
+    }
+    for row in (0..n).rev() {
+        let known: f64 = (row + 1..n).map(|j| m[row * n + j] * rhs[j]).sum();
+        rhs[row] = (rhs[row] - known) / m[row * n + row];
+    }
+    Ok(())
 }
 
 /// Gauss-Jordan inverse with partial pivoting of a small dense matrix.
