@@ -132,6 +132,83 @@ impl Running {
     }
 }
 
+/// [`Running`] statistics of L signals fed together, one sample of each at a time: the
+/// lanes of designs stepped together ([`crate::fast`]). Lane l gives the same bits as a
+/// [`Running`] fed lane l's samples; the common sample (no fall below the threshold) is
+/// taken without a branch per lane.
+#[derive(Debug, Clone)]
+pub struct RunningLanes<const L: usize> {
+    drop: f64,
+    peak: [f64; L],
+    running: [f64; L],
+    fall_below: [f64; L],
+    fallen: [bool; L],
+    falls: [Vec<f64>; L],
+    sum_of_squares: [f64; L],
+    count: usize,
+}
+
+impl<const L: usize> RunningLanes<L> {
+    pub fn new(drop: f64) -> Self {
+        RunningLanes {
+            drop,
+            peak: [0.0; L],
+            running: [0.0; L],
+            fall_below: [0.0; L],
+            fallen: [false; L],
+            falls: std::array::from_fn(|_| Vec::new()),
+            sum_of_squares: [0.0; L],
+            count: 0,
+        }
+    }
+
+    /// Feeds sample `x[l]` to lane l, as [`Running::push`] does.
+    #[inline(always)]
+    pub fn push(&mut self, x: [f64; L]) {
+        let mut falling = [false; L];
+        for l in 0..L {
+            let magnitude = x[l].abs();
+            self.peak[l] = if x[l].is_nan() {
+                f64::NAN
+            } else {
+                self.peak[l].max(magnitude)
+            };
+            let higher = magnitude > self.running[l];
+            falling[l] = !higher && magnitude < self.fall_below[l] && !self.fallen[l];
+            let threshold = (1.0 - self.drop) * magnitude;
+            self.running[l] = if higher { magnitude } else { self.running[l] };
+            self.fall_below[l] = if higher {
+                threshold
+            } else {
+                self.fall_below[l]
+            };
+            self.fallen[l] &= !higher;
+            self.sum_of_squares[l] += x[l] * x[l];
+        }
+        self.count += 1;
+        if falling.contains(&true) {
+            for l in (0..L).filter(|&l| falling[l]) {
+                self.falls[l].push(self.running[l]);
+                self.fallen[l] = true;
+            }
+        }
+    }
+
+    /// Lane l's statistics.
+    pub fn lane(&self, l: usize) -> Running {
+        Running {
+            drop: self.drop,
+            peak: self.peak[l],
+            running: self.running[l],
+            fall_below: self.fall_below[l],
+            fallen: self.fallen[l],
+            falls: self.falls[l].clone(),
+            sum_of_squares: self.sum_of_squares[l],
+            count: self.count,
+        }
+    }
+}
+
 /// What an objective is computed from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Signal {
@@ -293,4 +370,40 @@ pub fn weighted_sum(objectives: &Objectives, weights: &[(String, f64)]) -> Resul
                 available: objectives.keys().cloned().collect(),
             }),
         })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{Running, RunningLanes};
+
+    /// Four lanes of swings that rise, fall past the threshold, rise again and hold a NaN, each
+    /// against a [`Running`] fed the same samples alone: every field the same.
+    #[test]
+    fn lanes_keep_each_signals_statistics_bit_for_bit() {
+        let sample = |l: usize, n: usize| {
+            let t = n as f64 * 1e-3;
+            let x = (t * (3.0 + l as f64)).sin() * (1.0 + t * l as f64) - 0.3 * (t * 40.0).cos();
+            if l == 2 && n == 700 {
+                f64::NAN
+            } else {
+                x
+            }
+        };
+        let mut lanes = RunningLanes::<4>::new(0.5);
+        let mut alone: Vec<Running> = (0..4).map(|_| Running::new(0.5)).collect();
+        for n in 0..5000 {
+            lanes.push(std::array::from_fn(|l| sample(l, n)));
+            for (l, running) in alone.iter_mut().enumerate() {
+                running.push(sample(l, n));
+            }
+        }
+        for (l, running) in alone.iter().enumerate() {
+            assert!(!running.falls.is_empty(), "lane {l} never falls");
+            assert_eq!(
+                format!("{:?}", lanes.lane(l)),
+                format!("{running:?}"),
+                "lane {l}"
+            );
+        }
+    }
 }

@@ -824,7 +824,11 @@ mod tests {
         // A torque held constant over the step: speed gains sin / (omega J), twist
         // (1 - cos) / (omega^2 J).
         assert!(close(top[2], s / (omega * inertia), 1e-14));
-        assert!(close(top[m + 2], (1.0 - c) / (omega * omega * inertia), 1e-12));
+        assert!(close(
+            top[m + 2],
+            (1.0 - c) / (omega * omega * inertia),
+            1e-12
+        ));
     }
 
     /// A relaxation too fast for the series (a norm of 5) goes through the augmented matrix and
@@ -841,7 +845,11 @@ mod tests {
             (e - 1.0 - x - x * x / 2.0) / (x * x * x),
         ];
         for (p, &expected) in phi.iter().enumerate() {
-            assert!(close(top[p], expected, 1e-13), "phi_{p}: {} {expected}", top[p]);
+            assert!(
+                close(top[p], expected, 1e-13),
+                "phi_{p}: {} {expected}",
+                top[p]
+            );
         }
     }
 
@@ -853,7 +861,9 @@ mod tests {
         let a: Vec<f64> = (0..nx * nx)
             .map(|i| ((i * 7 + 3) % 11) as f64 / 11.0 - 0.6)
             .collect();
-        let b: Vec<f64> = (0..nx * nu).map(|i| ((i * 5 + 1) % 7) as f64 / 7.0).collect();
+        let b: Vec<f64> = (0..nx * nu)
+            .map(|i| ((i * 5 + 1) % 7) as f64 / 7.0)
+            .collect();
         let m = nx + 3 * nu;
         let mut aug = vec![0.0; m * m];
         for r in 0..nx {
@@ -872,7 +882,12 @@ mod tests {
         let plain = expm(aug, m);
         let top = hold_exponential(&a, &b, h, nx, nu);
         for i in 0..nx * m {
-            assert!((top[i] - plain[i]).abs() < 1e-15, "entry {i}: {} {}", top[i], plain[i]);
+            assert!(
+                (top[i] - plain[i]).abs() < 1e-15,
+                "entry {i}: {} {}",
+                top[i],
+                plain[i]
+            );
         }
     }
 }

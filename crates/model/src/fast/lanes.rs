@@ -22,7 +22,7 @@ use super::stepper::{
     emit_waves, lash_kept, FrameView, LineLanes, Ring, State, StateView, Stepper,
 };
 use crate::chain::Driveline;
-use crate::objectives::Term;
+use crate::objectives::{RunningLanes, Term};
 
 /// One map of the exact step (the states', or the algebraic speeds') for every lane: the places
 /// of a step from either frame, and each entry's value in every lane.
@@ -256,16 +256,37 @@ impl<'d, const L: usize> Lanes<'d, L> {
         emit_waves(&self.z, ports, &self.lines, &mut self.rings, n);
     }
 
-    /// Feeds lane `k`'s whole step `n` to its sink: from its [`State`] after sub-steps (whose
-    /// torques are the companion models'), else from its lane of z.
+    /// Feeds whole step `n` to the lanes' objectives: the speeds of every lane at once when
+    /// they are all the objectives need, else each lane's sink from its [`State`] after
+    /// sub-steps (whose torques are the companion models') or from its lane of z.
     #[inline(always)]
-    fn record(&self, k: usize, n: usize, own: &mut Own) {
+    fn record(&self, n: usize, own: &mut [Own], speeds: &mut Option<Speeds<L>>) {
+        let Some(speeds) = speeds else {
+            for (k, own) in own.iter_mut().enumerate() {
+                if self.alive[k] {
+                    self.record_lane(k, n, own);
+                }
+            }
+            return;
+        };
+        let places = &speeds.places[self.current];
+        for (i, statistics) in speeds.statistics.iter_mut().enumerate() {
+            let (z, ratios) = (self.z[places[i]], speeds.ratios[i]);
+            let mut x: [f64; L] = std::array::from_fn(|k| ratios[k] * z[k]);
+            for (k, own) in own.iter().enumerate() {
+                if own.state_is_current {
+                    x[k] = ratios[k] * own.state.speed[speeds.slots[i]];
+                }
+            }
+            statistics.push(x);
+        }
+    }
+
+    /// Feeds lane `k`'s whole step `n` to its sink, for objectives that need more than speeds.
+    fn record_lane(&self, k: usize, n: usize, own: &mut Own) {
         let s = &self.steppers[k];
         if own.state_is_current {
             own.sink.track(n, s, &StateView(&own.state), &[]);
-        } else if let Some(speeds) = &own.speeds {
-            let (z, places) = (&self.z, &speeds.places[self.current]);
-            own.sink.push_speeds(|i| speeds.ratios[i] * z[places[i]][k]);
         } else {
             let view = FrameView {
                 z: &self.z,
@@ -280,11 +301,43 @@ impl<'d, const L: usize> Lanes<'d, L> {
     }
 }
 
-/// Where in z (per frame) the speeds of a sink's [`ObjectiveSink::speed_columns`] are, and
-/// their ratios.
-struct Speeds {
+/// The speeds of [`ObjectiveSink::speed_columns`], when they are all that every lane's
+/// objectives need, tracked for all lanes together: where each sits in z (per frame, the same
+/// in every lane), its unknown, each lane's ratio, and the statistics.
+struct Speeds<const L: usize> {
     places: [Vec<usize>; 2],
-    ratios: Vec<f64>,
+    slots: Vec<usize>,
+    ratios: Vec<[f64; L]>,
+    statistics: Vec<RunningLanes<L>>,
+}
+
+impl<const L: usize> Speeds<L> {
+    /// The speeds of the lanes' sinks, if all of them track speeds only.
+    fn of(steppers: &[Stepper<'_>], own: &[Own]) -> Option<Self> {
+        let columns = (own.iter())
+            .map(|o| o.sink.speed_columns())
+            .collect::<Option<Vec<_>>>()?;
+        let first = &columns[0];
+        let slots: Vec<usize> = first.iter().map(|c| c.0).collect();
+        if columns
+            .iter()
+            .any(|c| c.iter().map(|c| c.0).ne(slots.iter().copied()))
+        {
+            return None;
+        }
+        let drop = steppers[0].driveline.spec.objectives.first_peak_drop;
+        if (steppers.iter()).any(|s| s.driveline.spec.objectives.first_peak_drop != drop) {
+            return None;
+        }
+        Some(Speeds {
+            places: [0, 1].map(|f| slots.iter().map(|&c| steppers[0].speed_at[f][c]).collect()),
+            ratios: (0..slots.len())
+                .map(|i| std::array::from_fn(|k| columns[k][i].1))
+                .collect(),
+            statistics: slots.iter().map(|_| RunningLanes::new(drop)).collect(),
+            slots,
+        })
+    }
 }
 
 /// What a lane keeps of its own: its state for sub-steps and its objectives.
@@ -294,9 +347,6 @@ struct Own {
     /// Whether `state` holds the current whole step (after sub-steps), as in [`super::run`].
     state_is_current: bool,
     sink: ObjectiveSink,
-    /// The speeds its sink reads, when that is all it reads: a whole step in z is then tracked
-    /// without a [`FrameView`].
-    speeds: Option<Speeds>,
 }
 
 /// The objectives `terms` of L designs of one chain stepped together over `steps` steps of
@@ -343,28 +393,22 @@ fn evaluate_here<const L: usize>(
         .map(|s| {
             let state = Box::new(s.initial());
             let sink = ObjectiveSink::new(s, terms, s.driveline.spec.objectives.first_peak_drop);
-            let speeds = sink.speed_columns().map(|columns| Speeds {
-                places: [0, 1].map(|f| columns.iter().map(|c| s.speed_at[f][c.0]).collect()),
-                ratios: columns.iter().map(|c| c.1).collect(),
-            });
             Own {
                 work: [state.clone(), state.clone()],
                 state,
                 state_is_current: true,
                 sink,
-                speeds,
             }
         })
         .collect();
     if own.iter().any(|o| o.sink.needs_loads()) {
         return None;
     }
+    let mut speeds = Speeds::of(&steppers, &own);
     let states: Vec<&State> = own.iter().map(|o| &*o.state).collect();
     let mut lanes = Lanes::<L>::new(steppers, &states)?;
     lanes.emit(0);
-    for (k, own) in own.iter_mut().enumerate() {
-        lanes.record(k, 0, own);
-    }
+    lanes.record(0, &mut own, &mut speeds);
     for n in 1..=steps {
         let whole = (n - 1) as f64;
         let kept = lanes.exact_step(whole);
@@ -380,15 +424,15 @@ fn evaluate_here<const L: usize>(
         }
         lanes.current = 1 - lanes.current;
         lanes.emit(n);
-        for (k, own) in own.iter_mut().enumerate() {
-            if lanes.alive[k] {
-                lanes.record(k, n, own);
-            }
-        }
+        lanes.record(n, &mut own, &mut speeds);
     }
     let mut own = own.into_iter();
     Some(std::array::from_fn(|k| {
-        let own = own.next().expect("one per lane");
+        let mut own = own.next().expect("one per lane");
+        if let Some(speeds) = &speeds {
+            own.sink
+                .set_speed_statistics(speeds.statistics.iter().map(|s| s.lane(k)));
+        }
         lanes.alive[k].then(|| own.sink.finish_each(terms))
     }))
 }

@@ -250,13 +250,13 @@ impl ObjectiveSink {
             .collect()
     }
 
-    /// Feeds term i the node speed `speed(i)` (its unknown's speed times its ratio, as
-    /// [`ObjectiveSink::track`] computes it), for a sink of [`ObjectiveSink::speed_columns`].
-    #[inline(always)]
-    pub fn push_speeds(&mut self, speed: impl Fn(usize) -> f64) {
-        for (i, tracker) in self.trackers.iter_mut().enumerate() {
+    /// Puts `statistics` (one per term, in order) into a sink of
+    /// [`ObjectiveSink::speed_columns`] whose speeds were tracked elsewhere (by lanes of designs
+    /// stepped together).
+    pub fn set_speed_statistics(&mut self, statistics: impl IntoIterator<Item = Running>) {
+        for (tracker, statistic) in self.trackers.iter_mut().zip(statistics) {
             if let Tracker::Speed(_, running) = tracker {
-                running.push(speed(i));
+                *running = statistic;
             }
         }
     }
