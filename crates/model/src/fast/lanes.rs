@@ -16,11 +16,9 @@
 //! the caller runs that design alone.
 
 use super::exponential::{MapView, Sparse};
-use super::network::{Mode, Twist};
+use super::network::{relative_speed_of, Mode};
 use super::sinks::ObjectiveSink;
-use super::stepper::{
-    emit_waves, lash_kept, FrameView, LineLanes, Ring, State, StateView, Stepper,
-};
+use super::stepper::{emit_waves, stays, FrameView, LineLanes, Ring, State, StateView, Stepper};
 use crate::chain::Driveline;
 use crate::objectives::{RunningLanes, Term};
 
@@ -75,8 +73,18 @@ struct LashLanes<const L: usize> {
     at: [usize; 2],
     left: [usize; 2],
     right: [usize; 2],
-    law: [Twist; L],
-    mode: [Mode; L],
+    gap: [f64; L],
+    stiffness: [f64; L],
+    damping: [f64; L],
+    left_ratio: [f64; L],
+    right_ratio: [f64; L],
+    /// [`Mode::flanked_class`] of the lane's current mode.
+    class: [f64; L],
+}
+
+/// The flanked class of `mode` as [`stays`] compares it.
+fn class_of(mode: Mode) -> f64 {
+    mode.flanked_class() as f64
 }
 
 /// L designs in lockstep: each one's own [`Stepper`] (for its maps, its sub-steps and its
@@ -158,8 +166,12 @@ impl<'d, const L: usize> Lanes<'d, L> {
                     at: [0, 1].map(|f| first.twist_at[f][t]),
                     left: [0, 1].map(|f| first.speed_at[f][twist.left]),
                     right: [0, 1].map(|f| first.speed_at[f][twist.right]),
-                    law: std::array::from_fn(|k| steppers[k].net.twists[t].clone()),
-                    mode: std::array::from_fn(|k| steppers[k].modes[t]),
+                    gap: std::array::from_fn(|k| steppers[k].net.twists[t].gap),
+                    stiffness: std::array::from_fn(|k| steppers[k].net.twists[t].stiffness),
+                    damping: std::array::from_fn(|k| steppers[k].net.twists[t].damping),
+                    left_ratio: std::array::from_fn(|k| steppers[k].net.twists[t].left_ratio),
+                    right_ratio: std::array::from_fn(|k| steppers[k].net.twists[t].right_ratio),
+                    class: std::array::from_fn(|k| class_of(steppers[k].modes[t])),
                 }
             })
             .collect();
@@ -194,7 +206,7 @@ impl<'d, const L: usize> Lanes<'d, L> {
                     && self.output.set_lane(k, &stepper.program().output);
                 self.ready[k] = true;
                 for lash in &mut self.lashes {
-                    lash.mode[k] = stepper.modes[lash.twist];
+                    lash.class[k] = class_of(stepper.modes[lash.twist]);
                 }
             }
         }
@@ -207,9 +219,13 @@ impl<'d, const L: usize> Lanes<'d, L> {
             let (before, after) = (z[lash.at[from]], z[lash.at[to]]);
             let (left, right) = (z[lash.left[to]], z[lash.right[to]]);
             for (k, kept) in kept.iter_mut().enumerate() {
-                let twist = &lash.law[k];
-                let relative = twist.relative(left[k], right[k]);
-                *kept &= lash_kept(twist, lash.mode[k], before[k], after[k], relative);
+                let (ratios, damping) =
+                    ((lash.left_ratio[k], lash.right_ratio[k]), lash.damping[k]);
+                let relative = relative_speed_of(ratios, left[k], right[k]);
+                let (gap, stiffness, class) = (lash.gap[k], lash.stiffness[k], lash.class[k]);
+                *kept &= stays(
+                    gap, stiffness, damping, class, before[k], after[k], relative,
+                );
             }
         }
         kept

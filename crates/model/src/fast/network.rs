@@ -29,8 +29,9 @@ impl Mode {
         }
     }
 
-    /// The mode with its flank, which also sets the exact step's constant input.
-    fn flanked_class(self) -> usize {
+    /// The mode with its flank, which also sets the exact step's constant input: 0 open, 1
+    /// and 2 linear and capped on the drive flank, 3 and 4 on the coast flank.
+    pub fn flanked_class(self) -> usize {
         match self {
             Mode::Linear { drive: false } => 3,
             Mode::Capped { drive: false } => 4,
@@ -59,7 +60,7 @@ impl Twist {
     /// The relative speed (left minus right, through the ratios) of end speeds `left`, `right`.
     #[inline]
     pub fn relative(&self, left: f64, right: f64) -> f64 {
-        self.left_ratio * left - self.right_ratio * right
+        relative_speed_of((self.left_ratio, self.right_ratio), left, right)
     }
 
     /// The twist of the flank a lash bears on: the drive flank or the coast flank.
@@ -102,32 +103,61 @@ impl Twist {
     /// as [`super::super::lash::torque`]).
     #[inline]
     pub fn mode_at(&self, phi: f64, rel: f64) -> Mode {
-        let half = 0.5 * self.gap;
-        if self.gap == 0.0 {
-            return Mode::Linear { drive: true };
+        let class = mode_class(self.gap, self.stiffness, self.damping, phi, rel);
+        match class as usize {
+            0 => Mode::Open,
+            1 => Mode::Linear { drive: true },
+            2 => Mode::Capped { drive: true },
+            3 => Mode::Linear { drive: false },
+            _ => Mode::Capped { drive: false },
         }
-        let damper = self.damping * rel;
-        if phi > half {
-            let spring = self.stiffness * (phi - half);
-            if spring + damper <= 0.0 {
-                Mode::Open
-            } else if damper > spring {
-                Mode::Capped { drive: true }
-            } else {
-                Mode::Linear { drive: true }
-            }
-        } else if phi < -half {
-            let spring = self.stiffness * (phi + half);
-            if spring + damper >= 0.0 {
-                Mode::Open
-            } else if damper < spring {
-                Mode::Capped { drive: false }
-            } else {
-                Mode::Linear { drive: false }
-            }
-        } else {
-            Mode::Open
-        }
+    }
+}
+
+/// The relative speed of end speeds `left` and `right` through the (left, right) `ratios`.
+#[inline(always)]
+pub(super) fn relative_speed_of(ratios: (f64, f64), left: f64, right: f64) -> f64 {
+    ratios.0 * left - ratios.1 * right
+}
+
+/// The [`Mode::flanked_class`] (as a number) that the lash law of a twist with `gap`,
+/// `stiffness` and `damping` gives at twist `phi` and relative speed `rel`: the one place the
+/// law's cases are decided, for a design alone ([`Twist::mode_at`]) and for the lanes of
+/// designs stepped together, where it is computed for every lane at once without branches.
+#[inline(always)]
+pub(super) fn mode_class(gap: f64, stiffness: f64, damping: f64, phi: f64, rel: f64) -> f64 {
+    let half = 0.5 * gap;
+    let damper = damping * rel;
+    // Bearing on the drive flank: open when the torque would pull, capped when the damper
+    // would more than double the spring's push.
+    let spring = stiffness * (phi - half);
+    let drive = if spring + damper <= 0.0 {
+        0.0
+    } else if damper > spring {
+        2.0
+    } else {
+        1.0
+    };
+    let spring = stiffness * (phi + half);
+    let coast = if spring + damper >= 0.0 {
+        0.0
+    } else if damper < spring {
+        4.0
+    } else {
+        3.0
+    };
+    let class = if phi > half {
+        drive
+    } else if phi < -half {
+        coast
+    } else {
+        0.0
+    };
+    // A lash without gap is always linear and may pull.
+    if gap == 0.0 {
+        1.0
+    } else {
+        class
     }
 }
 

@@ -13,7 +13,7 @@ use super::super::chain::Driveline;
 use super::super::lash;
 use super::super::simulate::lagrange6;
 use super::exponential::{Discrete, Frame, Layout, MapView, Sparse};
-use super::network::{Mode, Network, Singular, Twist};
+use super::network::{mode_class, Mode, Network, Singular, Twist};
 
 /// Trapezoidal sub-steps that replace a step in which a lash changes mode.
 pub(super) const SUBSTEPS: usize = 8;
@@ -157,9 +157,33 @@ fn read_arrivals<const L: usize>(
 /// with relative speed `relative` at the end: on the same side of the gap, in the same mode.
 #[inline]
 pub(super) fn lash_kept(twist: &Twist, mode: Mode, before: f64, after: f64, relative: f64) -> bool {
-    let half = 0.5 * twist.gap;
-    let side = |phi: f64| (phi > half) as i8 - (phi < -half) as i8;
-    side(before) == side(after) && twist.mode_at(after, relative) == mode
+    let (gap, stiffness, damping) = (twist.gap, twist.stiffness, twist.damping);
+    stays(
+        gap,
+        stiffness,
+        damping,
+        mode.flanked_class() as f64,
+        before,
+        after,
+        relative,
+    )
+}
+
+/// [`lash_kept`] of a lash with `gap`, `stiffness` and `damping` in the mode of flanked class
+/// `class`, without branches: for every lane of designs stepped together at once.
+#[inline(always)]
+pub(super) fn stays(
+    gap: f64,
+    stiffness: f64,
+    damping: f64,
+    class: f64,
+    before: f64,
+    after: f64,
+    relative: f64,
+) -> bool {
+    let half = 0.5 * gap;
+    let side = |phi: f64| f64::from(u8::from(phi > half)) - f64::from(u8::from(phi < -half));
+    (side(before) == side(after)) & (mode_class(gap, stiffness, damping, after, relative) == class)
 }
 
 /// Where a shaft's values sit in z in one frame: the pair of waves arriving at its (right, left)
