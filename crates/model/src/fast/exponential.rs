@@ -711,19 +711,25 @@ fn phi_series(x: &[f64], n: usize, norm: f64) -> [Vec<f64>; 4] {
         if bound < f64::EPSILON / 16.0 {
             break phis;
         }
-        let mut next = vec![0.0; n * n];
-        for r in 0..n {
-            for j in 0..n {
-                let v = power[r * n + j];
-                if v != 0.0 {
-                    for c in 0..n {
-                        next[r * n + c] += v * x[j * n + c];
-                    }
+        power = multiply(&power, x, n);
+    }
+}
+
+/// The product of two n x n matrices (row-major), skipping the zeros of `a` (the augmented
+/// matrices are mostly zero).
+fn multiply(a: &[f64], b: &[f64], n: usize) -> Vec<f64> {
+    let mut out = vec![0.0; n * n];
+    for r in 0..n {
+        for k in 0..n {
+            let x = a[r * n + k];
+            if x != 0.0 {
+                for c in 0..n {
+                    out[r * n + c] += x * b[k * n + c];
                 }
             }
         }
-        power = next;
     }
+    out
 }
 
 /// e^M of a small dense matrix: scaling and squaring of the degree-18 Taylor polynomial,
@@ -742,20 +748,7 @@ fn expm(mut m: Vec<f64>, n: usize) -> Vec<f64> {
     };
     let scale = 0.5f64.powi(squarings);
     m.iter_mut().for_each(|x| *x *= scale);
-    let multiply = |a: &[f64], b: &[f64]| {
-        let mut out = vec![0.0; n * n];
-        for r in 0..n {
-            for k in 0..n {
-                let x = a[r * n + k];
-                if x != 0.0 {
-                    for c in 0..n {
-                        out[r * n + c] += x * b[k * n + c];
-                    }
-                }
-            }
-        }
-        out
-    };
+    let multiply = |a: &[f64], b: &[f64]| multiply(a, b, n);
     let mut identity = vec![0.0; n * n];
     for i in 0..n {
         identity[i * n + i] = 1.0;

@@ -435,19 +435,26 @@ impl Network {
     }
 }
 
+/// The row at or below `col` with the largest entry in column `col` of the n x n matrix `m`,
+/// and that entry; singular if it vanishes against the matrix's largest entry `scale`.
+fn pivot(m: &[f64], n: usize, col: usize, scale: f64) -> Result<(usize, f64), Singular> {
+    let row = (col..n)
+        .max_by(|&a, &b| m[a * n + col].abs().total_cmp(&m[b * n + col].abs()))
+        .unwrap_or(col);
+    let p = m[row * n + col];
+    if p.abs() <= 1e-300 * scale || !p.is_finite() {
+        return Err(Singular);
+    }
+    Ok((row, p))
+}
+
 /// Solves the small dense system m x = rhs in place (Gaussian elimination with partial
 /// pivoting; singular as [`invert`] finds it): a partial step's matrix is used once, so it is
 /// not worth inverting.
 fn eliminate(mut m: Vec<f64>, n: usize, rhs: &mut [f64]) -> Result<(), Singular> {
     let scale = m.iter().fold(0.0f64, |s, x| s.max(x.abs()));
     for col in 0..n {
-        let pivot = (col..n)
-            .max_by(|&a, &b| m[a * n + col].abs().total_cmp(&m[b * n + col].abs()))
-            .unwrap_or(col);
-        let p = m[pivot * n + col];
-        if p.abs() <= 1e-300 * scale || !p.is_finite() {
-            return Err(Singular);
-        }
+        let (pivot, p) = pivot(&m, n, col, scale)?;
         if pivot != col {
             for j in col..n {
                 m.swap(pivot * n + j, col * n + j);
@@ -479,13 +486,7 @@ pub(super) fn invert(mut m: Vec<f64>, n: usize) -> Result<Vec<f64>, Singular> {
     }
     let scale = m.iter().fold(0.0f64, |s, x| s.max(x.abs()));
     for col in 0..n {
-        let pivot = (col..n)
-            .max_by(|&a, &b| m[a * n + col].abs().total_cmp(&m[b * n + col].abs()))
-            .unwrap_or(col);
-        let p = m[pivot * n + col];
-        if p.abs() <= 1e-300 * scale || !p.is_finite() {
-            return Err(Singular);
-        }
+        let (pivot, p) = pivot(&m, n, col, scale)?;
         if pivot != col {
             for j in 0..n {
                 m.swap(pivot * n + j, col * n + j);
