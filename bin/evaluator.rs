@@ -6,7 +6,11 @@ use std::process::ExitCode;
 use clap::Parser;
 use dlga::cli::evaluator::{project_builder, run_evaluator, EvaluatorArgs};
 
-#[tokio::main(flavor = "multi_thread")]
+// One worker: the node's async work (the fetch and send tasks) is light and serial, and the
+// simulations run on their own threads; a second worker only woke beside them (two evaluator
+// processes on 2 cores, scripts/bench-distributed.sh 150 4, alternated: 3.26 to 3.74 s against
+// 3.47 to 3.82 s with two).
+#[tokio::main(flavor = "multi_thread", worker_threads = 1)]
 async fn main() -> ExitCode {
     dlga::cli::logging::init("info,zenoh=warn");
     let args = EvaluatorArgs::parse();
