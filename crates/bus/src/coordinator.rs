@@ -43,6 +43,13 @@ use super::BusError;
 use dlga_ga::evaluate::{BatchEvaluator, EvalRequest};
 use dlga_ga::problem::{Evaluation, Problem};
 
+/// Items per local evaluator thread held ahead: twice a remote evaluator's
+/// ([`super::evaluator::DEFAULT_PREFETCH_PER_THREAD`]). Local threads share the coordinator's
+/// session, so a lease has no network latency to hide and its whole cost is the hand-offs
+/// between threads: with fewer, larger leases the paper run's system time fell from 4.9 % of
+/// its user time to 3.5 % (seven runs each, docs/guide/benchmarks.md#solver-speed).
+pub const LOCAL_PREFETCH_PER_THREAD: usize = 16;
+
 /// How the coordinator side runs.
 #[derive(Clone)]
 pub struct CoordinatorOptions {
@@ -74,7 +81,7 @@ impl CoordinatorOptions {
             dispatcher: DispatcherConfig::default(),
             local_evaluators: 0,
             local_builder: None,
-            local_prefetch_per_thread: super::evaluator::DEFAULT_PREFETCH_PER_THREAD,
+            local_prefetch_per_thread: LOCAL_PREFETCH_PER_THREAD,
             hosted_islands: None,
         }
     }
