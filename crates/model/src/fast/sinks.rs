@@ -239,8 +239,9 @@ impl ObjectiveSink {
     }
 
     /// When every term is a statistic of a speed (as the paper's objective), each term's
-    /// (unknown slot, node ratio): a step is then tracked by [`ObjectiveSink::push_speeds`]
-    /// from the speeds alone.
+    /// (unknown slot, node ratio): the lanes of designs stepped together then track those
+    /// speeds for all lanes at once and hand the statistics back
+    /// ([`ObjectiveSink::set_speed_statistics`]).
     pub fn speed_columns(&self) -> Option<Vec<(usize, f64)>> {
         (self.trackers.iter())
             .map(|tracker| match tracker {
