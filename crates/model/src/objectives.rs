@@ -47,80 +47,43 @@ fn fed(signal: &[f64], drop: f64) -> Running {
     running
 }
 
-/// The statistics of a signal fed one sample at a time.
+/// The statistics of a signal fed one sample at a time: a [`RunningLanes`] of one lane, so that
+/// a signal alone and the lanes of designs stepped together follow one rule.
 #[derive(Debug, Clone)]
-pub struct Running {
-    drop: f64,
-    /// Largest |x| so far (NaN right after a NaN sample, as a fold with `max` gives).
-    peak: f64,
-    /// Largest |x| so far, ignoring NaN: the running maximum of the first-peak rule.
-    running: f64,
-    /// (1 - drop) x running, and whether a fall below it is recorded already: kept with the
-    /// running maximum so that a sample costs a comparison or two.
-    fall_below: f64,
-    fallen: bool,
-    /// The running maximum at each first fall of `drop` below it, in time order (non-decreasing):
-    /// the first peak is the first of these above the floor, which is known only at the end.
-    falls: Vec<f64>,
-    sum_of_squares: f64,
-    count: usize,
-}
+pub struct Running(RunningLanes<1>);
 
 impl Running {
     pub fn new(drop: f64) -> Self {
-        Running {
-            drop,
-            peak: 0.0,
-            running: 0.0,
-            fall_below: 0.0,
-            fallen: false,
-            falls: Vec::new(),
-            sum_of_squares: 0.0,
-            count: 0,
-        }
+        Running(RunningLanes::new(drop))
     }
 
     #[inline]
     pub fn push(&mut self, x: f64) {
-        self.peak = if x.is_nan() {
-            f64::NAN
-        } else {
-            self.peak.max(x.abs())
-        };
-        let magnitude = x.abs();
-        if magnitude > self.running {
-            self.running = magnitude;
-            self.fall_below = (1.0 - self.drop) * magnitude;
-            self.fallen = false;
-        } else if magnitude < self.fall_below && !self.fallen {
-            self.falls.push(self.running);
-            self.fallen = true;
-        }
-        self.sum_of_squares += x * x;
-        self.count += 1;
+        self.0.push([x]);
     }
 
     pub fn peak(&self) -> f64 {
-        self.peak
+        self.0.peak[0]
     }
 
     pub fn first_peak(&self) -> f64 {
-        if self.peak.is_nan() {
+        let statistics = &self.0;
+        if statistics.peak[0].is_nan() {
             return f64::NAN;
         }
-        let floor = FIRST_PEAK_FLOOR * self.peak;
-        self.falls
+        let floor = FIRST_PEAK_FLOOR * statistics.peak[0];
+        statistics.falls[0]
             .iter()
             .copied()
             .find(|&r| r > floor)
-            .unwrap_or(self.running)
+            .unwrap_or(statistics.running[0])
     }
 
     pub fn rms(&self) -> f64 {
-        if self.count == 0 {
+        if self.0.count == 0 {
             return 0.0;
         }
-        (self.sum_of_squares / self.count as f64).sqrt()
+        (self.0.sum_of_squares[0] / self.0.count as f64).sqrt()
     }
 
     pub fn value(&self, statistic: Statistic) -> f64 {
@@ -133,16 +96,22 @@ impl Running {
 }
 
 /// [`Running`] statistics of L signals fed together, one sample of each at a time: the
-/// lanes of designs stepped together ([`crate::fast`]). Lane l gives the same bits as a
-/// [`Running`] fed lane l's samples; the common sample (no fall below the threshold) is
-/// taken without a branch per lane.
+/// lanes of designs stepped together ([`crate::fast`]), lane l as a [`Running`] fed lane l's
+/// samples alone would be; the common sample (no fall below the threshold) is taken without a
+/// branch per lane.
 #[derive(Debug, Clone)]
 pub struct RunningLanes<const L: usize> {
     drop: f64,
+    /// Largest |x| so far (NaN right after a NaN sample, as a fold with `max` gives).
     peak: [f64; L],
+    /// Largest |x| so far, ignoring NaN: the running maximum of the first-peak rule.
     running: [f64; L],
+    /// (1 - drop) x running, and whether a fall below it is recorded already: kept with the
+    /// running maximum so that a sample costs a comparison or two.
     fall_below: [f64; L],
     fallen: [bool; L],
+    /// The running maximum at each first fall of `drop` below it, in time order (non-decreasing):
+    /// the first peak is the first of these above the floor, which is known only at the end.
     falls: [Vec<f64>; L],
     sum_of_squares: [f64; L],
     count: usize,
@@ -196,16 +165,16 @@ impl<const L: usize> RunningLanes<L> {
 
     /// Lane l's statistics.
     pub fn lane(&self, l: usize) -> Running {
-        Running {
+        Running(RunningLanes {
             drop: self.drop,
-            peak: self.peak[l],
-            running: self.running[l],
-            fall_below: self.fall_below[l],
-            fallen: self.fallen[l],
-            falls: self.falls[l].clone(),
-            sum_of_squares: self.sum_of_squares[l],
+            peak: [self.peak[l]],
+            running: [self.running[l]],
+            fall_below: [self.fall_below[l]],
+            fallen: [self.fallen[l]],
+            falls: [self.falls[l].clone()],
+            sum_of_squares: [self.sum_of_squares[l]],
             count: self.count,
-        }
+        })
     }
 }
 
@@ -377,7 +346,8 @@ mod tests {
     use super::{Running, RunningLanes};
 
     /// Four lanes of swings that rise, fall past the threshold, rise again and hold a NaN, each
-    /// against a [`Running`] fed the same samples alone: every field the same.
+    /// against a [`Running`] fed the same samples alone: every field the same, so that no lane's
+    /// samples reach another's statistics.
     #[test]
     fn lanes_keep_each_signals_statistics_bit_for_bit() {
         let sample = |l: usize, n: usize| {
@@ -398,7 +368,7 @@ mod tests {
             }
         }
         for (l, running) in alone.iter().enumerate() {
-            assert!(!running.falls.is_empty(), "lane {l} never falls");
+            assert!(!running.0.falls[0].is_empty(), "lane {l} never falls");
             assert_eq!(
                 format!("{:?}", lanes.lane(l)),
                 format!("{running:?}"),

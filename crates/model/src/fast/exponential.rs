@@ -622,17 +622,7 @@ fn hold_exponential(a: &[f64], b: &[f64], h: f64, nx: usize, nu: usize) -> Vec<f
             }
         }
     } else {
-        let mut aug = vec![0.0; m * m];
-        for r in 0..nx {
-            aug[r * m..r * m + nx].copy_from_slice(&x[r * nx..(r + 1) * nx]);
-            aug[r * m + nx..r * m + nx + nu].copy_from_slice(&y[r * nu..(r + 1) * nu]);
-        }
-        for k in 0..2 {
-            for c in 0..nu {
-                aug[(nx + k * nu + c) * m + nx + (k + 1) * nu + c] = 1.0;
-            }
-        }
-        top.copy_from_slice(&expm(aug, m)[..nx * m]);
+        top.copy_from_slice(&expm(augmented(&x, &y, nx, nu), nx + 3 * nu)[..nx * m]);
     }
     // Undo the balance: e^X = D e^X~ D^-1, and the columns of Y already carry D^-1.
     for r in 0..nx {
@@ -642,6 +632,23 @@ fn hold_exponential(a: &[f64], b: &[f64], h: f64, nx: usize, nu: usize) -> Vec<f
         }
     }
     top
+}
+
+/// [[X, Y, 0, 0], [0, 0, I, 0], [0, 0, 0, I], [0, 0, 0, 0]] for the nx x nx `x` and nx x nu
+/// `y` (row-major): its exponential's top rows are those of [`hold_exponential`].
+fn augmented(x: &[f64], y: &[f64], nx: usize, nu: usize) -> Vec<f64> {
+    let m = nx + 3 * nu;
+    let mut aug = vec![0.0; m * m];
+    for r in 0..nx {
+        aug[r * m..r * m + nx].copy_from_slice(&x[r * nx..(r + 1) * nx]);
+        aug[r * m + nx..r * m + nx + nu].copy_from_slice(&y[r * nu..(r + 1) * nu]);
+    }
+    for k in 0..2 {
+        for c in 0..nu {
+            aug[(nx + k * nu + c) * m + nx + (k + 1) * nu + c] = 1.0;
+        }
+    }
+    aug
 }
 
 /// Balances the n x n matrix `x` in place by a diagonal similarity D^-1 X D of powers of two
@@ -748,14 +755,13 @@ fn expm(mut m: Vec<f64>, n: usize) -> Vec<f64> {
     };
     let scale = 0.5f64.powi(squarings);
     m.iter_mut().for_each(|x| *x *= scale);
-    let multiply = |a: &[f64], b: &[f64]| multiply(a, b, n);
     let mut identity = vec![0.0; n * n];
     for i in 0..n {
         identity[i * n + i] = 1.0;
     }
-    let m2 = multiply(&m, &m);
-    let m3 = multiply(&m2, &m);
-    let m4 = multiply(&m3, &m);
+    let m2 = multiply(&m, &m, n);
+    let m3 = multiply(&m2, &m, n);
+    let m4 = multiply(&m3, &m, n);
     let powers = [&identity, &m, &m2, &m3];
     let mut factorial = 1.0;
     let coefficients: Vec<f64> = (0..=DEGREE)
@@ -780,18 +786,18 @@ fn expm(mut m: Vec<f64>, n: usize) -> Vec<f64> {
     };
     let mut result = block(DEGREE / 4);
     for j in (0..DEGREE / 4).rev() {
-        result = multiply(&m4, &result);
+        result = multiply(&m4, &result, n);
         result.iter_mut().zip(block(j)).for_each(|(r, b)| *r += b);
     }
     for _ in 0..squarings {
-        result = multiply(&result, &result);
+        result = multiply(&result, &result, n);
     }
     result
 }
 
 #[cfg(test)]
 mod tests {
-    use super::{expm, hold_exponential};
+    use super::{augmented, expm, hold_exponential};
 
     fn close(a: f64, b: f64, tolerance: f64) -> bool {
         (a - b).abs() <= tolerance * b.abs().max(1e-300)
@@ -858,21 +864,8 @@ mod tests {
             .map(|i| ((i * 5 + 1) % 7) as f64 / 7.0)
             .collect();
         let m = nx + 3 * nu;
-        let mut aug = vec![0.0; m * m];
-        for r in 0..nx {
-            for c in 0..nx {
-                aug[r * m + c] = a[r * nx + c] * h;
-            }
-            for c in 0..nu {
-                aug[r * m + nx + c] = b[r * nu + c] * h;
-            }
-        }
-        for k in 0..2 {
-            for c in 0..nu {
-                aug[(nx + k * nu + c) * m + nx + (k + 1) * nu + c] = 1.0;
-            }
-        }
-        let plain = expm(aug, m);
+        let scaled = |v: &[f64]| v.iter().map(|x| x * h).collect::<Vec<_>>();
+        let plain = expm(augmented(&scaled(&a), &scaled(&b), nx, nu), m);
         let top = hold_exponential(&a, &b, h, nx, nu);
         for i in 0..nx * m {
             assert!(

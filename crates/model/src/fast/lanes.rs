@@ -16,7 +16,7 @@
 //! the caller runs that design alone.
 
 use super::exponential::{MapView, Sparse};
-use super::network::{relative_speed_of, Mode};
+use super::network::relative_speed_of;
 use super::sinks::ObjectiveSink;
 use super::stepper::{emit_waves, stays, FrameView, LineLanes, Ring, State, StateView, Stepper};
 use crate::chain::Driveline;
@@ -78,13 +78,8 @@ struct LashLanes<const L: usize> {
     damping: [f64; L],
     left_ratio: [f64; L],
     right_ratio: [f64; L],
-    /// [`Mode::flanked_class`] of the lane's current mode.
+    /// [`super::network::Mode::flanked_number`] of the lane's current mode.
     class: [f64; L],
-}
-
-/// The flanked class of `mode` as [`stays`] compares it.
-fn class_of(mode: Mode) -> f64 {
-    mode.flanked_class() as f64
 }
 
 /// L designs in lockstep: each one's own [`Stepper`] (for its maps, its sub-steps and its
@@ -171,7 +166,7 @@ impl<'d, const L: usize> Lanes<'d, L> {
                     damping: std::array::from_fn(|k| steppers[k].net.twists[t].damping),
                     left_ratio: std::array::from_fn(|k| steppers[k].net.twists[t].left_ratio),
                     right_ratio: std::array::from_fn(|k| steppers[k].net.twists[t].right_ratio),
-                    class: std::array::from_fn(|k| class_of(steppers[k].modes[t])),
+                    class: std::array::from_fn(|k| steppers[k].modes[t].flanked_number()),
                 }
             })
             .collect();
@@ -206,7 +201,7 @@ impl<'d, const L: usize> Lanes<'d, L> {
                     && self.output.set_lane(k, &stepper.program().output);
                 self.ready[k] = true;
                 for lash in &mut self.lashes {
-                    lash.class[k] = class_of(stepper.modes[lash.twist]);
+                    lash.class[k] = stepper.modes[lash.twist].flanked_number();
                 }
             }
         }

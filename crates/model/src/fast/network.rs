@@ -38,6 +38,11 @@ impl Mode {
             other => other.class(),
         }
     }
+
+    /// [`Mode::flanked_class`] as the number [`mode_class`] gives, for comparing with it.
+    pub fn flanked_number(self) -> f64 {
+        self.flanked_class() as f64
+    }
 }
 
 /// A spring-damper or a lash: the twist state between two unknowns.

@@ -162,7 +162,7 @@ pub(super) fn lash_kept(twist: &Twist, mode: Mode, before: f64, after: f64, rela
         gap,
         stiffness,
         damping,
-        mode.flanked_class() as f64,
+        mode.flanked_number(),
         before,
         after,
         relative,
