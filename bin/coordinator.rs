@@ -9,7 +9,7 @@ use dlga::cli::coordinator::{run, Args};
 // One worker: the coordinator's own async work (work replies, the dispatcher behind its mutex,
 // the ticker, Zenoh's hand-offs) is light and serial, while the GA runs on a blocking thread and
 // the simulations on the evaluators' threads; a second worker only added wake-ups between the
-// two (the paper run: a quarter fewer context switches, system time 3.8 to 4.6 % of user instead
+// two (the paper run: a quarter fewer context switches, system time 3.8 to 4.7 % of user instead
 // of 5.0 to 6.7 %, docs/guide/benchmarks.md#solver-speed).
 #[tokio::main(flavor = "multi_thread", worker_threads = 1)]
 async fn main() -> ExitCode {
