@@ -26,11 +26,13 @@ use tracing_subscriber::Layer as _;
 pub fn init(default: &str) {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+    // The level filter outermost: an event it drops (Zenoh's many debug and trace events on
+    // every message) is then never built, nor read by the teardown filter.
     let layer = tracing_subscriber::fmt::layer()
         .with_ansi(std::io::stderr().is_terminal())
         .with_writer(std::io::stderr)
-        .with_filter(filter)
-        .with_filter(TeardownNoise);
+        .with_filter(TeardownNoise)
+        .with_filter(filter);
     tracing_subscriber::registry().with(layer).init();
 }
 
