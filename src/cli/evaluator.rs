@@ -35,8 +35,8 @@ pub struct EvaluatorArgs {
     /// Worker threads (default: one per core).
     #[arg(long, value_name = "K")]
     pub threads: Option<usize>,
-    /// Items held per thread, running or queued (two batches of the driveline's four lanes);
-    /// raise it for objectives much faster than 1 ms.
+    /// Items held per thread, running or queued (eight batches of the driveline's four lanes,
+    /// so that a lease is worth its messages); raise it for objectives much faster than 1 ms.
     #[arg(long, value_name = "N", default_value_t = DEFAULT_PREFETCH_PER_THREAD)]
     pub prefetch: usize,
     /// Run id of the coordinator to serve (its --run-id); without it, the only run on the bus.

@@ -43,11 +43,11 @@ use super::BusError;
 use dlga_ga::evaluate::{BatchEvaluator, EvalRequest};
 use dlga_ga::problem::{Evaluation, Problem};
 
-/// Items per local evaluator thread held ahead: twice a remote evaluator's
-/// ([`super::evaluator::DEFAULT_PREFETCH_PER_THREAD`]). Local threads share the coordinator's
+/// Items per local evaluator thread held ahead (a remote evaluator's default is
+/// [`super::evaluator::DEFAULT_PREFETCH_PER_THREAD`]). Local threads share the coordinator's
 /// session, so a lease has no network latency to hide and its whole cost is the hand-offs
-/// between threads: with fewer, larger leases the paper run's system time fell from 4.9 % of
-/// its user time to 3.5 % (seven runs each, docs/guide/benchmarks.md#solver-speed).
+/// between threads: with 16 instead of 8 the paper run's system time fell from 4.9 % of its
+/// user time to 3.5 % (seven runs each, docs/guide/benchmarks.md#solver-speed).
 pub const LOCAL_PREFETCH_PER_THREAD: usize = 16;
 
 /// How the coordinator side runs.
@@ -720,6 +720,10 @@ async fn start_local_evaluators(
     })?;
     let mut local_options = EvaluatorOptions::new(keys.run_id(), options.local_evaluators);
     local_options.prefetch_per_thread = options.local_prefetch_per_thread;
+    // Results held for the rest of their lease save a remote evaluator's messages; on the
+    // coordinator's own session a message is a hand-off between tasks, and holding them kept the
+    // two cores of the paper run 2 to 5 % idler (docs/guide/benchmarks.md#distributed-efficiency).
+    local_options.result_hold = Duration::ZERO;
     // Its spec is its own coordinator's: if it does not build, the node is restarted.
     local_options.leave_on_unusable_spec = true;
     Ok(Some(

@@ -37,12 +37,13 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
-use tokio::sync::{mpsc, watch, Notify};
+use tokio::sync::{mpsc, oneshot, watch, Notify};
 use zenoh::qos::CongestionControl;
 use zenoh::query::{ConsolidationMode, QueryTarget};
 use zenoh::Session;
 
 use super::dispatcher::whole_grains;
+use super::holding::Holding;
 use super::keys::RunKeys;
 use super::wire::{
     self, Header, Refusal, ResultBatch, ResultItem, SpecReply, WorkBatch, WorkItem, WorkRequest,
@@ -79,12 +80,19 @@ pub struct EvaluatorOptions {
     /// up to the second. A coordinator of the run that arrives (its liveliness token) ends the
     /// wait at once, so a long wait costs nothing when a coordinator starts.
     pub backoff: (Duration, Duration),
+    /// Longest a result waits for the rest of its lease before it is sent anyway
+    /// ([`DEFAULT_RESULT_HOLD`]).
+    pub result_hold: Duration,
 }
 
-/// Items an evaluator thread holds by default: two batches of the most genomes a problem
-/// evaluates together (the driveline's designs stepped in four lanes), so that a thread finds a
-/// whole batch queued behind the one it runs.
-pub const DEFAULT_PREFETCH_PER_THREAD: usize = 8;
+/// Items an evaluator thread holds by default: eight batches of the most genomes a problem
+/// evaluates together (the driveline's designs stepped in four lanes). Two would do to find a
+/// whole batch queued behind the one a thread runs, but every lease costs the coordinator its
+/// hand-offs: with leases of 16 instead of 4 (the node asks when half its slots are free), two
+/// evaluator processes on the paper problem kept their cores 75 to 77 % busy with simulations
+/// instead of 65 to 67 % (docs/guide/benchmarks.md#distributed-efficiency). The dispatcher's
+/// shares still split a small generation over many evaluators.
+pub const DEFAULT_PREFETCH_PER_THREAD: usize = 32;
 
 impl EvaluatorOptions {
     pub fn new(run_id: &str, threads: usize) -> Self {
@@ -96,6 +104,7 @@ impl EvaluatorOptions {
             refusal_patience: Duration::from_secs(5),
             leave_on_unusable_spec: false,
             backoff: (Duration::from_millis(50), Duration::from_secs(1)),
+            result_hold: DEFAULT_RESULT_HOLD,
         }
     }
 }
@@ -172,12 +181,18 @@ fn bump(counter: &AtomicU64) {
     counter.fetch_add(1, Ordering::Relaxed);
 }
 
-/// Which work reply an item came in: its results go out under that spec and ticket.
+/// Which work reply an item came in: its results go out under that spec and ticket, together
+/// once all `items` of the reply are done.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 struct Lease {
     spec_hash: u64,
     ticket: u128,
+    items: usize,
 }
+
+/// Longest a result waits by default for the rest of its lease before it is sent anyway
+/// ([`Holding`]): slower objectives still report every 20 ms.
+pub const DEFAULT_RESULT_HOLD: Duration = Duration::from_millis(20);
 
 /// What becomes of one leased item: its fitness, or given back.
 enum Outcome {
@@ -185,7 +200,14 @@ enum Outcome {
     Declined(wire::ItemKey),
 }
 
-type Outcomes = mpsc::UnboundedSender<(Lease, Outcome)>;
+/// What the send task is handed: the outcomes of one worker's batch (or of items given back),
+/// or, before a work request, a call to send everything it holds and say when that is done.
+enum ToSend {
+    Outcomes(Vec<(Lease, Outcome)>),
+    Flush(oneshot::Sender<()>),
+}
+
+type Outcomes = mpsc::UnboundedSender<ToSend>;
 
 struct Job {
     problem: Arc<dyn Problem>,
@@ -292,6 +314,7 @@ impl EvaluatorNode {
             id.clone(),
             results_rx,
             stats.clone(),
+            options.result_hold,
         ));
         let fetch = tokio::spawn(
             Fetcher {
@@ -390,6 +413,7 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 /// One worker thread: evaluate items until told to stop, as many at a time as the problem
 /// evaluates together ([`Problem::batch_size`]) when that many of one problem are queued.
 fn work(local: &Local, stats: &Stats, tx: &Outcomes) {
+    yield_to_messages();
     loop {
         let batch = {
             let mut jobs = lock(&local.jobs);
@@ -419,50 +443,95 @@ fn work(local: &Local, stats: &Stats, tx: &Outcomes) {
             |g| problem.evaluate_values_many(g),
             || (f64::NAN, Vec::new()),
         );
-        for (job, (fitness, extra)) in batch.iter().zip(results) {
-            bump(&stats.evaluated);
-            let result = ResultItem {
-                key: job.item.key,
-                fitness,
-                extra,
-            };
-            if tx.send((job.lease, Outcome::Fitness(result))).is_err() {
-                return;
-            }
-            local.outstanding.fetch_sub(1, Ordering::AcqRel);
-            local.room.notify_one();
+        let outcomes: Vec<(Lease, Outcome)> = (batch.iter().zip(results))
+            .map(|(job, (fitness, extra))| {
+                bump(&stats.evaluated);
+                let key = job.item.key;
+                (
+                    job.lease,
+                    Outcome::Fitness(ResultItem {
+                        key,
+                        fitness,
+                        extra,
+                    }),
+                )
+            })
+            .collect();
+        if tx.send(ToSend::Outcomes(outcomes)).is_err() {
+            return;
+        }
+        local.outstanding.fetch_sub(batch.len(), Ordering::AcqRel);
+        local.room.notify_one();
+    }
+}
+
+/// Lowers the calling worker thread's priority by [`WORKER_NICENESS`] below the process's, so
+/// that the threads moving messages (Zenoh's, the tasks') run at once when they wake instead of
+/// waiting for a simulation's time slice to end: a lease request, a result or the next
+/// generation's work then waits microseconds rather than milliseconds on cores that every
+/// worker keeps busy. Linux only (where a thread's niceness is its own); a refusal is harmless.
+fn yield_to_messages() {
+    #[cfg(target_os = "linux")]
+    // SAFETY: plain system calls on the calling thread (who = 0), no memory is passed.
+    unsafe {
+        *libc::__errno_location() = 0;
+        let now = libc::getpriority(libc::PRIO_PROCESS, 0);
+        if *libc::__errno_location() == 0 {
+            let lower = (now + WORKER_NICENESS).min(19);
+            let _ = libc::setpriority(libc::PRIO_PROCESS, 0, lower);
         }
     }
 }
 
-/// Publishes ready fitness values and items given back, as many per message as are waiting,
-/// one message per work reply they came in (spec and ticket).
+/// How much nicer evaluation threads are than the rest of their process ([`yield_to_messages`]).
+const WORKER_NICENESS: i32 = 5;
+
+/// Publishes fitness values and items given back, one message per work reply they came in
+/// (spec and ticket), as [`Holding`] lets them go: when all of the reply's items are done, when
+/// the first of them has waited `hold`, before the node asks for more work, or when it stops.
 async fn send_results(
     publisher: zenoh::pubsub::Publisher<'static>,
     header: Header,
     evaluator: String,
-    mut rx: mpsc::UnboundedReceiver<(Lease, Outcome)>,
+    mut rx: mpsc::UnboundedReceiver<ToSend>,
     stats: Arc<Stats>,
+    hold: Duration,
 ) {
+    let mut holding = Holding::new(hold);
     let mut ready = Vec::new();
-    while rx.recv_many(&mut ready, 4096).await > 0 {
-        let mut by_lease: HashMap<Lease, (Vec<ResultItem>, Vec<wire::ItemKey>)> = HashMap::new();
-        for (lease, outcome) in ready.drain(..) {
-            let (results, declined) = by_lease.entry(lease).or_default();
-            match outcome {
-                Outcome::Fitness(item) => results.push(item),
-                Outcome::Declined(key) => declined.push(key),
+    loop {
+        let deadline = holding.deadline().map(tokio::time::Instant::from_std);
+        let open = tokio::select! {
+            n = rx.recv_many(&mut ready, 4096) => n > 0,
+            () = sleep_until_some(deadline) => true,
+        };
+        let now = Instant::now();
+        let mut flushed = Vec::new();
+        for message in ready.drain(..) {
+            match message {
+                ToSend::Outcomes(outcomes) => {
+                    for (lease, outcome) in outcomes {
+                        holding.push(lease, lease.items, outcome, now);
+                    }
+                }
+                ToSend::Flush(done) => flushed.push(done),
             }
         }
-        for (lease, (results, declined)) in by_lease {
+        for (lease, outcomes) in holding.take_due(now, !open || !flushed.is_empty()) {
             let mut batch = ResultBatch {
                 header: header.clone(),
                 spec_hash: lease.spec_hash,
                 evaluator: evaluator.clone(),
-                results,
-                declined,
+                results: Vec::new(),
+                declined: Vec::new(),
                 mac: 0,
             };
+            for outcome in outcomes {
+                match outcome {
+                    Outcome::Fitness(item) => batch.results.push(item),
+                    Outcome::Declined(key) => batch.declined.push(key),
+                }
+            }
             batch.mac = batch.expected_mac(lease.ticket);
             match wire::encode(&batch) {
                 Ok(bytes) => match publisher.put(bytes).await {
@@ -474,6 +543,20 @@ async fn send_results(
                 Err(e) => tracing::error!(error = %e, "could not encode results"),
             }
         }
+        for done in flushed {
+            let _ = done.send(());
+        }
+        if !open {
+            return;
+        }
+    }
+}
+
+/// Sleeps until `deadline`, or forever without one.
+async fn sleep_until_some(deadline: Option<tokio::time::Instant>) {
+    match deadline {
+        Some(deadline) => tokio::time::sleep_until(deadline).await,
+        None => std::future::pending().await,
     }
 }
 
@@ -584,6 +667,15 @@ impl Fetcher {
             let want = target - self.local.outstanding.load(Ordering::Acquire).min(target);
             // Whole batches of what its threads evaluate together, where there is room for one.
             let want = whole_grains(want, self.grain());
+            // Results held back go first, so that the coordinator counts what this node really
+            // holds when it sizes the lease.
+            let (done, flushed) = oneshot::channel();
+            if self.outcomes.send(ToSend::Flush(done)).is_ok() {
+                tokio::select! {
+                    _ = flushed => {}
+                    _ = stop.changed() => return,
+                }
+            }
             let round = tokio::select! {
                 round = self.fetch(want) => round,
                 _ = stop.changed() => return,
@@ -766,6 +858,7 @@ impl Fetcher {
         let lease = Lease {
             spec_hash: batch.spec_hash,
             ticket: batch.ticket,
+            items: batch.items.len(),
         };
         let problem = match self.problem(batch.spec_hash).await {
             Usable::Yes(problem) => problem,
@@ -808,9 +901,10 @@ impl Fetcher {
         self.stats
             .declined_items
             .fetch_add(items.len() as u64, Ordering::Relaxed);
-        for item in items {
-            let _ = self.outcomes.send((lease, Outcome::Declined(item.key)));
-        }
+        let outcomes = (items.into_iter())
+            .map(|item| (lease, Outcome::Declined(item.key)))
+            .collect();
+        let _ = self.outcomes.send(ToSend::Outcomes(outcomes));
     }
 
     /// Marks a spec hash unusable here, or, for the coordinator's own node, stops the node.

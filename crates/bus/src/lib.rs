@@ -7,7 +7,8 @@
 //! - [`discovery`]: the runs a session can reach (coordinators' liveliness tokens).
 //! - [`session`]: opening a Zenoh session from endpoints and an optional Zenoh config file;
 //!   `certificate`: when this process's own TLS certificate expires (refused before, said when).
-//! - [`evaluator`]: the evaluator node: pull work, evaluate on K threads, publish fitness.
+//! - [`evaluator`]: the evaluator node: pull work, evaluate on K threads, publish fitness;
+//!   `holding`: which of its results wait for the rest of their lease (no I/O, no clock).
 //! - [`coordinator`]: [`ZenohEvaluator`], the GA's `BatchEvaluator` over the bus; `local`: its own
 //!   evaluator threads, restarted if they stop.
 //! - [`migrants`]: [`MigrantBus`], migrants between coordinator processes that split a run's
@@ -27,6 +28,7 @@ pub mod discovery;
 pub mod dispatcher;
 pub mod evaluator;
 pub mod history;
+mod holding;
 pub mod keys;
 mod local;
 pub mod migrants;

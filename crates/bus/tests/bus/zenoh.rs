@@ -127,6 +127,35 @@ async fn late_evaluator_receives_work() {
 }
 
 #[tokio::test(flavor = "multi_thread")]
+async fn results_held_for_their_lease_all_arrive() {
+    let endpoint = free_endpoint();
+    let coordinator = listener_session(&endpoint).await;
+    let ev = Arc::new(Mutex::new(
+        ZenohEvaluator::start(coordinator, options("held"))
+            .await
+            .unwrap(),
+    ));
+    let mut o = EvaluatorOptions::new("held", 2);
+    o.prefetch_per_thread = 8;
+    // Longer than the test: only a lease's last result, or the node's next work request, lets
+    // results go. Were one held for good, the batch would never complete.
+    o.result_hold = Duration::from_secs(3600);
+    let node = EvaluatorNode::start(client_session(&endpoint).await, o, builder(0))
+        .await
+        .unwrap();
+    for generation in 0..3 {
+        let requests = batch(generation, 120);
+        let got = within("the batch", T, evaluate(ev.clone(), requests.clone())).await;
+        assert_eq!(got, direct(&requests));
+    }
+    let stats = node.stats();
+    assert_eq!(stats.evaluated, 360);
+    // Results went by the lease, not by the evaluation (one at a time for this problem).
+    assert!(stats.published < stats.evaluated / 2, "{stats:?}");
+    node.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
 async fn a_waiting_evaluator_asks_at_once_when_a_coordinator_arrives() {
     let endpoint = free_endpoint();
     let mut o = EvaluatorOptions::new("wake", 2);
