@@ -3,13 +3,17 @@
 # evaluator processes (one thread each, over loopback TCP) against the same run evaluated by two
 # in-process threads. Same config and seed, so both runs evaluate the same individuals.
 #
-#   scripts/bench-distributed.sh [GENERATIONS [ISLANDS]]     (default 5 generations of 2 islands
-#                                                            x 20 members)
+#   scripts/bench-distributed.sh [GENERATIONS [ISLANDS [ROUNDS]]]   (default 5 generations of 2
+#                                                                  islands x 20 members, 1 round)
+#
+# The machine's speed wanders between two runs by more than the effect measured, so with ROUNDS
+# the two runs alternate that many times and the median of the rounds' ratios is printed too.
 #
 # Binaries come from target/release (cargo build --release), or set BIN_DIR.
 set -euo pipefail
 generations=${1:-5}
 islands=${2:-2}
+rounds=${3:-1}
 bin_dir=${BIN_DIR:-$(dirname "$0")/../target/release}
 config=$(dirname "$0")/../configs/paper.toml
 work=$(mktemp -d)
@@ -37,36 +41,60 @@ free_port() {
 }
 port=$(free_port)
 
-"$bin_dir/coordinator" "${common[@]}" --local-evaluators 2 --run-id inproc --out "$work/inproc" > /dev/null
+# One round: the in-process run, then the distributed one; prints both and the ratio (percent)
+# on the last line.
+round() {
+  local r=$1
+  "$bin_dir/coordinator" "${common[@]}" --local-evaluators 2 --run-id "inproc$r" --out "$work/inproc$r" > /dev/null
+  local evaluators=()
+  for _ in 1 2; do
+    "$bin_dir/evaluator" --connect "tcp/127.0.0.1:$port" --threads 1 --run-id "dist$r" > /dev/null 2>&1 &
+    evaluators+=($!)
+    pids+=($!)
+  done
+  "$bin_dir/coordinator" "${common[@]}" --local-evaluators 0 --listen "tcp/127.0.0.1:$port" \
+    --run-id "dist$r" --out "$work/dist$r" > /dev/null 2> "$work/dist$r.log"
+  kill "${evaluators[@]}" 2>/dev/null || true
+  wait "${evaluators[@]}" 2>/dev/null || true
 
-for _ in 1 2; do
-  "$bin_dir/evaluator" --connect "tcp/127.0.0.1:$port" --threads 1 --run-id dist > /dev/null 2>&1 &
-  pids+=($!)
-done
-"$bin_dir/coordinator" "${common[@]}" --local-evaluators 0 --listen "tcp/127.0.0.1:$port" \
-  --run-id dist --out "$work/dist" > /dev/null 2> "$work/dist.log"
+  local a=$work/inproc$r/result.json
+  local b=$work/dist$r/result.json
+  for f in "$a" "$b"; do
+    for key in evaluations wall_time_s best_fitness; do
+      if [[ -z $(field "$f" "$key") ]]; then
+        echo "error: $f has no $key" >&2
+        exit 1
+      fi
+    done
+  done
+  local same=False
+  if [[ $(field "$a" best_fitness) == "$(field "$b" best_fitness)" && $(genes "$a") == "$(genes "$b")" ]]; then
+    same=True
+  fi
+  awk -v ea="$(field "$a" evaluations)" -v ta="$(field "$a" wall_time_s)" \
+    -v eb="$(field "$b" evaluations)" -v tb="$(field "$b" wall_time_s)" -v same="$same" 'BEGIN {
+    ra = ea / ta; rb = eb / tb
+    printf "in-process, 2 threads:        %d evaluations in %.2f s = %.1f/s\n", ea, ta, ra
+    printf "2 evaluator processes:        %d evaluations in %.2f s = %.1f/s\n", eb, tb, rb
+    printf "distributed efficiency:       %.1f %%   (same best genome: %s)\n", 100 * rb / ra, same
+  }'
+}
 
 # result.json is pretty-printed: a top-level field a line, indented by two spaces.
 field() { sed -n "s/^  \"$2\": \([^,]*\),\{0,1\}\$/\1/p" "$1"; }
 genes() { sed -n '/^  "best_genes": {/,/^  }/p' "$1"; }
-a=$work/inproc/result.json
-b=$work/dist/result.json
-for f in "$a" "$b"; do
-  for key in evaluations wall_time_s best_fitness; do
-    if [[ -z $(field "$f" "$key") ]]; then
-      echo "error: $f has no $key" >&2
-      exit 1
-    fi
-  done
+
+ratios=()
+for r in $(seq 1 "$rounds"); do
+  [[ $rounds -gt 1 ]] && echo "round $r of $rounds"
+  # Not in a subshell, so that the clean-up on exit knows this round's evaluators.
+  round "$r" > "$work/round$r.txt"
+  cat "$work/round$r.txt"
+  ratios+=("$(sed -n 's/^distributed efficiency: *\([0-9.]*\) %.*/\1/p' "$work/round$r.txt")")
 done
-same=False
-if [[ $(field "$a" best_fitness) == "$(field "$b" best_fitness)" && $(genes "$a") == "$(genes "$b")" ]]; then
-  same=True
+if [[ $rounds -gt 1 ]]; then
+  printf '%s\n' "${ratios[@]}" | sort -n | awk '{ v[NR] = $1 } END {
+    m = (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2
+    printf "median distributed efficiency over %d rounds: %.1f %%   (lowest %.1f, highest %.1f)\n", NR, m, v[1], v[NR]
+  }'
 fi
-awk -v ea="$(field "$a" evaluations)" -v ta="$(field "$a" wall_time_s)" \
-  -v eb="$(field "$b" evaluations)" -v tb="$(field "$b" wall_time_s)" -v same="$same" 'BEGIN {
-  ra = ea / ta; rb = eb / tb
-  printf "in-process, 2 threads:        %d evaluations in %.2f s = %.1f/s\n", ea, ta, ra
-  printf "2 evaluator processes:        %d evaluations in %.2f s = %.1f/s\n", eb, tb, rb
-  printf "distributed efficiency:       %.1f %%   (same best genome: %s)\n", 100 * rb / ra, same
-}'

@@ -442,7 +442,8 @@ fn an_evaluator_wrong_for_one_percent_of_its_items_is_caught_and_the_history_is_
         Stdio::piped(),
     );
     let log = lines_of(c.0.stderr.take().unwrap());
-    let _honest = evaluator(&endpoint, "v1");
+    // One thread holding 8 items, against the liar's two threads of 8 each: the liar's share.
+    let _honest = evaluator_with(&endpoint, "v1", &["--prefetch", "8"], Stdio::inherit());
     let runtime = tokio::runtime::Runtime::new().unwrap();
     let liar = start_liar(&runtime, &endpoint, "v1");
     let liar_id = liar.id().to_string();
