@@ -465,8 +465,8 @@ fn work(local: &Local, stats: &Stats, tx: &Outcomes) {
     }
 }
 
-/// Lowers the calling worker thread's priority by [`WORKER_NICENESS`] below the process's, so
-/// that the threads moving messages (Zenoh's, the tasks') run at once when they wake instead of
+/// Lowers the calling worker thread's priority 5 steps of niceness below the process's, so that
+/// the threads moving messages (Zenoh's, the tasks') run at once when they wake instead of
 /// waiting for a simulation's time slice to end: a lease request, a result or the next
 /// generation's work then waits microseconds rather than milliseconds on cores that every
 /// worker keeps busy. Linux only (where a thread's niceness is its own); a refusal is harmless.
@@ -474,6 +474,7 @@ fn yield_to_messages() {
     #[cfg(target_os = "linux")]
     // SAFETY: plain system calls on the calling thread (who = 0), no memory is passed.
     unsafe {
+        const WORKER_NICENESS: i32 = 5;
         *libc::__errno_location() = 0;
         let now = libc::getpriority(libc::PRIO_PROCESS, 0);
         if *libc::__errno_location() == 0 {
@@ -482,9 +483,6 @@ fn yield_to_messages() {
         }
     }
 }
-
-/// How much nicer evaluation threads are than the rest of their process ([`yield_to_messages`]).
-const WORKER_NICENESS: i32 = 5;
 
 /// Publishes fitness values and items given back, one message per work reply they came in
 /// (spec and ticket), as [`Holding`] lets them go: when all of the reply's items are done, when
