@@ -722,7 +722,7 @@ async fn start_local_evaluators(
     local_options.prefetch_per_thread = options.local_prefetch_per_thread;
     // Results held for the rest of their lease save a remote evaluator's messages; on the
     // coordinator's own session a message is a hand-off between tasks, and holding them kept the
-    // two cores of the paper run 2 to 5 % idler (docs/guide/benchmarks.md#distributed-efficiency).
+    // two cores of an in-process run 2 to 5 % idler (docs/guide/benchmarks.md#distributed-efficiency).
     local_options.result_hold = Duration::ZERO;
     // Its spec is its own coordinator's: if it does not build, the node is restarted.
     local_options.leave_on_unusable_spec = true;

@@ -1,7 +1,7 @@
 //! What an evaluator holds back of its results: the outcomes of one lease (one work reply) go
 //! to the coordinator in one message when the last of its items is done, instead of one
-//! message per batch a worker finishes. With simulations of half a millisecond a message per
-//! batch of four cost the coordinator more CPU in hand-offs than the evaluations it brought
+//! message per batch a worker finishes. With simulations of half a millisecond, messages per
+//! batch of four cost the coordinator a quarter of a core in thread hand-offs
 //! (docs/guide/benchmarks.md#distributed-efficiency).
 //!
 //! Outcomes wait at most the hold, so that slow objectives still report (each kept result
