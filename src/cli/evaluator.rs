@@ -110,6 +110,7 @@ pub async fn run_evaluator(args: EvaluatorArgs, builder: ProblemBuilder) -> Resu
     let mut options = EvaluatorOptions::new(&run_id, threads);
     options.prefetch_per_thread = args.prefetch.max(1);
     options.query_timeout = Duration::from_secs_f64(args.query_timeout);
+    options.answer_info = true;
     let node = EvaluatorNode::start(session.clone(), options, builder).await?;
     tracing::info!(
         evaluator = node.id(),
@@ -118,8 +119,6 @@ pub async fn run_evaluator(args: EvaluatorArgs, builder: ProblemBuilder) -> Resu
         connect = ?args.connect,
         "evaluator ready; waiting for work"
     );
-    let keys = crate::bus::keys::RunKeys::new(&run_id)?;
-    let info = crate::bus::roster::serve_info(&session, &keys, node.id(), threads).await?;
     let watch = tokio::spawn(say_why_no_work(
         session.clone(),
         run_id,
@@ -130,7 +129,6 @@ pub async fn run_evaluator(args: EvaluatorArgs, builder: ProblemBuilder) -> Resu
         reason = node.fatal() => Some(reason),
     };
     watch.abort();
-    info.abort();
     tracing::info!("stopping: finishing running evaluations");
     let stats = node.stats();
     node.stop().await;

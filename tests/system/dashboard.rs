@@ -706,9 +706,10 @@ fn under_the_acl_example_a_dashboard_watches_with_the_observer_certificate() {
         ],
     );
     // Little traffic: Zenoh's TLS link is the part of this test that can fail on its own (see
-    // docs/design.md#the-dashboard). The paper's whole window, though, so that the run outlasts
-    // the coordinator's question for the evaluator's host: with the solver's lanes a run of
-    // 0.1 s windows could end before the answer came, and no status would carry the host.
+    // docs/design.md#the-dashboard). The run is short (well under a second), so the host must
+    // come from the coordinator's first question, at the evaluator's first work request: the
+    // evaluator serves its info before it shows its token (one run in seven had ended before a
+    // second question, half a second later, when it served it after).
     let mut command = Command::new(COORDINATOR);
     command
         .args(["--islands", "2", "--generations", "12", "--run-id", "acl"])

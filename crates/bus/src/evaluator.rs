@@ -83,6 +83,11 @@ pub struct EvaluatorOptions {
     /// Longest a result waits for the rest of its lease before it is sent anyway
     /// ([`DEFAULT_RESULT_HOLD`]).
     pub result_hold: Duration,
+    /// Answer coordinators that ask this process for its host and threads (the status's
+    /// roster, [`super::roster::serve_info`]). The queryable is declared before the node's token,
+    /// so that the coordinator's first question, right after the first work request, finds it.
+    /// The coordinator's own node is never asked.
+    pub answer_info: bool,
 }
 
 /// Items an evaluator thread holds by default: eight batches of the most genomes a problem
@@ -105,6 +110,7 @@ impl EvaluatorOptions {
             leave_on_unusable_spec: false,
             backoff: (Duration::from_millis(50), Duration::from_secs(1)),
             result_hold: DEFAULT_RESULT_HOLD,
+            answer_info: false,
         }
     }
 }
@@ -243,6 +249,8 @@ pub struct EvaluatorNode {
     send: tokio::task::JoinHandle<()>,
     workers: Vec<std::thread::JoinHandle<()>>,
     token: zenoh::liveliness::LivelinessToken,
+    /// The task answering questions for this process's info, if it answers them.
+    info: Option<tokio::task::JoinHandle<()>>,
     fatal: watch::Receiver<Option<String>>,
 }
 
@@ -275,6 +283,10 @@ impl EvaluatorNode {
             session.zid(),
             NODE_COUNTER.fetch_add(1, Ordering::Relaxed)
         );
+        let info = match options.answer_info {
+            true => Some(super::roster::serve_info(&session, &keys, &id, options.threads).await?),
+            false => None,
+        };
         let token = session
             .liveliness()
             .declare_token(keys.evaluator(&id)?)
@@ -342,6 +354,7 @@ impl EvaluatorNode {
             send,
             workers,
             token,
+            info,
             fatal,
         })
     }
@@ -399,6 +412,9 @@ impl EvaluatorNode {
         let _ = self.send.await;
         if let Err(e) = self.token.undeclare().await {
             tracing::debug!(error = %e, "liveliness token already gone");
+        }
+        if let Some(info) = self.info {
+            info.abort();
         }
         tracing::info!(evaluator = %self.id, "evaluator stopped");
     }

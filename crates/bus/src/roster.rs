@@ -38,8 +38,9 @@ pub const MAX_WAITING: usize = 64;
 const MAX_HOST: usize = 128;
 /// Largest info message read.
 const MAX_INFO_BYTES: usize = 4096;
-/// Pauses before each question to a new evaluator for its info: its queryable is declared just
-/// after its token, so the first question may come too early.
+/// Pauses before each question to a new evaluator for its info. An evaluator declares its
+/// queryable before its token and its first work request, so the first question normally finds
+/// it; the later ones are for answers lost on the way (a router restarting, a link cut).
 const ASK_AFTER: [Duration; 5] = [
     Duration::ZERO,
     Duration::from_millis(500),

@@ -156,6 +156,41 @@ async fn results_held_for_their_lease_all_arrive() {
 }
 
 #[tokio::test(flavor = "multi_thread")]
+async fn an_evaluator_answers_for_its_info_from_its_first_work_request() {
+    // A coordinator asks an evaluator for its host once its first work request comes; a second
+    // question comes half a second later, when a short run has ended. So the info queryable must
+    // be there before the first request: one question, asked the moment it comes, is answered.
+    let endpoint = free_endpoint();
+    let coordinator = listener_session(&endpoint).await;
+    let keys = dlga_bus::keys::RunKeys::new("info").unwrap();
+    let work = coordinator.declare_queryable(keys.work()).await.unwrap();
+    let mut o = EvaluatorOptions::new("info", 3);
+    o.answer_info = true;
+    let node = EvaluatorNode::start(client_session(&endpoint).await, o, builder(0))
+        .await
+        .unwrap();
+    let query = within("the first work request", T, work.recv_async())
+        .await
+        .unwrap();
+    let request: WorkRequest = wire::decode(&query.payload().unwrap().to_bytes()).unwrap();
+    assert_eq!(request.evaluator, node.id());
+    let replies = coordinator
+        .get(keys.evaluator_info(&request.evaluator).unwrap())
+        .timeout(Duration::from_secs(10))
+        .await
+        .unwrap();
+    let reply = within("the info reply", T, replies.recv_async())
+        .await
+        .expect("the evaluator answers the first question");
+    let info: serde_json::Value =
+        serde_json::from_slice(&reply.result().unwrap().payload().to_bytes()).unwrap();
+    assert_eq!(info["host"], dlga_bus::roster::host_name());
+    assert_eq!(info["threads"], 3);
+    drop(query);
+    node.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
 async fn a_waiting_evaluator_asks_at_once_when_a_coordinator_arrives() {
     let endpoint = free_endpoint();
     let mut o = EvaluatorOptions::new("wake", 2);
