@@ -15,6 +15,7 @@ use anyhow::{bail, Context, Result};
 use clap::Parser;
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 
+use super::checkpoints::Checkpoints;
 use super::run_status::{RunReport, RunShape};
 use crate::bus::migrants::check_peer_specs;
 use crate::bus::{
@@ -416,7 +417,12 @@ fn run_generations(
     let monitor = evaluator.monitor();
     // Where a replay starts (`--verify`): the run as it began in this process.
     let start = archipelago.clone();
-    // What a failed generation leaves: the checkpoint of the one before, to continue from.
+    let checkpoints = checkpoint_dir
+        .as_deref()
+        .map(Checkpoints::start)
+        .transpose()?;
+    // What a failed generation leaves: the checkpoint of the one before, to continue from
+    // (on disk once `checkpoints` is dropped).
     let resume_hint = checkpoint_dir.as_ref().map_or(String::new(), |dir| {
         format!(
             "; the last finished generation is checkpointed: continue with coordinator --resume {}",
@@ -434,18 +440,19 @@ fn run_generations(
         if must_replay(&mut evaluator, record.generation) {
             archipelago = start.clone();
             report.replayed_from(archipelago.generation());
-            if let Some(dir) = &checkpoint_dir {
-                store_checkpoint(dir, archipelago.checkpoint())?;
+            if let Some(checkpoints) = &checkpoints {
+                checkpoints.store(archipelago.checkpoint())?;
             }
             continue;
         }
-        if let Some(dir) = &checkpoint_dir {
-            store_checkpoint(dir, archipelago.checkpoint())?;
+        if let Some(checkpoints) = &checkpoints {
+            checkpoints.store(archipelago.checkpoint())?;
         }
         let bus = monitor.bus_status();
         report.generation(&record);
         progress.update(&record, &bus);
     }
+    checkpoints.map(Checkpoints::finish).transpose()?;
     progress.finish();
     Ok((archipelago.result(), evaluator))
 }
@@ -485,18 +492,6 @@ pub(super) fn hosted_islands(
         (None, Some(hosted)) => hosted.to_vec(),
         (None, None) => (0..n as u32).collect(),
     })
-}
-
-/// Writes `checkpoint` (bincode, which keeps non-finite floats) as the run directory's, or says
-/// why the run could not give one.
-pub(super) fn store_checkpoint<C: serde::Serialize, E: std::fmt::Display>(
-    dir: &Path,
-    checkpoint: std::result::Result<C, E>,
-) -> Result<()> {
-    let checkpoint = checkpoint.map_err(|e| anyhow::anyhow!("checkpoint: {e}"))?;
-    let bytes = bincode::serde::encode_to_vec(checkpoint, bincode::config::standard())
-        .context("cannot encode the checkpoint")?;
-    write_atomically(&dir.join(CHECKPOINT), &bytes)
 }
 
 /// What a coordinator without local evaluators tells its user.

@@ -1,6 +1,7 @@
 //! Command-line front ends' shared code (an outer layer: files, terminal output): the `driveline`
 //! command's subcommands and the writers of CSV, JSON and plots that every command uses.
 
+mod checkpoints;
 pub mod coordinator;
 pub mod dashboard;
 pub mod driveline;

@@ -22,9 +22,10 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
+use super::checkpoints::Checkpoints;
 use super::coordinator::{
-    hosted_islands, migrant_exchange, must_replay, read_checkpoint, say_waiting, store_checkpoint,
-    write_atomically, Args, CHECKPOINT, RUN_SPEC,
+    hosted_islands, migrant_exchange, must_replay, read_checkpoint, say_waiting, write_atomically,
+    Args, CHECKPOINT, RUN_SPEC,
 };
 use super::figures::front_figure;
 use super::run_status::problem_label;
@@ -197,6 +198,7 @@ fn generations(
     } = progress;
     // Where a replay starts (`--verify`): the run as it began in this process.
     let start = archipelago.clone();
+    let checkpoints = checkpoints.map(Checkpoints::start).transpose()?;
     while archipelago.stop_reason().is_none() {
         let mut bus = MultiObjective {
             evaluator: &mut evaluator,
@@ -208,8 +210,8 @@ fn generations(
             .clone();
         if must_replay(&mut evaluator, record.generation) {
             archipelago = start.clone();
-            if let Some(dir) = checkpoints {
-                store_checkpoint(dir, archipelago.checkpoint())?;
+            if let Some(checkpoints) = &checkpoints {
+                checkpoints.store(archipelago.checkpoint())?;
             }
             continue;
         }
@@ -221,10 +223,11 @@ fn generations(
             "front {} designs, hypervolume {:.6e}",
             record.front, record.hypervolume
         ));
-        if let Some(dir) = checkpoints {
-            store_checkpoint(dir, archipelago.checkpoint())?;
+        if let Some(checkpoints) = &checkpoints {
+            checkpoints.store(archipelago.checkpoint())?;
         }
     }
+    checkpoints.map(Checkpoints::finish).transpose()?;
     bar.finish();
     Ok((archipelago, evaluator))
 }
