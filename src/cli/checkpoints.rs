@@ -2,7 +2,7 @@
 //!
 //! Each checkpoint is flushed to disk before it replaces the last one (see
 //! [`write_atomically`]), and that flush took 3 to 4 ms a generation on this project's machines:
-//! a fifth of the paper run's wall time, during which every evaluator waited at the
+//! 0.38 s of a 2 to 3 s paper run with `--out`, during which every evaluator waited at the
 //! generation's barrier. So the loop only encodes the checkpoint and hands it to a writer
 //! thread, and goes on. Only the latest one matters: one that is still waiting when a newer one
 //! comes is dropped, so a slow disk costs checkpoints, not generations. A run killed meanwhile
