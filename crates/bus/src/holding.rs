@@ -61,21 +61,16 @@ impl<K: Copy + Eq + Hash, T> Holding<K, T> {
     /// that have waited the hold, or every one with `all` (before a work request, at the end).
     pub fn take_due(&mut self, now: Instant, all: bool) -> Vec<(K, Vec<T>)> {
         let hold = self.hold;
-        let due = |h: &Held<T>| all || h.unreported == 0 || now.duration_since(h.since) >= hold;
-        let leases: Vec<K> = (self.held.iter())
-            .filter(|&(_, h)| due(h))
-            .map(|(&lease, _)| lease)
-            .collect();
-        let mut sent = Vec::with_capacity(leases.len());
-        for lease in leases {
-            if let Some(held) = self.held.remove(&lease) {
+        let due = |h: &mut Held<T>| all || h.unreported == 0 || now.duration_since(h.since) >= hold;
+        let unreported = &mut self.unreported;
+        (self.held.extract_if(|_, h| due(h)))
+            .map(|(lease, held)| {
                 if held.unreported > 0 {
-                    self.unreported.insert(lease, held.unreported);
+                    unreported.insert(lease, held.unreported);
                 }
-                sent.push((lease, held.outcomes));
-            }
-        }
-        sent
+                (lease, held.outcomes)
+            })
+            .collect()
     }
 }
 
