@@ -6,7 +6,9 @@
 //! inertial groups and the twists of its springs and lashes, u = (1, input torque, arriving
 //! waves), and the speeds of its massless and held groups an affine function C x + D u (their
 //! torque balance, solved once). Over one step x(h) = Phi x(0) + G0 u(0) + Gm u(h/2) + G1 u(h)
-//! with the weights computed once per lash mode from one exponential of an augmented matrix. Unlike
+//! with the weights computed once per lash mode from one exponential of an augmented matrix, and
+//! the massless speeds at the step's end y = C x(h) + D u(h) from the same start, middle and end
+//! (so that one product gives both). Unlike
 //! the trapezoidal rule this does not warp the frequencies of the lumped modes; the only
 //! approximations left are the wave interpolation and the quadratic hold of the inputs.
 
@@ -48,6 +50,8 @@ pub(super) struct Layout {
 pub(super) struct Frame {
     pub states: usize,
     pub algebraic: usize,
+    /// The algebraic speeds of blocks with states, the first of them.
+    pub stepped_algebraic: usize,
     /// Inputs at one instant.
     pub width: usize,
 }
@@ -97,6 +101,19 @@ impl Frame {
         }
     }
 
+    /// The key that orders the columns of a step's maps from frame `from`: the
+    /// [`Frame::canonical`] place, but the states of the step's start after everything else,
+    /// so that a row's sum adds the inputs (known before the step) first and the chain of
+    /// additions from one step's states to the next is only as long as the states' columns.
+    pub fn order(&self, place: usize, from: usize) -> usize {
+        let canonical = self.canonical(place, from);
+        if canonical < self.states {
+            canonical + self.size()
+        } else {
+            canonical
+        }
+    }
+
     pub fn zero(&self) -> usize {
         2 * self.len() + self.width
     }
@@ -114,7 +131,19 @@ pub(super) struct Discrete {
     /// The block's states at the step's end from its states and inputs at the start, middle and
     /// end: x(h) = Phi x(0) + G0 u(0) + Gm u(h/2) + G1 u(h).
     pub step: [Sparse; 2],
-    /// The block's algebraic speeds from its new states and its inputs at the end.
+    /// The block's algebraic speeds at the step's end, y = C x(h) + D u(h). For a block with
+    /// states, from the same columns as `step` (C Phi, C G0, C Gm, C G1 + D), so that stacked
+    /// under the states' rows they come from the same gather and the same product; for one
+    /// without, from its inputs at the end (D u(h)).
+    pub output: [Sparse; 2],
+}
+
+/// The exact step of every block in one set of lash modes, stacked: per frame a step starts
+/// from, the map of the states and of the algebraic speeds of blocks with states (rows from
+/// `Frame::state(to, 0)`), and the map of the other algebraic speeds.
+#[derive(Default)]
+pub(super) struct Program {
+    pub step: [Sparse; 2],
     pub output: [Sparse; 2],
 }
 
@@ -124,16 +153,28 @@ impl Layout {
         let mut layouts: Vec<Layout> = (0..net.blocks.len())
             .map(|b| Layout::of_block(net, b))
             .collect();
-        let (mut offset, mut algebraic_offset) = (0, 0);
+        let mut offset = 0;
         for layout in &mut layouts {
             layout.offset = offset;
-            layout.algebraic_offset = algebraic_offset;
             offset += layout.states();
-            algebraic_offset += layout.algebraic.len();
         }
+        // The algebraic speeds of blocks with states first: the step's map computes them with
+        // the states, in rows that follow the states' (see [`Discrete::output`]).
+        let mut algebraic_offset = 0;
+        for stateful in [true, false] {
+            for layout in layouts.iter_mut().filter(|l| (l.states() > 0) == stateful) {
+                layout.algebraic_offset = algebraic_offset;
+                algebraic_offset += layout.algebraic.len();
+            }
+        }
+        let stepped_algebraic = (layouts.iter())
+            .filter(|l| l.states() > 0)
+            .map(|l| l.algebraic.len())
+            .sum();
         let frame = Frame {
             states: offset,
             algebraic: algebraic_offset,
+            stepped_algebraic,
             width: 2 + 2 * net.lines.len(),
         };
         for layout in &mut layouts {
@@ -391,13 +432,33 @@ impl Layout {
                 |c| self.step_place(c, f),
             )
         };
+        // y = C x(h) + D u(h) over the step's columns.
+        let mut through_step = vec![0.0; na * width];
+        for (p, row) in through_step.chunks_exact_mut(width.max(1)).enumerate() {
+            let c_row = &output[p * (nx + nu)..][..nx + nu];
+            for (col, entry) in row.iter_mut().enumerate() {
+                *entry = (0..nx).map(|k| c_row[k] * step[k * width + col]).sum();
+            }
+            for j in 0..nu {
+                row[nx + 2 * nu + j] += c_row[nx + j];
+            }
+        }
         let output_from = |f: usize| {
-            Sparse::new(
-                na,
-                nx + nu,
-                |r, c| output[r * (nx + nu) + c],
-                |c| self.output_place(c, f),
-            )
+            if nx == 0 {
+                Sparse::new(
+                    na,
+                    nu,
+                    |r, c| output[r * nu + c],
+                    |c| self.output_place(c, f),
+                )
+            } else {
+                Sparse::new(
+                    na,
+                    width,
+                    |r, c| through_step[r * width + c],
+                    |c| self.step_place(c, f),
+                )
+            }
         };
         Ok(Discrete {
             step: [step_from(0), step_from(1)],

@@ -12,7 +12,7 @@
 use super::super::chain::Driveline;
 use super::super::lash;
 use super::super::simulate::lagrange6;
-use super::exponential::{Discrete, Frame, Layout, MapView, Sparse};
+use super::exponential::{Discrete, Frame, Layout, MapView, Program, Sparse};
 use super::network::{mode_class, Mode, Network, Singular, Twist};
 
 /// Trapezoidal sub-steps that replace a step in which a lash changes mode.
@@ -301,9 +301,9 @@ pub(super) struct Stepper<'d> {
     /// Whether `program` is the exact step in `modes` (not so before the first exact step and
     /// after a step in sub-steps, which may change the modes).
     program_ready: bool,
-    /// The exact steps of all blocks stacked into one map of z per frame, for every set of lash
+    /// The exact steps of all blocks stacked into the maps of z per frame, for every set of lash
     /// modes met (a design goes back and forth between a few), and the one in use.
-    programs: Vec<(Vec<Mode>, Discrete)>,
+    programs: Vec<(Vec<Mode>, Program)>,
     program: usize,
     rhs: Vec<f64>,
     /// The exact steps' vector, its layout, and the frame that holds the current whole step.
@@ -590,8 +590,9 @@ impl<'d> Stepper<'d> {
         }
         let (stencils, ports) = (&self.stencils, &self.ports[to]);
         read_arrivals(z, rings, stencils, ports, &self.middles, whole as isize);
+        // The states, and the algebraic speeds of blocks with states, which follow them.
         step.apply(z, self.frame.state(to, 0));
-        output.apply(z, self.frame.algebraic(to, 0));
+        output.apply(z, self.frame.algebraic(to, self.frame.stepped_algebraic));
     }
 
     /// The input torque at the start, middle and end of the step from whole step `whole`,
@@ -669,34 +670,45 @@ impl<'d> Stepper<'d> {
                 }
             });
         }
-        let stacked = |map: &dyn Fn(&Discrete) -> &Sparse, row: &dyn Fn(&Layout) -> usize| {
-            let parts: Vec<_> = self
-                .layouts
-                .iter()
-                .zip(&self.exact)
-                .zip(&current)
-                .map(|((layout, exact), &index)| (map(&exact[index].1), row(layout)))
-                .collect();
-            parts
-        };
-        let (frame, states, algebraic) = (self.frame, self.frame.states, self.frame.algebraic);
+        let frame = self.frame;
+        let blocks: Vec<(&Layout, &Discrete)> = (self.layouts.iter().zip(&self.exact))
+            .zip(&current)
+            .map(|((layout, exact), &index)| (layout, &exact[index].1))
+            .collect();
+        // The states, and under them the algebraic speeds of blocks with states.
         let step = [0, 1].map(|f| {
-            let parts = stacked(&|d| &d.step[f], &|l| l.offset);
-            Sparse::stack(&parts, states, |p| frame.canonical(p, f))
+            let mut parts = Vec::new();
+            for &(layout, discrete) in &blocks {
+                parts.push((&discrete.step[f], layout.offset));
+                if layout.states() > 0 {
+                    let row = frame.states + layout.algebraic_offset;
+                    parts.push((&discrete.output[f], row));
+                }
+            }
+            let rows = frame.states + frame.stepped_algebraic;
+            Sparse::stack(&parts, rows, |p| frame.order(p, f))
         });
+        // The algebraic speeds of blocks without states, from their inputs at the step's end.
         let output = [0, 1].map(|f| {
-            let parts = stacked(&|d| &d.output[f], &|l| l.algebraic_offset);
-            Sparse::stack(&parts, algebraic, |p| frame.canonical(p, f))
+            let parts: Vec<_> = (blocks.iter())
+                .filter(|(layout, _)| layout.states() == 0)
+                .map(|&(layout, discrete)| {
+                    let row = layout.algebraic_offset - frame.stepped_algebraic;
+                    (&discrete.output[f], row)
+                })
+                .collect();
+            let rows = frame.algebraic - frame.stepped_algebraic;
+            Sparse::stack(&parts, rows, |p| frame.order(p, f))
         });
         self.programs
-            .push((self.modes.clone(), Discrete { step, output }));
+            .push((self.modes.clone(), Program { step, output }));
         self.program = self.programs.len() - 1;
         self.program_ready = true;
         Ok(())
     }
 
     /// The exact step in the current lash modes, once [`Stepper::select_exact`] has picked it.
-    pub fn program(&self) -> &Discrete {
+    pub fn program(&self) -> &Program {
         &self.programs[self.program].1
     }
 
