@@ -50,7 +50,8 @@ pub(super) struct Layout {
 pub(super) struct Frame {
     pub states: usize,
     pub algebraic: usize,
-    /// The algebraic speeds of blocks with states, the first of them.
+    /// How many of the algebraic speeds belong to blocks with states: they come first, so that
+    /// the step's map computes them in the rows after the states'.
     pub stepped_algebraic: usize,
     /// Inputs at one instant.
     pub width: usize,
