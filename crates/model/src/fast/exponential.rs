@@ -161,17 +161,16 @@ impl Layout {
         }
         // The algebraic speeds of blocks with states first: the step's map computes them with
         // the states, in rows that follow the states' (see [`Discrete::output`]).
-        let mut algebraic_offset = 0;
+        let (mut algebraic_offset, mut stepped_algebraic) = (0, 0);
         for stateful in [true, false] {
             for layout in layouts.iter_mut().filter(|l| (l.states() > 0) == stateful) {
                 layout.algebraic_offset = algebraic_offset;
                 algebraic_offset += layout.algebraic.len();
             }
+            if stateful {
+                stepped_algebraic = algebraic_offset;
+            }
         }
-        let stepped_algebraic = (layouts.iter())
-            .filter(|l| l.states() > 0)
-            .map(|l| l.algebraic.len())
-            .sum();
         let frame = Frame {
             states: offset,
             algebraic: algebraic_offset,
@@ -433,8 +432,8 @@ impl Layout {
                 |c| self.step_place(c, f),
             )
         };
-        // y = C x(h) + D u(h) over the step's columns.
-        let mut through_step = vec![0.0; na * width];
+        // y = C x(h) + D u(h) over the step's columns (a block without states has only D).
+        let mut through_step = vec![0.0; if nx > 0 { na * width } else { 0 }];
         for (p, row) in through_step.chunks_exact_mut(width.max(1)).enumerate() {
             let c_row = &output[p * (nx + nu)..][..nx + nu];
             for (col, entry) in row.iter_mut().enumerate() {
