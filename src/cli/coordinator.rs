@@ -24,6 +24,8 @@ use crate::bus::{
 };
 use crate::ga::migration::{MigrantExchange, NoExchange};
 use crate::ga::{Algorithm, Archipelago, GaConfig, GenerationRecord, RunResult};
+use crate::model::spectrum::converged_trace;
+use crate::model::{SimOptions, Trace};
 use crate::plot::{self, Figure, Panel, Series};
 use crate::problem::Problem;
 use crate::project::Project;
@@ -633,8 +635,29 @@ fn write_figures(dir: &Path, doc: &toml::Table, result: &RunResult) -> Result<()
         .filter(|n| n.as_str() != "wheel")
         .cloned()
         .collect();
+    // The spectra need a finer step than the objectives (see `converged_trace`).
+    let fmax = 1500.0;
+    let settled = |design| -> Result<Trace> {
+        let (trace, convergence) = converged_trace(design, &SimOptions::default(), fmax)?;
+        if !convergence.converged {
+            tracing::warn!(
+                "spectra_before_after.png: the spectra still moved by {:.1} % at step {:.3e} s",
+                100.0 * convergence.change,
+                convergence.step
+            );
+        }
+        Ok(trace)
+    };
+    let (before_fine, after_fine) = (
+        settled(&comparison.original_design)?,
+        settled(&comparison.optimised_design)?,
+    );
     plot::write_png(
-        &super::figures::spectrum_figure(&nodes, &pairs, 1500.0),
+        &super::figures::spectrum_figure(
+            &nodes,
+            &[("original", &before_fine), ("optimised", &after_fine)],
+            fmax,
+        ),
         &dir.join("spectra_before_after.png"),
     )?;
     let path = dir.join("before_after.json");

@@ -113,6 +113,12 @@ fn frf_modes_spectrum_constants_write_their_files() {
             "{args:?}: {}",
             String::from_utf8_lossy(&run.stderr)
         );
+        // Without --step the spectra are taken at the step where they have settled.
+        let stdout = String::from_utf8_lossy(&run.stdout);
+        assert!(
+            args[0] != "spectrum" || stdout.contains("moved by at most"),
+            "{stdout}"
+        );
     }
     let frf = header(&dir.path().join("frf.csv"));
     assert_eq!(&frf[..3], ["freq_hz", "flywheel_mag", "flywheel_phase_deg"]);

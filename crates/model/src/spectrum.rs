@@ -1,8 +1,15 @@
 //! One-sided amplitude spectra of uniformly sampled signals (rustfft), Hann-windowed by default so
-//! that the transient's truncation at the end of the window does not smear the clonk peaks.
+//! that the transient's truncation at the end of the window does not smear the clonk peaks; and
+//! a simulation whose acceleration spectra have converged in the step ([`converged_trace`]).
+
+use std::cell::RefCell;
 
 use num_complex::Complex64;
 use rustfft::FftPlanner;
+
+use super::chain::{Driveline, GroupKind};
+use super::error::ModelError;
+use super::simulate::{simulate, SimOptions, Trace};
 
 /// Window applied before the transform.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -30,11 +37,22 @@ pub fn fourier_transform(signal: &[f64], step: f64, window: Window) -> Vec<Compl
         .map(|(i, &x)| Complex64::new(x * weight(window, i, n), 0.0))
         .collect();
     if n > 0 {
-        FftPlanner::new().plan_fft_forward(n).process(&mut buffer);
+        // Plans are kept: a length with large prime factors takes longer to plan than to run,
+        // and a convergence study transforms a few lengths many times.
+        PLANNER.with(|planner| {
+            planner
+                .borrow_mut()
+                .plan_fft_forward(n)
+                .process(&mut buffer)
+        });
     }
     buffer.truncate(n / 2 + 1);
     buffer.iter_mut().for_each(|x| *x *= step);
     buffer
+}
+
+thread_local! {
+    static PLANNER: RefCell<FftPlanner<f64>> = RefCell::new(FftPlanner::new());
 }
 
 fn weight(window: Window, i: usize, n: usize) -> f64 {
@@ -72,4 +90,114 @@ pub fn amplitude_spectrum(signal: &[f64], step: f64, window: Window) -> Spectrum
         })
         .collect();
     Spectrum { freq_hz, amplitude }
+}
+
+/// Largest relative difference |c - r| / r between the amplitudes of two spectra of one signal
+/// over the bins of 0 < f <= `fmax` where the reference `r` lies within `range_db` of its largest
+/// amplitude there, with the frequency of that bin: (0, 0) when no bin qualifies.
+pub fn largest_difference(
+    candidate: &Spectrum,
+    reference: &Spectrum,
+    fmax: f64,
+    range_db: f64,
+) -> (f64, f64) {
+    let bins = (1..reference.amplitude.len().min(candidate.amplitude.len()))
+        .take_while(|&k| reference.freq_hz[k] <= fmax);
+    let peak = bins
+        .clone()
+        .map(|k| reference.amplitude[k])
+        .fold(0.0, f64::max);
+    let floor = peak * 10f64.powf(-range_db / 20.0);
+    bins.filter(|&k| reference.amplitude[k] >= floor && reference.amplitude[k] > 0.0)
+        .map(|k| {
+            let (c, r) = (candidate.amplitude[k], reference.amplitude[k]);
+            ((c - r).abs() / r, reference.freq_hz[k])
+        })
+        .fold(
+            (0.0, 0.0),
+            |worst, bin| if bin.0 > worst.0 { bin } else { worst },
+        )
+}
+
+/// How far the acceleration spectra of [`converged_trace`] are known to have settled.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Convergence {
+    /// The step of the trace returned.
+    pub step: f64,
+    /// The largest change of an amplitude (relative, within [`SPECTRUM_RANGE_DB`] of its node's
+    /// peak, up to `fmax`) from the run at twice the step, with its node and frequency.
+    pub change: f64,
+    pub node: String,
+    pub frequency_hz: f64,
+    /// Whether `change` is within [`SPECTRUM_TOLERANCE`] (else the halvings ran out).
+    pub converged: bool,
+}
+
+/// The relative change of the acceleration spectra between two halvings of the step at which
+/// [`converged_trace`] stops.
+pub const SPECTRUM_TOLERANCE: f64 = 0.01;
+
+/// The amplitudes that count for [`SPECTRUM_TOLERANCE`]: within this many dB of the node's peak.
+pub const SPECTRUM_RANGE_DB: f64 = 40.0;
+
+/// The most halvings of the step [`converged_trace`] tries (a step 32 times finer than the
+/// first holds a trace 32 times larger).
+pub const MAX_HALVINGS: usize = 5;
+
+/// Simulates with `options` and halves the step until the acceleration spectra up to `fmax` of
+/// every node with an inertia of its own change by less than [`SPECTRUM_TOLERANCE`] wherever
+/// they lie within [`SPECTRUM_RANGE_DB`] of the node's peak; returns the finer run of the last
+/// comparison. The solvers' automatic steps are set for the objectives (first peaks, peaks of
+/// acceleration), and a spectrum of the clonk above about 1 kHz needs a finer one (the accuracy
+/// section of the model's docs). The two runs are compared at the coarser run's instants, so that the
+/// change is the solver's and not the sampling's. Massless nodes are left out: their sampled
+/// acceleration follows sharp wave fronts and converges slowly in either solver.
+pub fn converged_trace(
+    driveline: &Driveline,
+    options: &SimOptions,
+    fmax: f64,
+) -> Result<(Trace, Convergence), ModelError> {
+    let columns: Vec<(usize, String)> = (driveline.output_nodes().into_iter())
+        .enumerate()
+        .filter(|&(_, n)| driveline.groups[driveline.nodes[n].group].kind == GroupKind::Inertial)
+        .map(|(column, n)| (column, driveline.nodes[n].name.clone()))
+        .collect();
+    let mut coarse = simulate(driveline, options)?;
+    let mut convergence = Convergence {
+        step: coarse.step,
+        change: f64::INFINITY,
+        node: String::new(),
+        frequency_hz: 0.0,
+        converged: false,
+    };
+    for _ in 0..MAX_HALVINGS {
+        let finer = SimOptions {
+            step: Some(coarse.step / 2.0),
+            ..options.clone()
+        };
+        let fine = simulate(driveline, &finer)?;
+        convergence = Convergence {
+            step: fine.step,
+            change: 0.0,
+            ..convergence
+        };
+        for (column, node) in &columns {
+            let at_coarse: Vec<f64> = fine.accel[*column].iter().step_by(2).copied().collect();
+            let reference = amplitude_spectrum(&at_coarse, coarse.step, Window::Hann);
+            let candidate = amplitude_spectrum(&coarse.accel[*column], coarse.step, Window::Hann);
+            let (change, frequency_hz) =
+                largest_difference(&candidate, &reference, fmax, SPECTRUM_RANGE_DB);
+            if change > convergence.change {
+                convergence.change = change;
+                convergence.node = node.clone();
+                convergence.frequency_hz = frequency_hz;
+            }
+        }
+        coarse = fine;
+        if convergence.change < SPECTRUM_TOLERANCE {
+            convergence.converged = true;
+            break;
+        }
+    }
+    Ok((coarse, convergence))
 }

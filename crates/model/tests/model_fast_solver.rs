@@ -1,13 +1,18 @@
 //! The fast solver against the reference solver, on the paper preset and on drivelines of other
 //! shapes (no shaft, two shafts in parallel, a lash between two shafts, two lashes, a held wheel
 //! on a spring, a gear between shafts, a long window with many impacts): first-peak speeds within
-//! 0.1 % (first peaks of speed), acceleration peaks within 1 %, the same lash impacts; and what the fast solver's
-//! streaming objectives and genes-into-the-model path give against the trace.
+//! 0.1 % (first peaks of speed), acceleration peaks within 1 %, the same lash impacts,
+//! acceleration spectra within 1 % wherever within 40 dB of the peak (at a common step); spectra
+//! at the step that `converged_trace` settles on against the reference at half of it; and what
+//! the fast solver's streaming objectives and genes-into-the-model path give against the trace.
 
 mod common;
 use common::*;
 use dlga_model::chain::GroupKind;
 use dlga_model::spec::Solver;
+use dlga_model::spectrum::{
+    amplitude_spectrum, converged_trace, largest_difference, Convergence, Window,
+};
 use dlga_model::{fast, objectives, simulate, Driveline, SimOptions, Trace};
 
 fn run(dl: &Driveline, solver: Solver) -> Trace {
@@ -82,6 +87,52 @@ fn agree(label: &str, dl: &Driveline) {
         assert_eq!(x.impacts, y.impacts, "{label}: impacts of {}", x.name);
         assert!(x.impacts > 0, "{label}: lash {} never closes", x.name);
     }
+    spectra_settle(label, dl, 2000.0);
+}
+
+/// The acceleration spectra of [`converged_trace`] (the fast solver, its step halved until they
+/// settle) up to `fmax` within 1 % of the reference solver's, settled by the same rule from that
+/// step down, wherever those lie within 40 dB of the node's peak, compared at the same instants;
+/// returns the fast solver's convergence.
+/// Not at the solvers' automatic steps: those are set for the objectives, and at a common step
+/// of about 10 us the reference's spectra are the further off above 1 kHz (1 to 3.6 % against
+/// the fast solver's 0.04 to 1.1 % on these shapes, both against the reference at an eighth of
+/// the step).
+fn spectra_settle(label: &str, dl: &Driveline, fmax: f64) -> Convergence {
+    let (trace, convergence) = converged_trace(dl, &SimOptions::default(), fmax).unwrap();
+    assert!(convergence.converged, "{label}: {convergence:?}");
+    assert!(convergence.change < 1e-2, "{label}: {convergence:?}");
+    assert_eq!(trace.step, convergence.step);
+    // The reference settled by the same rule from the fast solver's step down.
+    let from = SimOptions {
+        solver: Some(Solver::Reference),
+        step: Some(trace.step),
+        ..SimOptions::default()
+    };
+    let (reference, reference_convergence) = converged_trace(dl, &from, fmax).unwrap();
+    assert!(
+        reference_convergence.converged,
+        "{label}: the reference {reference_convergence:?}"
+    );
+    let every = (trace.step / reference.step).round() as usize;
+    for node in inertial_nodes(dl) {
+        let column = trace.node_names.iter().position(|n| *n == node).unwrap();
+        let at_trace: Vec<f64> = (reference.accel[column].iter().step_by(every))
+            .copied()
+            .collect();
+        let converged = amplitude_spectrum(&at_trace, trace.step, Window::Hann);
+        let settled = amplitude_spectrum(&trace.accel[column], trace.step, Window::Hann);
+        let (difference, at) = largest_difference(&settled, &converged, fmax, 40.0);
+        assert!(
+            difference < 1e-2,
+            "{label}: {node} acceleration spectrum {:.2} % off the reference's at {at:.0} Hz \
+             (steps {:.2e} and {:.2e} s)",
+            100.0 * difference,
+            trace.step,
+            reference.step
+        );
+    }
+    convergence
 }
 
 fn component(name: &str, kind: &str, fields: &str) -> String {
@@ -120,6 +171,17 @@ fn paper_preset() {
     assert!(
         relative_error(x, y) < 1e-3,
         "{key}: fast {x}, converged {y}"
+    );
+}
+
+#[test]
+fn the_paper_spectra_need_a_finer_step_than_the_objectives() {
+    let dl = paper_with(&[]);
+    let automatic = run(&dl, Solver::Fast).step;
+    let convergence = spectra_settle("paper to 1.5 kHz", &dl, 1500.0);
+    assert!(
+        convergence.step < automatic / 2.0,
+        "the automatic step {automatic:.2e} s was already fine enough: {convergence:?}"
     );
 }
 

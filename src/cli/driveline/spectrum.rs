@@ -1,11 +1,13 @@
 //! `driveline spectrum`: amplitude spectra (Hann window) of the simulated accelerations,
-//! spectrum.csv.
+//! spectrum.csv, at a step halved until they have settled (unless `--step` is given).
 
 use anyhow::Result;
 
 use super::common::{run_simulation, Common};
 use crate::cli::figures::{acceleration_spectra, featured_nodes, spectrum_figure};
 use crate::cli::output::{file, write_columns};
+use crate::model::spectrum::{converged_trace, Convergence, SPECTRUM_RANGE_DB, SPECTRUM_TOLERANCE};
+use crate::model::SimOptions;
 use crate::plot;
 
 pub(super) fn run(
@@ -18,7 +20,19 @@ pub(super) fn run(
         anyhow::bail!("--fmax {fmax}: must be a positive frequency in Hz");
     }
     let driveline = common.load()?;
-    let trace = run_simulation(&driveline, step, duration, None)?;
+    // A step given is taken as it is; otherwise the step is halved until the spectra settle.
+    let trace = match step {
+        Some(_) => run_simulation(&driveline, step, duration, None)?,
+        None => {
+            let options = SimOptions {
+                duration,
+                ..SimOptions::default()
+            };
+            let (trace, convergence) = converged_trace(&driveline, &options, fmax)?;
+            report_convergence(&convergence);
+            trace
+        }
+    };
     let nyquist = 0.5 / trace.step;
     if fmax > nyquist {
         anyhow::bail!(
@@ -67,4 +81,27 @@ pub(super) fn run(
         println!("wrote {}", png.display());
     }
     Ok(())
+}
+
+/// Says at which step the spectra settled, or that they had not when the halvings ran out.
+fn report_convergence(convergence: &Convergence) {
+    let change = format!(
+        "{:.2} % ({} at {:.0} Hz)",
+        100.0 * convergence.change,
+        convergence.node,
+        convergence.frequency_hz
+    );
+    if convergence.converged {
+        println!(
+            "step {:.4e} s: within {SPECTRUM_RANGE_DB} dB of each peak the spectra moved by at most {change} from twice the step",
+            convergence.step
+        );
+    } else {
+        eprintln!(
+            "warning: at step {:.4e} s the spectra still moved by {change} from twice the step (more than {} %); \
+             give a smaller --step or a lower --fmax",
+            convergence.step,
+            100.0 * SPECTRUM_TOLERANCE
+        );
+    }
 }

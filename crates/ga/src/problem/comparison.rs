@@ -24,6 +24,9 @@ pub struct Change {
 /// The original and the optimised design of a driveline run.
 #[derive(Debug, Clone)]
 pub struct Comparison {
+    /// The two designs, for what needs other simulations of them (spectra at a finer step).
+    pub original_design: Driveline,
+    pub optimised_design: Driveline,
     pub original: Trace,
     pub optimised: Trace,
     /// Every objective by name.
@@ -66,6 +69,8 @@ pub fn compare(doc: &toml::Table, genes: &[f64]) -> Result<Option<Comparison>, P
         })
         .collect();
     Ok(Some(Comparison {
+        original_design: original,
+        optimised_design: optimised,
         original: before,
         optimised: after,
         objectives,
