@@ -93,6 +93,7 @@ step "the paper's optimum on the trade-off's model"
 step "GA, several objectives over a wider design space (NSGA-II)"
 "$bin_dir/coordinator" --config "$here/configs/paper-pareto-wide.toml" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "pareto-wide-$$" --out "pareto-wide" > "pareto-wide.txt"
 # Each run's wall and CPU seconds go to time.txt beside its result: bash's `time` reports both.
+# No figures: the times are the GA's (the figures of fga/ and bga/ show the same runs of seed 1).
 TIMEFORMAT='%R %U %S'
 for seed in $(seq 1 "$seeds"); do
   for coding in fga bga; do
@@ -101,7 +102,7 @@ for seed in $(seq 1 "$seeds"); do
     dir="seeds/$coding-$seed"
     mkdir -p "$dir"
     { time "$bin_dir/coordinator" --config "$c" ${ga_sets[@]+"${ga_sets[@]}"} ${seed_threads[@]+"${seed_threads[@]}"} \
-        --seed "$seed" --quiet --run-id "$coding-$seed-$$" --out "$dir" > "$dir/run.txt" ; } 2> "$dir/time.txt"
+        --seed "$seed" --quiet --no-figures --run-id "$coding-$seed-$$" --out "$dir" > "$dir/run.txt" ; } 2> "$dir/time.txt"
   done
 done
 step "report"

@@ -54,6 +54,11 @@ pub struct Args {
     /// Directory for result.json, history.csv and a copy of the config.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// No figures in the run directory (convergence.png and, for the driveline problem, the
+    /// original against the optimised design, with the simulations they take): for a study that
+    /// times its runs.
+    #[arg(long)]
+    pub no_figures: bool,
     /// Run id: evaluators serve the run whose id they are given.
     #[arg(long, value_name = "ID", default_value = "default")]
     pub run_id: String,
@@ -254,7 +259,9 @@ pub async fn run(args: Args) -> Result<()> {
         let path = dir.join("bus.json");
         std::fs::write(&path, serde_json::to_string_pretty(&bus)? + "\n")
             .with_context(|| format!("cannot write {}", path.display()))?;
-        write_figures(dir, doc, &result)?;
+        if !args.no_figures {
+            write_figures(dir, doc, &result)?;
+        }
     }
     Ok(())
 }

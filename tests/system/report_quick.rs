@@ -1,7 +1,7 @@
 //! The paper-reproduction pipeline in quick mode: scripts/reproduce-paper.sh runs every step
 //! (constants, FRF, modes, baseline, sensitivity, FGA and BGA over the bus, before/after), the
 //! `report` binary writes REPORT.md, and the report's main table has a number in every measured
-//! cell. A quick run refuses to write into report/.
+//! cell; the seed study's runs make no figures. A quick run refuses to write into report/.
 
 use std::path::Path;
 use std::process::Command;
@@ -57,6 +57,16 @@ fn quick_report_fills_every_row_of_the_table_with_a_number() {
         "model/frf.png",
     ] {
         assert!(out.path().join(figure).exists(), "{figure} missing");
+    }
+    // The seed study times its runs, so they make no figures (`--no-figures`).
+    let seed_run = out.path().join("seeds/fga-1");
+    assert!(seed_run.join("result.json").exists());
+    for figure in [
+        "convergence.png",
+        "spectra_before_after.png",
+        "before_after.json",
+    ] {
+        assert!(!seed_run.join(figure).exists(), "seeds/fga-1/{figure}");
     }
 }
 

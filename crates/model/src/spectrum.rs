@@ -183,8 +183,8 @@ pub fn converged_trace(
         };
         for (column, node) in &columns {
             let at_coarse: Vec<f64> = fine.accel[*column].iter().step_by(2).copied().collect();
-            let reference = amplitude_spectrum(&at_coarse, coarse.step, Window::Hann);
-            let candidate = amplitude_spectrum(&coarse.accel[*column], coarse.step, Window::Hann);
+            let reference = padded_spectrum(&at_coarse, coarse.step);
+            let candidate = padded_spectrum(&coarse.accel[*column], coarse.step);
             let (change, frequency_hz) =
                 largest_difference(&candidate, &reference, fmax, SPECTRUM_RANGE_DB);
             if change > convergence.change {
@@ -200,4 +200,29 @@ pub fn converged_trace(
         }
     }
     Ok((coarse, convergence))
+}
+
+/// The Hann-windowed amplitude spectrum of `signal` zero-padded to a power of two: the same
+/// curve as [`amplitude_spectrum`]'s, on a finer grid of bins, at a fraction of the cost for a
+/// length with large prime factors (a step's trace has n = window / step + 1 samples). For
+/// comparing two runs of one length, not for writing out.
+fn padded_spectrum(signal: &[f64], step: f64) -> Spectrum {
+    let n = signal.len();
+    let padded = n.next_power_of_two();
+    let mut buffer: Vec<Complex64> = (signal.iter().enumerate())
+        .map(|(i, &x)| Complex64::new(x * weight(Window::Hann, i, n), 0.0))
+        .chain(std::iter::repeat(Complex64::new(0.0, 0.0)))
+        .take(padded)
+        .collect();
+    PLANNER.with(|planner| (planner.borrow_mut().plan_fft_forward(padded)).process(&mut buffer));
+    let duration = n as f64 * step;
+    let bins = padded / 2 + 1;
+    Spectrum {
+        freq_hz: (0..bins)
+            .map(|k| k as f64 / (padded as f64 * step))
+            .collect(),
+        amplitude: (buffer[..bins].iter())
+            .map(|x| 2.0 * step * x.norm() / (duration * 0.5))
+            .collect(),
+    }
 }
