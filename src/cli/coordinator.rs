@@ -15,7 +15,7 @@ use anyhow::{bail, Context, Result};
 use clap::Parser;
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use super::checkpoints::Checkpoints;
+use super::checkpoints::{self, CacheExtent, Checkpoints};
 use super::run_status::{RunReport, RunShape};
 use crate::bus::migrants::check_peer_specs;
 use crate::bus::{
@@ -177,6 +177,8 @@ struct Plan {
     problem: Arc<dyn Problem>,
     archipelago: Archipelago,
     hosted: Vec<u32>,
+    /// What of the run directory's cache file the resumed checkpoint holds (none for a new run).
+    cache_extent: CacheExtent,
 }
 
 /// Runs the optimisation to the end.
@@ -215,7 +217,7 @@ pub async fn run(args: Args) -> Result<()> {
     let report = RunReport::start(&session, &args.run_id, shape, evaluator.monitor()).await?;
     let started = Instant::now();
     let archipelago = plan.archipelago;
-    let checkpoint_dir = plan.out.clone();
+    let checkpoint_dir = plan.out.clone().map(|dir| (dir, plan.cache_extent));
     let reports = report.clone();
     let (result, evaluator) = tokio::task::spawn_blocking(move || {
         run_generations(
@@ -306,11 +308,12 @@ fn plan(args: &Args, config_path: PathBuf, out: Option<PathBuf>, project: Projec
     let problem = project.problem().context("cannot build the problem")?;
     let mut archipelago = Archipelago::from_document(doc, problem.variables(), None)
         .context("invalid [ga] or [islands]")?;
-    let checkpoint = match &args.resume {
-        Some(dir) => Some(read_checkpoint::<crate::ga::Checkpoint>(
-            &dir.join(CHECKPOINT),
-        )?),
-        None => None,
+    let (checkpoint, cache_extent) = match &args.resume {
+        Some(dir) => {
+            let (checkpoint, extent) = checkpoints::read::<crate::ga::Checkpoint>(dir)?;
+            (Some(checkpoint), extent)
+        }
+        None => (None, CacheExtent::default()),
     };
     let n = archipelago.islands().len();
     // A resumed process hosts what it hosted before unless told otherwise (and the checkpoint
@@ -336,6 +339,7 @@ fn plan(args: &Args, config_path: PathBuf, out: Option<PathBuf>, project: Projec
         problem,
         archipelago,
         hosted,
+        cache_extent,
     })
 }
 
@@ -419,7 +423,7 @@ fn run_generations(
     mut archipelago: Archipelago,
     mut evaluator: ZenohEvaluator,
     mut exchange: Box<dyn MigrantExchange + Send>,
-    checkpoint_dir: Option<PathBuf>,
+    checkpoint_dir: Option<(PathBuf, CacheExtent)>,
     progress: IslandProgress,
     report: RunReport,
 ) -> Result<(RunResult, ZenohEvaluator)> {
@@ -427,12 +431,12 @@ fn run_generations(
     // Where a replay starts (`--verify`): the run as it began in this process.
     let start = archipelago.clone();
     let checkpoints = checkpoint_dir
-        .as_deref()
-        .map(Checkpoints::start)
+        .as_ref()
+        .map(|(dir, extent)| Checkpoints::start(dir, *extent))
         .transpose()?;
     // What a failed generation leaves: the checkpoint of the one before, to continue from
     // (on disk once `checkpoints` is dropped).
-    let resume_hint = checkpoint_dir.as_ref().map_or(String::new(), |dir| {
+    let resume_hint = checkpoint_dir.as_ref().map_or(String::new(), |(dir, _)| {
         format!(
             "; the last finished generation is checkpointed: continue with coordinator --resume {}",
             dir.display()
@@ -450,12 +454,12 @@ fn run_generations(
             archipelago = start.clone();
             report.replayed_from(archipelago.generation());
             if let Some(checkpoints) = &checkpoints {
-                checkpoints.store(archipelago.checkpoint())?;
+                checkpoints.store(archipelago.checkpoint_after(checkpoints.known()))?;
             }
             continue;
         }
         if let Some(checkpoints) = &checkpoints {
-            checkpoints.store(archipelago.checkpoint())?;
+            checkpoints.store(archipelago.checkpoint_after(checkpoints.known()))?;
         }
         let bus = monitor.bus_status();
         report.generation(&record);
@@ -533,20 +537,6 @@ pub(super) fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
         .and_then(|()| file.sync_all())
         .with_context(|| format!("cannot write {}", tmp.display()))?;
     std::fs::rename(&tmp, path).with_context(|| format!("cannot replace {}", path.display()))
-}
-
-/// The run directory's checkpoint (of one objective, or of several).
-pub(super) fn read_checkpoint<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
-    let bytes = std::fs::read(path)
-        .with_context(|| format!("cannot read the checkpoint {}", path.display()))?;
-    let (checkpoint, _) = bincode::serde::decode_from_slice(&bytes, bincode::config::standard())
-        .with_context(|| {
-            format!(
-                "{} is damaged, is a run of another kind (one objective or several) or was written by another dlga version; the run cannot continue from it (start it again without --resume)",
-                path.display()
-            )
-        })?;
-    Ok(checkpoint)
 }
 
 /// One progress bar per island: generation and time left, the objective and its best value,

@@ -16,16 +16,15 @@
 //! front and hypervolume are those of its islands, and the run needs `[problem] reference_point`
 //! (each process would derive another).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use super::checkpoints::Checkpoints;
+use super::checkpoints::{self, CacheExtent, Checkpoints};
 use super::coordinator::{
-    hosted_islands, migrant_exchange, must_replay, read_checkpoint, say_waiting, write_atomically,
-    Args, CHECKPOINT, RUN_SPEC,
+    hosted_islands, migrant_exchange, must_replay, say_waiting, write_atomically, Args, RUN_SPEC,
 };
 use super::figures::front_figure;
 use super::run_status::problem_label;
@@ -57,9 +56,12 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
         spec.reference_point().map(<[f64]>::to_vec),
     )
     .context("invalid [ga], [islands] or [problem]")?;
-    let checkpoint = match &args.resume {
-        Some(dir) => Some(read_checkpoint::<ParetoCheckpoint>(&dir.join(CHECKPOINT))?),
-        None => None,
+    let (checkpoint, cache_extent) = match &args.resume {
+        Some(dir) => {
+            let (checkpoint, extent) = checkpoints::read::<ParetoCheckpoint>(dir)?;
+            (Some(checkpoint), extent)
+        }
+        None => (None, CacheExtent::default()),
     };
     let checkpointed = checkpoint.as_ref().map(|c| c.hosted.as_slice());
     let hosted = hosted_islands(args, checkpointed, islands.count)?;
@@ -109,7 +111,7 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
     let bar = progress(ga.termination.generations, &names, args.quiet);
     let started = Instant::now();
     let objectives = problem.objectives();
-    let checkpoints = out.map(Path::to_path_buf);
+    let checkpoints = out.map(|dir| (dir.to_path_buf(), cache_extent));
     // The status on the bus, as a single-objective run's: the run is listed before its first
     // generation.
     let mut tracker = StatusTracker::new(
@@ -131,7 +133,7 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
                 tracker: &mut tracker,
                 bar: &bar,
             },
-            checkpoints.as_deref(),
+            checkpoints.as_ref(),
         )
         .map(|(a, e)| (a, e, tracker))
     })
@@ -189,7 +191,7 @@ fn generations(
     mut evaluator: ZenohEvaluator,
     mut exchange: Box<dyn MigrantExchange + Send>,
     progress: Progress<'_>,
-    checkpoints: Option<&Path>,
+    checkpoints: Option<&(PathBuf, CacheExtent)>,
 ) -> Result<(ParetoArchipelago, ZenohEvaluator)> {
     let Progress {
         objectives,
@@ -198,7 +200,8 @@ fn generations(
     } = progress;
     // Where a replay starts (`--verify`): the run as it began in this process.
     let start = archipelago.clone();
-    let checkpoints = checkpoints.map(Checkpoints::start).transpose()?;
+    let checkpoints =
+        (checkpoints.map(|(dir, extent)| Checkpoints::start(dir, *extent))).transpose()?;
     while archipelago.stop_reason().is_none() {
         let mut bus = MultiObjective {
             evaluator: &mut evaluator,
@@ -211,7 +214,7 @@ fn generations(
         if must_replay(&mut evaluator, record.generation) {
             archipelago = start.clone();
             if let Some(checkpoints) = &checkpoints {
-                checkpoints.store(archipelago.checkpoint())?;
+                checkpoints.store(archipelago.checkpoint_after(checkpoints.known()))?;
             }
             continue;
         }
@@ -224,7 +227,7 @@ fn generations(
             record.front, record.hypervolume
         ));
         if let Some(checkpoints) = &checkpoints {
-            checkpoints.store(archipelago.checkpoint())?;
+            checkpoints.store(archipelago.checkpoint_after(checkpoints.known()))?;
         }
     }
     checkpoints.map(Checkpoints::finish).transpose()?;

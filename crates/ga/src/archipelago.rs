@@ -21,7 +21,7 @@
 //! have. Fitness values may be infinite (the default failure penalty) and statistics NaN, so store
 //! checkpoints in a format that keeps non-finite floats (bincode does; plain JSON does not).
 
-use super::cache::{FitnessCache, GenesKey, Lookup};
+use super::cache::{FitnessCache, GenesKey, Lookup, SplitCache};
 use super::config::{GaConfig, IslandsConfig};
 use super::evaluate::{BatchEvaluator, EvalRequest};
 use super::island::{Breeding, Island, Member};
@@ -123,8 +123,12 @@ pub struct Checkpoint {
     /// The next generation to run.
     pub generation: u64,
     pub islands: Vec<IslandState>,
-    /// Known genomes and their fitness, in evaluation order (empty when the cache is off).
+    /// Known genomes and their fitness, in evaluation order (empty when the cache is off), from
+    /// the `cache_from`-th on.
     pub cache: Vec<(Vec<f64>, f64)>,
+    /// 0 in a whole checkpoint; one from [`Archipelago::checkpoint_after`] leaves out the
+    /// entries that earlier checkpoints held.
+    pub cache_from: u64,
     pub best: Option<(Member, u32)>,
     pub evaluations: u64,
     pub cache_hits: u64,
@@ -134,6 +138,14 @@ pub struct Checkpoint {
     pub elapsed_seconds: f64,
     pub stop: Option<StopReason>,
     pub history: Vec<GenerationRecord>,
+}
+
+impl SplitCache for Checkpoint {
+    type Entry = (Vec<f64>, f64);
+
+    fn cache_mut(&mut self) -> (&mut u64, &mut Vec<Self::Entry>) {
+        (&mut self.cache_from, &mut self.cache)
+    }
 }
 
 /// The island model: populations, topology, migration, cache, records.
@@ -628,9 +640,18 @@ impl Archipelago {
 
     /// The run's state, to resume from later; only between generations.
     pub fn checkpoint(&self) -> Result<Checkpoint, StepError> {
+        self.checkpoint_after(0)
+    }
+
+    /// [`Self::checkpoint`] without the first `known` entries of the cache, which earlier
+    /// checkpoints held (a run directory appends each checkpoint's new entries to a file), or
+    /// whole if the cache holds fewer (a replay went back to the run's start).
+    pub fn checkpoint_after(&self, known: u64) -> Result<Checkpoint, StepError> {
         if self.pending.is_some() {
             return Err(StepError::BatchPending);
         }
+        let held = self.cache.as_ref().map_or(0, FitnessCache::len) as u64;
+        let cache_from = if known <= held { known } else { 0 };
         Ok(Checkpoint {
             seed: self.seed,
             hosted: self.hosted_islands(),
@@ -646,8 +667,9 @@ impl Archipelago {
             cache: self
                 .cache
                 .as_ref()
-                .map(FitnessCache::entries)
+                .map(|cache| cache.entries_from(cache_from as usize))
                 .unwrap_or_default(),
+            cache_from,
             best: self.best.clone(),
             evaluations: self.evaluations,
             cache_hits: self.cache_hits,
@@ -663,6 +685,12 @@ impl Archipelago {
     /// with the same configuration and variables.
     pub fn resume(mut self, checkpoint: Checkpoint) -> Result<Archipelago, StepError> {
         let bad = |what: String| Err(StepError::Checkpoint(what));
+        if checkpoint.cache_from != 0 {
+            return bad(format!(
+                "its cache starts at entry {}: the entries before it were not read",
+                checkpoint.cache_from
+            ));
+        }
         if checkpoint.seed != self.seed {
             return bad(format!(
                 "its seed is {}, this run's {}",

@@ -7,8 +7,9 @@
 //! The hash is a fixed multiply-rotate (FxHash style) rather than std's SipHash: the keys are the
 //! run's own genomes, so flooding is not a concern, and hashing was the GA's largest overhead.
 
-use std::collections::HashMap;
-use std::hash::{BuildHasherDefault, Hash, Hasher};
+use std::hash::{Hash, Hasher};
+
+use hashbrown::HashTable;
 
 /// Decoded genes compared and hashed by their bits.
 #[derive(Debug, Clone)]
@@ -66,77 +67,105 @@ pub enum Lookup<F = f64> {
     Unknown,
 }
 
-/// Genome to fitness. Each genome has a slot: slots below `fitness.len()` are known, the others
-/// are the requests of the batch now out, in order, so completing a batch needs no hashing.
+/// Genome to fitness. Each genome has a slot, in the order it was first met: slots below
+/// `fitness.len()` are known, the others are the requests of the batch now out, in order, so
+/// completing a batch needs no hashing. The genes are kept once, in slot order, and the table
+/// finds a slot by their hash: the entries since a slot (what a checkpoint adds to the last one)
+/// are a slice, not a sort of the whole cache.
 #[derive(Debug, Clone)]
 pub struct FitnessCache<F = f64> {
-    map: HashMap<GenesKey, usize, BuildHasherDefault<FxHasher>>,
+    table: HashTable<usize>,
+    genes: Vec<GenesKey>,
     fitness: Vec<F>,
-    pending: usize,
 }
 
 impl<F> Default for FitnessCache<F> {
     fn default() -> Self {
         FitnessCache {
-            map: HashMap::default(),
+            table: HashTable::new(),
+            genes: Vec::new(),
             fitness: Vec::new(),
-            pending: 0,
         }
     }
 }
 
+fn hash_of(key: &GenesKey) -> u64 {
+    let mut hasher = FxHasher::default();
+    key.hash(&mut hasher);
+    hasher.finish()
+}
+
 impl<F: Clone> FitnessCache<F> {
+    fn slot(&self, key: &GenesKey) -> Option<usize> {
+        let genes = &self.genes;
+        self.table
+            .find(hash_of(key), |&slot| genes[slot] == *key)
+            .copied()
+    }
+
+    fn push(&mut self, key: GenesKey) {
+        let (hash, slot) = (hash_of(&key), self.genes.len());
+        self.genes.push(key);
+        let genes = &self.genes;
+        self.table
+            .insert_unique(hash, slot, |&s| hash_of(&genes[s]));
+    }
+
     pub fn get(&self, key: &GenesKey) -> Lookup<F> {
-        match self.map.get(key) {
+        match self.slot(key) {
             None => Lookup::Unknown,
-            Some(&slot) if slot < self.fitness.len() => Lookup::Known(self.fitness[slot].clone()),
-            Some(&slot) => Lookup::Pending(slot - self.fitness.len()),
+            Some(slot) if slot < self.fitness.len() => Lookup::Known(self.fitness[slot].clone()),
+            Some(slot) => Lookup::Pending(slot - self.fitness.len()),
         }
     }
 
     /// Records `key` as the next request of the batch; returns its index in the batch.
     pub fn reserve(&mut self, key: GenesKey) -> usize {
-        let request = self.pending;
-        self.map.insert(key, self.fitness.len() + request);
-        self.pending += 1;
+        let request = self.genes.len() - self.fitness.len();
+        self.push(key);
         request
     }
 
     /// The batch's fitness, one per reserved request, in order.
     pub fn complete(&mut self, fitness: impl IntoIterator<Item = F>) {
-        let start = self.fitness.len();
-        self.fitness.extend(fitness.into_iter().take(self.pending));
+        let reserved = self.genes.len();
+        self.fitness
+            .extend(fitness.into_iter().take(reserved - self.fitness.len()));
         // Fewer results than requests cannot happen (the archipelago checks the count); were it
-        // to, the missing ones would stay unknown rather than take a wrong slot.
-        self.fitness.truncate(start + self.pending);
-        self.pending = 0;
+        // to, the missing ones are forgotten rather than left pending for the next batch.
+        for slot in self.fitness.len()..reserved {
+            let hash = hash_of(&self.genes[slot]);
+            if let Ok(entry) = self.table.find_entry(hash, |&s| s == slot) {
+                entry.remove();
+            }
+        }
+        self.genes.truncate(self.fitness.len());
     }
 
     /// Records a genome whose fitness is known from elsewhere (an immigrant from an island run
     /// by another process), unless it is known already; only between batches.
     pub fn insert_known(&mut self, genes: &[f64], fitness: F) {
-        if self.pending > 0 {
+        if self.genes.len() > self.fitness.len() {
             return;
         }
         let key = GenesKey(genes.to_vec());
-        if !self.map.contains_key(&key) {
-            self.map.insert(key, self.fitness.len());
+        if self.slot(&key).is_none() {
+            self.push(key);
             self.fitness.push(fitness);
         }
     }
 
     /// Every known genome with its fitness, in the order they were first evaluated.
     pub fn entries(&self) -> Vec<(Vec<f64>, F)> {
-        let mut known: Vec<(usize, &GenesKey)> = self
-            .map
-            .iter()
-            .filter(|(_, &slot)| slot < self.fitness.len())
-            .map(|(k, &slot)| (slot, k))
-            .collect();
-        known.sort_unstable_by_key(|(slot, _)| *slot);
-        known
-            .into_iter()
-            .map(|(slot, k)| (k.0.clone(), self.fitness[slot].clone()))
+        self.entries_from(0)
+    }
+
+    /// The known genomes from the `first`-th on (none if there are not that many), in order.
+    pub fn entries_from(&self, first: usize) -> Vec<(Vec<f64>, F)> {
+        let known = self.fitness.len();
+        (self.genes[..known].iter().zip(&self.fitness))
+            .skip(first)
+            .map(|(key, fitness)| (key.0.clone(), fitness.clone()))
             .collect()
     }
 
@@ -144,8 +173,7 @@ impl<F: Clone> FitnessCache<F> {
     pub fn from_entries(entries: Vec<(Vec<f64>, F)>) -> FitnessCache<F> {
         let mut cache = FitnessCache::default();
         for (genes, fitness) in entries {
-            cache.map.insert(GenesKey(genes), cache.fitness.len());
-            cache.fitness.push(fitness);
+            cache.insert_known(&genes, fitness);
         }
         cache
     }
@@ -158,6 +186,16 @@ impl<F: Clone> FitnessCache<F> {
     pub fn is_empty(&self) -> bool {
         self.fitness.is_empty()
     }
+}
+
+/// A checkpoint whose fitness cache can be stored apart from the rest of it: a run directory
+/// appends each checkpoint's new entries to a file of their own instead of writing the whole
+/// cache, which grows with the run, after every generation.
+pub trait SplitCache {
+    type Entry: serde::Serialize + serde::de::DeserializeOwned;
+
+    /// The index of the first entry it holds (0: the whole cache), and the entries.
+    fn cache_mut(&mut self) -> (&mut u64, &mut Vec<Self::Entry>);
 }
 
 #[cfg(test)]
@@ -178,5 +216,40 @@ mod tests {
         assert_eq!(c.reserve(GenesKey(vec![5.0])), 0);
         assert_eq!(c.get(&GenesKey(vec![5.0])), Lookup::Pending(0));
         assert_eq!(c.len(), 2);
+    }
+
+    #[test]
+    fn entries_come_in_the_order_first_met_and_from_any_point() {
+        let mut c = FitnessCache::default();
+        c.insert_known(&[9.0], 0.5);
+        for (round, genes) in [[[1.0], [2.0]], [[3.0], [1.0]]].into_iter().enumerate() {
+            for g in genes {
+                if c.get(&GenesKey(g.to_vec())) == Lookup::Unknown {
+                    c.reserve(GenesKey(g.to_vec()));
+                }
+            }
+            c.complete([round as f64 + 1.0, round as f64 + 2.0]);
+        }
+        let all = c.entries();
+        assert_eq!(
+            all,
+            vec![
+                (vec![9.0], 0.5),
+                (vec![1.0], 1.0),
+                (vec![2.0], 2.0),
+                (vec![3.0], 2.0)
+            ]
+        );
+        assert_eq!(c.entries_from(2), all[2..].to_vec());
+        assert!(c.entries_from(9).is_empty());
+        // A pending request is not an entry, and a batch that came back short forgets it.
+        c.reserve(GenesKey(vec![4.0]));
+        c.reserve(GenesKey(vec![5.0]));
+        assert_eq!(c.entries().len(), 4);
+        c.complete([7.0]);
+        assert_eq!(c.get(&GenesKey(vec![4.0])), Lookup::Known(7.0));
+        assert_eq!(c.get(&GenesKey(vec![5.0])), Lookup::Unknown);
+        let copy = FitnessCache::from_entries(c.entries());
+        assert_eq!(copy.entries(), c.entries());
     }
 }

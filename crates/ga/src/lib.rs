@@ -53,6 +53,7 @@ pub mod termination;
 pub mod topology;
 
 pub use archipelago::{Archipelago, Checkpoint, StepError};
+pub use cache::SplitCache;
 pub use config::{Algorithm, GaConfig, IslandsConfig};
 pub use evaluate::{BatchEvaluator, EvalRequest};
 pub use pareto_archipelago::{ParetoArchipelago, ParetoCheckpoint, ParetoRecord, ParetoResult};

@@ -28,7 +28,7 @@ use crate::archipelago::{
     check_emigrants, hosted_set, listed, needed_sources, sends_elsewhere, EmigrantError,
     EmigrantShape, HostError,
 };
-use crate::cache::{FitnessCache, GenesKey, Lookup};
+use crate::cache::{FitnessCache, GenesKey, Lookup, SplitCache};
 use crate::config::{GaConfig, IslandsConfig};
 use crate::evaluate::{BatchEvaluator, EvalRequest};
 use crate::island::{Breeding, Member};
@@ -134,8 +134,12 @@ pub struct ParetoCheckpoint {
     pub seed: u64,
     pub generation: u64,
     pub islands: Vec<Nsga2State>,
-    /// Known genomes and their evaluations, in evaluation order (empty when the cache is off).
+    /// Known genomes and their evaluations, in evaluation order (empty when the cache is off),
+    /// from the `cache_from`-th on.
     pub cache: Vec<(Vec<f64>, Evaluation)>,
+    /// 0 in a whole checkpoint; one from [`ParetoArchipelago::checkpoint_after`] leaves out the
+    /// entries that earlier checkpoints held.
+    pub cache_from: u64,
     pub archive: Vec<Solution>,
     pub reference_point: Option<Vec<f64>>,
     pub evaluations: u64,
@@ -146,6 +150,14 @@ pub struct ParetoCheckpoint {
     pub history: Vec<ParetoRecord>,
     /// The islands this process ran (all of them unless the run is split over processes).
     pub hosted: Vec<u32>,
+}
+
+impl SplitCache for ParetoCheckpoint {
+    type Entry = (Vec<f64>, Evaluation);
+
+    fn cache_mut(&mut self) -> (&mut u64, &mut Vec<Self::Entry>) {
+        (&mut self.cache_from, &mut self.cache)
+    }
 }
 
 /// Where a child's evaluation comes from.
@@ -648,9 +660,18 @@ impl ParetoArchipelago {
 
     /// The run's state, to resume from later; only between generations.
     pub fn checkpoint(&self) -> Result<ParetoCheckpoint, ParetoError> {
+        self.checkpoint_after(0)
+    }
+
+    /// [`Self::checkpoint`] without the first `known` entries of the cache, which earlier
+    /// checkpoints held (a run directory appends each checkpoint's new entries to a file), or
+    /// whole if the cache holds fewer (a replay went back to the run's start).
+    pub fn checkpoint_after(&self, known: u64) -> Result<ParetoCheckpoint, ParetoError> {
         if self.pending.is_some() {
             return Err(ParetoError::BatchPending);
         }
+        let held = self.cache.as_ref().map_or(0, FitnessCache::len) as u64;
+        let cache_from = if known <= held { known } else { 0 };
         Ok(ParetoCheckpoint {
             seed: self.seed,
             generation: self.generation,
@@ -662,8 +683,9 @@ impl ParetoArchipelago {
             cache: self
                 .cache
                 .as_ref()
-                .map(FitnessCache::entries)
+                .map(|cache| cache.entries_from(cache_from as usize))
                 .unwrap_or_default(),
+            cache_from,
             archive: self.archive.solutions().to_vec(),
             reference_point: self.reference.clone(),
             evaluations: self.evaluations,
@@ -683,6 +705,12 @@ impl ParetoArchipelago {
         checkpoint: ParetoCheckpoint,
     ) -> Result<ParetoArchipelago, ParetoError> {
         let bad = |what: String| Err(ParetoError::Checkpoint(what));
+        if checkpoint.cache_from != 0 {
+            return bad(format!(
+                "its cache starts at entry {}: the entries before it were not read",
+                checkpoint.cache_from
+            ));
+        }
         if checkpoint.seed != self.seed {
             return bad(format!(
                 "its seed is {}, this run's {}",

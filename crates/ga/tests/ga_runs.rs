@@ -381,6 +381,27 @@ fn a_resumed_run_continues_exactly() {
             serde_json::to_string(&full).unwrap()
         );
 
+        // A checkpoint after an earlier one holds only the cache's entries since; resumed alone
+        // it is refused, and one after more entries than the cache has is whole.
+        let known = checkpoint.cache.len() as u64 / 2;
+        assert!(known > 0);
+        let later = first.checkpoint_after(known).unwrap();
+        assert_eq!(later.cache_from, known);
+        assert_eq!(later.cache, checkpoint.cache[known as usize..]);
+        assert!(matches!(
+            Archipelago::from_document(&d, p.variables(), Some(5))
+                .unwrap()
+                .resume(later),
+            Err(StepError::Checkpoint(_))
+        ));
+        let beyond = first
+            .checkpoint_after(checkpoint.cache.len() as u64 + 5)
+            .unwrap();
+        assert_eq!(
+            (beyond.cache_from, beyond.cache.len()),
+            (0, checkpoint.cache.len())
+        );
+
         // Checkpoints are refused mid-batch and from another configuration.
         let mut busy = Archipelago::from_document(&d, p.variables(), Some(5)).unwrap();
         busy.begin_generation().unwrap();

@@ -174,15 +174,19 @@ pub fn on_a_thread<T: Send + 'static>(
 }
 
 /// The generation of the last checkpoint a coordinator wrote into `dir`, if any yet (of a run of
-/// one objective or of several).
+/// one objective or of several). The file holds the extent of the cache file it counts on (two
+/// numbers), then the checkpoint.
 pub fn checkpoint_generation(dir: &std::path::Path) -> Option<u64> {
     let bytes = std::fs::read(dir.join("checkpoint.bin")).ok()?;
     let config = bincode::config::standard();
-    match bincode::serde::decode_from_slice::<dlga_ga::Checkpoint, _>(&bytes, config) {
-        Ok((checkpoint, _)) => Some(checkpoint.generation),
-        Err(_) => bincode::serde::decode_from_slice::<dlga_ga::ParetoCheckpoint, _>(&bytes, config)
-            .ok()
-            .map(|(checkpoint, _)| checkpoint.generation),
+    type Extent = (u64, u64);
+    match bincode::serde::decode_from_slice::<(Extent, dlga_ga::Checkpoint), _>(&bytes, config) {
+        Ok(((_, checkpoint), _)) => Some(checkpoint.generation),
+        Err(_) => bincode::serde::decode_from_slice::<(Extent, dlga_ga::ParetoCheckpoint), _>(
+            &bytes, config,
+        )
+        .ok()
+        .map(|((_, checkpoint), _)| checkpoint.generation),
     }
 }
 
