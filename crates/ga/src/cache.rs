@@ -74,7 +74,8 @@ pub enum Lookup<F = f64> {
 /// are a slice, not a sort of the whole cache.
 #[derive(Debug, Clone)]
 pub struct FitnessCache<F = f64> {
-    table: HashTable<usize>,
+    /// (hash, slot): the hash kept so that growing the table does not read the genes again.
+    table: HashTable<(u64, usize)>,
     genes: Vec<GenesKey>,
     fitness: Vec<F>,
 }
@@ -97,18 +98,16 @@ fn hash_of(key: &GenesKey) -> u64 {
 
 impl<F: Clone> FitnessCache<F> {
     fn slot(&self, key: &GenesKey) -> Option<usize> {
-        let genes = &self.genes;
+        let (genes, hash) = (&self.genes, hash_of(key));
         self.table
-            .find(hash_of(key), |&slot| genes[slot] == *key)
-            .copied()
+            .find(hash, |&(h, slot)| h == hash && genes[slot] == *key)
+            .map(|&(_, slot)| slot)
     }
 
     fn push(&mut self, key: GenesKey) {
         let (hash, slot) = (hash_of(&key), self.genes.len());
         self.genes.push(key);
-        let genes = &self.genes;
-        self.table
-            .insert_unique(hash, slot, |&s| hash_of(&genes[s]));
+        self.table.insert_unique(hash, (hash, slot), |&(h, _)| h);
     }
 
     pub fn get(&self, key: &GenesKey) -> Lookup<F> {
@@ -135,7 +134,7 @@ impl<F: Clone> FitnessCache<F> {
         // to, the missing ones are forgotten rather than left pending for the next batch.
         for slot in self.fitness.len()..reserved {
             let hash = hash_of(&self.genes[slot]);
-            if let Ok(entry) = self.table.find_entry(hash, |&s| s == slot) {
+            if let Ok(entry) = self.table.find_entry(hash, |&(_, s)| s == slot) {
                 entry.remove();
             }
         }
