@@ -226,3 +226,54 @@ fn padded_spectrum(signal: &[f64], step: f64) -> Spectrum {
             .collect(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spectrum(amplitude: &[f64]) -> Spectrum {
+        Spectrum {
+            freq_hz: (0..amplitude.len()).map(|k| 10.0 * k as f64).collect(),
+            amplitude: amplitude.to_vec(),
+        }
+    }
+
+    #[test]
+    fn the_largest_difference_counts_only_bins_within_the_range_below_fmax() {
+        // Bin 0 (DC) is left out; bin 3 lies 46 dB below the peak; bin 5 lies above fmax.
+        let reference = spectrum(&[100.0, 10.0, 2.0, 0.05, 1.0, 9.0]);
+        let candidate = spectrum(&[1.0, 10.1, 2.1, 0.5, 1.0, 1.0]);
+        let (difference, at) = largest_difference(&candidate, &reference, 45.0, 40.0);
+        assert!((difference - 0.05).abs() < 1e-12, "{difference}");
+        assert_eq!(at, 20.0);
+        // A wider range takes bin 3 in; a range of 0 dB only the peak.
+        assert_eq!(
+            largest_difference(&candidate, &reference, 45.0, 60.0),
+            (9.0, 30.0)
+        );
+        let (peak_only, at) = largest_difference(&candidate, &reference, 45.0, 0.0);
+        assert!((peak_only - 0.01).abs() < 1e-12 && at == 10.0);
+        assert_eq!(
+            largest_difference(&candidate, &reference, 5.0, 40.0),
+            (0.0, 0.0)
+        );
+    }
+
+    #[test]
+    fn a_padded_spectrum_peaks_where_the_plain_one_does() {
+        // A 120 Hz sinusoid of amplitude 3 sampled at 1 kHz for 0.999 s (999 samples).
+        let signal: Vec<f64> = (0..999)
+            .map(|i| 3.0 * (2.0 * std::f64::consts::PI * 120.0 * i as f64 * 1e-3).sin())
+            .collect();
+        let peak = |s: &Spectrum| {
+            let k = (1..s.amplitude.len())
+                .max_by(|&a, &b| s.amplitude[a].total_cmp(&s.amplitude[b]))
+                .unwrap();
+            (s.freq_hz[k], s.amplitude[k])
+        };
+        let (f_plain, a_plain) = peak(&amplitude_spectrum(&signal, 1e-3, Window::Hann));
+        let (f_padded, a_padded) = peak(&padded_spectrum(&signal, 1e-3));
+        assert!((f_plain - 120.0).abs() < 1.1 && (f_padded - 120.0).abs() < 1.1);
+        assert!((a_plain - 3.0).abs() < 0.05 && (a_padded - 3.0).abs() < 0.05);
+    }
+}
