@@ -235,6 +235,16 @@ fn append_records(path: &Path, cut_to: Option<u64>, records: &[u8]) -> Result<()
         .with_context(|| format!("cannot write {}", path.display()))
 }
 
+/// With `--resume DIR`, [`read`] of DIR; else no checkpoint, and nothing of a cache file.
+pub(super) fn read_resumed<T: DeserializeOwned + SplitCache>(
+    resume: Option<&Path>,
+) -> Result<(Option<T>, CacheExtent)> {
+    match resume {
+        Some(dir) => read(dir).map(|(checkpoint, extent)| (Some(checkpoint), extent)),
+        None => Ok((None, CacheExtent::default())),
+    }
+}
+
 /// The checkpoint of run directory `dir` (of one objective, or of several), its cache read back
 /// from [`CACHE`], and how much of that file it covers.
 pub(super) fn read<T: DeserializeOwned + SplitCache>(dir: &Path) -> Result<(T, CacheExtent)> {
@@ -265,7 +275,7 @@ pub(super) fn read<T: DeserializeOwned + SplitCache>(dir: &Path) -> Result<(T, C
             extent.bytes
         );
     };
-    let (from, entries) = checkpoint.cache_mut();
+    let (_, entries) = checkpoint.cache_mut();
     let mut at = 0;
     while at < records.len() {
         let (entry, used) = bincode::serde::decode_from_slice(&records[at..], config())
@@ -276,7 +286,6 @@ pub(super) fn read<T: DeserializeOwned + SplitCache>(dir: &Path) -> Result<(T, C
     if entries.len() as u64 != extent.entries {
         anyhow::bail!("{}", damaged(&cache));
     }
-    *from = 0;
     Ok((checkpoint, extent))
 }
 
@@ -323,7 +332,7 @@ mod tests {
     fn the_latest_checkpoint_is_on_disk_once_finished_or_dropped() {
         let dir = tempfile::tempdir().unwrap();
         let checkpoints = Checkpoints::start(dir.path(), CacheExtent::default()).unwrap();
-        // Many checkpoints are dropped unwritten here; their cache entries are not.
+        // Checkpoints may be dropped unwritten here; their cache entries never are.
         for generation in 0..50u64 {
             checkpoints
                 .store(numbers(generation, 30 * generation, checkpoints.known()))

@@ -308,13 +308,8 @@ fn plan(args: &Args, config_path: PathBuf, out: Option<PathBuf>, project: Projec
     let problem = project.problem().context("cannot build the problem")?;
     let mut archipelago = Archipelago::from_document(doc, problem.variables(), None)
         .context("invalid [ga] or [islands]")?;
-    let (checkpoint, cache_extent) = match &args.resume {
-        Some(dir) => {
-            let (checkpoint, extent) = checkpoints::read::<crate::ga::Checkpoint>(dir)?;
-            (Some(checkpoint), extent)
-        }
-        None => (None, CacheExtent::default()),
-    };
+    let (checkpoint, cache_extent) =
+        checkpoints::read_resumed::<crate::ga::Checkpoint>(args.resume.as_deref())?;
     let n = archipelago.islands().len();
     // A resumed process hosts what it hosted before unless told otherwise (and the checkpoint
     // then refuses a different set).

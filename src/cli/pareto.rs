@@ -56,13 +56,8 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
         spec.reference_point().map(<[f64]>::to_vec),
     )
     .context("invalid [ga], [islands] or [problem]")?;
-    let (checkpoint, cache_extent) = match &args.resume {
-        Some(dir) => {
-            let (checkpoint, extent) = checkpoints::read::<ParetoCheckpoint>(dir)?;
-            (Some(checkpoint), extent)
-        }
-        None => (None, CacheExtent::default()),
-    };
+    let (checkpoint, cache_extent) =
+        checkpoints::read_resumed::<ParetoCheckpoint>(args.resume.as_deref())?;
     let checkpointed = checkpoint.as_ref().map(|c| c.hosted.as_slice());
     let hosted = hosted_islands(args, checkpointed, islands.count)?;
     archipelago

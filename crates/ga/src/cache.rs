@@ -110,6 +110,11 @@ impl<F: Clone> FitnessCache<F> {
         self.table.insert_unique(hash, (hash, slot), |&(h, _)| h);
     }
 
+    /// Requests of the batch now out.
+    fn pending(&self) -> usize {
+        self.genes.len() - self.fitness.len()
+    }
+
     pub fn get(&self, key: &GenesKey) -> Lookup<F> {
         match self.slot(key) {
             None => Lookup::Unknown,
@@ -120,7 +125,7 @@ impl<F: Clone> FitnessCache<F> {
 
     /// Records `key` as the next request of the batch; returns its index in the batch.
     pub fn reserve(&mut self, key: GenesKey) -> usize {
-        let request = self.genes.len() - self.fitness.len();
+        let request = self.pending();
         self.push(key);
         request
     }
@@ -129,7 +134,7 @@ impl<F: Clone> FitnessCache<F> {
     pub fn complete(&mut self, fitness: impl IntoIterator<Item = F>) {
         let reserved = self.genes.len();
         self.fitness
-            .extend(fitness.into_iter().take(reserved - self.fitness.len()));
+            .extend(fitness.into_iter().take(self.pending()));
         // Fewer results than requests cannot happen (the archipelago checks the count); were it
         // to, the missing ones are forgotten rather than left pending for the next batch.
         for slot in self.fitness.len()..reserved {
@@ -144,7 +149,7 @@ impl<F: Clone> FitnessCache<F> {
     /// Records a genome whose fitness is known from elsewhere (an immigrant from an island run
     /// by another process), unless it is known already; only between batches.
     pub fn insert_known(&mut self, genes: &[f64], fitness: F) {
-        if self.genes.len() > self.fitness.len() {
+        if self.pending() > 0 {
             return;
         }
         let key = GenesKey(genes.to_vec());
@@ -154,12 +159,8 @@ impl<F: Clone> FitnessCache<F> {
         }
     }
 
-    /// Every known genome with its fitness, in the order they were first evaluated.
-    pub fn entries(&self) -> Vec<(Vec<f64>, F)> {
-        self.entries_from(0)
-    }
-
-    /// The known genomes from the `first`-th on (none if there are not that many), in order.
+    /// The known genomes with their fitness from the `first`-th on (none if there are not that
+    /// many), in the order they were first evaluated; from 0, all of them.
     pub fn entries_from(&self, first: usize) -> Vec<(Vec<f64>, F)> {
         let known = self.fitness.len();
         (self.genes[..known].iter().zip(&self.fitness))
@@ -168,7 +169,7 @@ impl<F: Clone> FitnessCache<F> {
             .collect()
     }
 
-    /// A cache holding `entries` (as returned by [`FitnessCache::entries`]).
+    /// A cache holding `entries` (as returned by [`FitnessCache::entries_from`]).
     pub fn from_entries(entries: Vec<(Vec<f64>, F)>) -> FitnessCache<F> {
         let mut cache = FitnessCache::default();
         for (genes, fitness) in entries {
@@ -229,7 +230,7 @@ mod tests {
             }
             c.complete([round as f64 + 1.0, round as f64 + 2.0]);
         }
-        let all = c.entries();
+        let all = c.entries_from(0);
         assert_eq!(
             all,
             vec![
@@ -244,11 +245,11 @@ mod tests {
         // A pending request is not an entry, and a batch that came back short forgets it.
         c.reserve(GenesKey(vec![4.0]));
         c.reserve(GenesKey(vec![5.0]));
-        assert_eq!(c.entries().len(), 4);
+        assert_eq!(c.entries_from(0).len(), 4);
         c.complete([7.0]);
         assert_eq!(c.get(&GenesKey(vec![4.0])), Lookup::Known(7.0));
         assert_eq!(c.get(&GenesKey(vec![5.0])), Lookup::Unknown);
-        let copy = FitnessCache::from_entries(c.entries());
-        assert_eq!(copy.entries(), c.entries());
+        let copy = FitnessCache::from_entries(c.entries_from(0));
+        assert_eq!(copy.entries_from(0), c.entries_from(0));
     }
 }

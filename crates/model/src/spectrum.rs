@@ -30,23 +30,29 @@ pub struct Spectrum {
 /// The complex DFT of `signal` times the step, X(f_k) = h sum x_n e^{-2 pi i k n / N}, which
 /// approximates the continuous Fourier transform of a signal that starts at t = 0.
 pub fn fourier_transform(signal: &[f64], step: f64, window: Window) -> Vec<Complex64> {
+    transform(signal, step, window, signal.len())
+}
+
+/// [`fourier_transform`] of `signal` windowed over its own length and zero-padded to `length`
+/// (at least as long), bins 0 ..= length / 2.
+fn transform(signal: &[f64], step: f64, window: Window, length: usize) -> Vec<Complex64> {
     let n = signal.len();
-    let mut buffer: Vec<Complex64> = signal
-        .iter()
-        .enumerate()
+    let mut buffer: Vec<Complex64> = (signal.iter().enumerate())
         .map(|(i, &x)| Complex64::new(x * weight(window, i, n), 0.0))
+        .chain(std::iter::repeat(Complex64::new(0.0, 0.0)))
+        .take(length)
         .collect();
-    if n > 0 {
+    if length > 0 {
         // Plans are kept: a length with large prime factors takes longer to plan than to run,
         // and a convergence study transforms a few lengths many times.
         PLANNER.with(|planner| {
             planner
                 .borrow_mut()
-                .plan_fft_forward(n)
+                .plan_fft_forward(length)
                 .process(&mut buffer)
         });
     }
-    buffer.truncate(n / 2 + 1);
+    buffer.truncate(length / 2 + 1);
     buffer.iter_mut().for_each(|x| *x *= step);
     buffer
 }
@@ -69,19 +75,26 @@ fn weight(window: Window, i: usize, n: usize) -> f64 {
 /// Single-sided amplitude spectrum: a sinusoid of amplitude A shows as a peak of height about A
 /// (exactly A on a bin with the rectangular window; within the Hann scalloping loss otherwise).
 pub fn amplitude_spectrum(signal: &[f64], step: f64, window: Window) -> Spectrum {
-    let n = signal.len();
+    spectrum_over(signal, step, window, signal.len())
+}
+
+/// [`amplitude_spectrum`] of `signal` zero-padded to `length`: the same curve on a grid of
+/// length / 2 + 1 bins.
+fn spectrum_over(signal: &[f64], step: f64, window: Window, length: usize) -> Spectrum {
     let gain = match window {
         Window::Rectangular => 1.0,
         Window::Hann => 0.5,
     };
-    let transform = fourier_transform(signal, step, window);
-    let duration = n as f64 * step;
-    let freq_hz = (0..transform.len()).map(|k| k as f64 / duration).collect();
+    let transform = transform(signal, step, window, length);
+    let duration = signal.len() as f64 * step;
+    let freq_hz = (0..transform.len())
+        .map(|k| k as f64 / (length as f64 * step))
+        .collect();
     let amplitude = transform
         .iter()
         .enumerate()
         .map(|(k, x)| {
-            let one_sided = if k == 0 || (n.is_multiple_of(2) && k == n / 2) {
+            let one_sided = if k == 0 || (length.is_multiple_of(2) && k == length / 2) {
                 1.0
             } else {
                 2.0
@@ -207,24 +220,7 @@ pub fn converged_trace(
 /// length with large prime factors (a step's trace has n = window / step + 1 samples). For
 /// comparing two runs of one length, not for writing out.
 fn padded_spectrum(signal: &[f64], step: f64) -> Spectrum {
-    let n = signal.len();
-    let padded = n.next_power_of_two();
-    let mut buffer: Vec<Complex64> = (signal.iter().enumerate())
-        .map(|(i, &x)| Complex64::new(x * weight(Window::Hann, i, n), 0.0))
-        .chain(std::iter::repeat(Complex64::new(0.0, 0.0)))
-        .take(padded)
-        .collect();
-    PLANNER.with(|planner| (planner.borrow_mut().plan_fft_forward(padded)).process(&mut buffer));
-    let duration = n as f64 * step;
-    let bins = padded / 2 + 1;
-    Spectrum {
-        freq_hz: (0..bins)
-            .map(|k| k as f64 / (padded as f64 * step))
-            .collect(),
-        amplitude: (buffer[..bins].iter())
-            .map(|x| 2.0 * step * x.norm() / (duration * 0.5))
-            .collect(),
-    }
+    spectrum_over(signal, step, Window::Hann, signal.len().next_power_of_two())
 }
 
 #[cfg(test)]
