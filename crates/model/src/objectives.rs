@@ -106,10 +106,10 @@ pub struct RunningLanes<const L: usize> {
     peak: [f64; L],
     /// Largest |x| so far, ignoring NaN: the running maximum of the first-peak rule.
     running: [f64; L],
-    /// (1 - drop) x running, and whether a fall below it is recorded already: kept with the
-    /// running maximum so that a sample costs a comparison or two.
+    /// (1 - drop) x running, kept with the running maximum so that a sample costs a comparison
+    /// or two; minus infinity once a fall below it is recorded, until the next maximum, so that
+    /// one comparison also says whether the fall is a new one.
     fall_below: [f64; L],
-    fallen: [bool; L],
     /// The running maximum at each first fall of `drop` below it, in time order (non-decreasing):
     /// the first peak is the first of these above the floor, which is known only at the end.
     falls: [Vec<f64>; L],
@@ -124,7 +124,6 @@ impl<const L: usize> RunningLanes<L> {
             peak: [0.0; L],
             running: [0.0; L],
             fall_below: [0.0; L],
-            fallen: [false; L],
             falls: std::array::from_fn(|_| Vec::new()),
             sum_of_squares: [0.0; L],
             count: 0,
@@ -134,31 +133,38 @@ impl<const L: usize> RunningLanes<L> {
     /// Feeds sample `x[l]` to lane l, as [`Running::push`] does.
     #[inline(always)]
     pub fn push(&mut self, x: [f64; L]) {
-        let mut falling = [false; L];
+        // Each part of the rule for all lanes at once, and selects rather than branches per lane:
+        // fewer instructions per sample than the rule lane by lane.
+        let magnitude = x.map(f64::abs);
+        let threshold = magnitude.map(|m| (1.0 - self.drop) * m);
+        let higher: [bool; L] = std::array::from_fn(|l| magnitude[l] > self.running[l]);
+        let falling: [bool; L] =
+            std::array::from_fn(|l| !higher[l] & (magnitude[l] < self.fall_below[l]));
         for l in 0..L {
-            let magnitude = x[l].abs();
-            self.peak[l] = if x[l].is_nan() {
-                f64::NAN
+            // `max` of the peak and a magnitude that is not NaN.
+            let larger = if self.peak[l] > magnitude[l] {
+                self.peak[l]
             } else {
-                self.peak[l].max(magnitude)
+                magnitude[l]
             };
-            let higher = magnitude > self.running[l];
-            falling[l] = !higher && magnitude < self.fall_below[l] && !self.fallen[l];
-            let threshold = (1.0 - self.drop) * magnitude;
-            self.running[l] = if higher { magnitude } else { self.running[l] };
-            self.fall_below[l] = if higher {
-                threshold
+            self.peak[l] = if x[l].is_nan() { f64::NAN } else { larger };
+            self.running[l] = if higher[l] {
+                magnitude[l]
+            } else {
+                self.running[l]
+            };
+            self.fall_below[l] = if higher[l] {
+                threshold[l]
             } else {
                 self.fall_below[l]
             };
-            self.fallen[l] &= !higher;
             self.sum_of_squares[l] += x[l] * x[l];
         }
         self.count += 1;
         if falling.contains(&true) {
             for l in (0..L).filter(|&l| falling[l]) {
                 self.falls[l].push(self.running[l]);
-                self.fallen[l] = true;
+                self.fall_below[l] = f64::NEG_INFINITY;
             }
         }
     }
@@ -170,7 +176,6 @@ impl<const L: usize> RunningLanes<L> {
             peak: [self.peak[l]],
             running: [self.running[l]],
             fall_below: [self.fall_below[l]],
-            fallen: [self.fallen[l]],
             falls: [self.falls[l].clone()],
             sum_of_squares: [self.sum_of_squares[l]],
             count: self.count,

@@ -280,16 +280,14 @@ impl<'d, const L: usize> Lanes<'d, L> {
             }
             return;
         };
+        // After sub-steps too: a lane's speeds in z are those of its `State`, copied in.
         let places = &speeds.places[self.current];
-        for (i, statistics) in speeds.statistics.iter_mut().enumerate() {
-            let (z, ratios) = (self.z[places[i]], speeds.ratios[i]);
-            let mut x: [f64; L] = std::array::from_fn(|k| ratios[k] * z[k]);
-            for (k, own) in own.iter().enumerate() {
-                if own.state_is_current {
-                    x[k] = ratios[k] * own.state.speed[speeds.slots[i]];
-                }
-            }
-            statistics.push(x);
+        for ((statistics, ratios), &place) in (speeds.statistics.iter_mut())
+            .zip(&speeds.ratios)
+            .zip(places)
+        {
+            let z = self.z[place];
+            statistics.push(std::array::from_fn(|k| ratios[k] * z[k]));
         }
     }
 
@@ -314,10 +312,9 @@ impl<'d, const L: usize> Lanes<'d, L> {
 
 /// The speeds of [`ObjectiveSink::speed_columns`], when they are all that every lane's
 /// objectives need, tracked for all lanes together: where each sits in z (per frame, the same
-/// in every lane), its unknown, each lane's ratio, and the statistics.
+/// in every lane), each lane's ratio, and the statistics.
 struct Speeds<const L: usize> {
     places: [Vec<usize>; 2],
-    slots: Vec<usize>,
     ratios: Vec<[f64; L]>,
     statistics: Vec<RunningLanes<L>>,
 }
@@ -346,7 +343,6 @@ impl<const L: usize> Speeds<L> {
                 .map(|i| std::array::from_fn(|k| columns[k][i].1))
                 .collect(),
             statistics: slots.iter().map(|_| RunningLanes::new(drop)).collect(),
-            slots,
         })
     }
 }
