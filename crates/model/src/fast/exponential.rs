@@ -476,8 +476,33 @@ impl Layout {
 #[derive(Default)]
 pub(super) struct Sparse {
     pub rows: usize,
-    pub places: Vec<usize>,
+    pub places: Places,
     pub columns: Vec<f64>,
+}
+
+/// The places in z that a map reads, and a bound on them found once when they are built: a
+/// product that finds z at least that long reads them without a bounds check each (5 % of
+/// the instructions of a step alone otherwise).
+#[derive(Clone, Default, PartialEq)]
+pub(super) struct Places {
+    list: Vec<usize>,
+    /// One more than the largest place (0 for none).
+    reach: usize,
+}
+
+impl Places {
+    pub fn new(list: Vec<usize>) -> Self {
+        let reach = list.iter().max().map_or(0, |&p| p + 1);
+        Places { list, reach }
+    }
+}
+
+impl std::ops::Deref for Places {
+    type Target = [usize];
+
+    fn deref(&self) -> &[usize] {
+        &self.list
+    }
 }
 
 impl Sparse {
@@ -489,29 +514,29 @@ impl Sparse {
         at: impl Fn(usize, usize) -> f64,
         place: impl Fn(usize) -> usize,
     ) -> Self {
-        let mut sparse = Sparse {
-            rows,
-            places: Vec::new(),
-            columns: Vec::new(),
-        };
+        let (mut places, mut columns) = (Vec::new(), Vec::new());
         // A map of no rows (a block of massless groups only has no states) reads nothing.
         for c in (0..cols).filter(|_| rows > 0) {
             let p = place(c);
-            match sparse.places.iter().position(|&q| q == p) {
+            match places.iter().position(|&q| q == p) {
                 Some(k) => {
-                    let column = &mut sparse.columns[k * rows..(k + 1) * rows];
+                    let column = &mut columns[k * rows..(k + 1) * rows];
                     column
                         .iter_mut()
                         .enumerate()
                         .for_each(|(r, m)| *m += at(r, c));
                 }
                 None => {
-                    sparse.places.push(p);
-                    sparse.columns.extend((0..rows).map(|r| at(r, c)));
+                    places.push(p);
+                    columns.extend((0..rows).map(|r| at(r, c)));
                 }
             }
         }
-        sparse
+        Sparse {
+            rows,
+            places: Places::new(places),
+            columns,
+        }
     }
 
     /// The maps `parts` stacked, each with its rows starting at the given row: one map that
@@ -529,7 +554,7 @@ impl Sparse {
             for (column, place) in part
                 .columns
                 .chunks_exact(part.rows.max(1))
-                .zip(&part.places)
+                .zip(part.places.iter())
             {
                 let c = places
                     .iter()
@@ -540,7 +565,7 @@ impl Sparse {
         }
         Sparse {
             rows,
-            places,
+            places: Places::new(places),
             columns,
         }
     }
@@ -560,7 +585,7 @@ impl Sparse {
 #[derive(Clone, Copy)]
 pub(super) struct MapView<'a, const L: usize> {
     pub rows: usize,
-    pub places: &'a [usize],
+    pub places: &'a Places,
     pub columns: &'a [[f64; L]],
 }
 
@@ -578,7 +603,7 @@ impl<const L: usize> MapView<'_, L> {
 #[inline(always)]
 fn product<const L: usize>(
     rows: usize,
-    places: &[usize],
+    places: &Places,
     columns: &[[f64; L]],
     z: &mut [[f64; L]],
     out: usize,
@@ -601,7 +626,7 @@ fn product<const L: usize>(
         12 => product_fixed::<12, L>(places, columns, z, out),
         rows => {
             let mut y = vec![[0.0; L]; rows];
-            for (column, &p) in columns.chunks_exact(rows).zip(places) {
+            for (column, &p) in columns.chunks_exact(rows).zip(places.iter()) {
                 let v = z[p];
                 for (y, m) in y.iter_mut().zip(column) {
                     for l in 0..L {
@@ -616,17 +641,20 @@ fn product<const L: usize>(
 
 #[inline(always)]
 fn product_fixed<const R: usize, const L: usize>(
-    places: &[usize],
+    places: &Places,
     columns: &[[f64; L]],
     z: &mut [[f64; L]],
     out: usize,
 ) {
+    assert!(places.reach <= z.len(), "every place in z");
     let (columns, _) = columns.as_chunks::<R>();
     // Two partial sums: each column's additions wait only on the column before the last.
     let (mut even, mut odd) = ([[0.0; L]; R], [[0.0; L]; R]);
     let mut pairs = columns.chunks_exact(2).zip(places.chunks_exact(2));
     for (pair, places) in &mut pairs {
-        let (a, b) = (z[places[0]], z[places[1]]);
+        // SAFETY: every place is below `reach` (`Places::new`, the only way to make one), which
+        // is at most z's length (asserted above).
+        let (a, b) = unsafe { (*z.get_unchecked(places[0]), *z.get_unchecked(places[1])) };
         for r in 0..R {
             for l in 0..L {
                 even[r][l] += pair[0][r][l] * a[l];

@@ -15,7 +15,7 @@
 //! singular matrix, modes that do not settle, maps whose places differ from the others') leaves;
 //! the caller runs that design alone.
 
-use super::exponential::{MapView, Sparse};
+use super::exponential::{MapView, Places, Sparse};
 use super::network::relative_speed_of;
 use super::sinks::ObjectiveSink;
 use super::stepper::{emit_waves, stays, FrameView, LineLanes, Ring, State, StateView, Stepper};
@@ -26,7 +26,7 @@ use crate::objectives::{RunningLanes, Term};
 /// of a step from either frame, and each entry's value in every lane.
 struct LaneMap<const L: usize> {
     rows: usize,
-    places: [Vec<usize>; 2],
+    places: [Places; 2],
     columns: Vec<[f64; L]>,
 }
 
@@ -115,8 +115,7 @@ impl<'d, const L: usize> Lanes<'d, L> {
                 .map(|t| (t.left, t.right))
                 .collect::<Vec<_>>()
         };
-        let ring_sizes =
-            |s: &Stepper<'_>| s.rings.iter().map(|r| r.buffer.len()).collect::<Vec<_>>();
+        let ring_sizes = |s: &Stepper<'_>| s.rings.iter().map(Ring::capacity).collect::<Vec<_>>();
         let agree = |s: &Stepper<'_>| {
             s.frame == first.frame
                 && s.ports == first.ports
@@ -236,9 +235,7 @@ impl<'d, const L: usize> Lanes<'d, L> {
             *value = lanes[k];
         }
         for (ring, lanes) in stepper.rings.iter_mut().zip(&self.rings) {
-            for (sample, both) in ring.buffer.iter_mut().zip(&lanes.buffer) {
-                *sample = [[both[0][k]], [both[1][k]]];
-            }
+            ring.copy_lane(lanes, k);
         }
         stepper.current = from;
         stepper.position = whole;

@@ -46,15 +46,20 @@ impl From<Singular> for Fault {
 /// Samples of the two waves leaving a shaft's ends (left, right), at whole steps, in each of L
 /// lanes (one design each), kept for one delay and a stencil. The two are read with the same
 /// stencil, so they are stored side by side and read together.
+///
+/// The buffer is private and keeps the length its constructors give it, 2 (mask + 1) samples
+/// with mask + 1 at least 8: the reads and writes of a step index it without a bounds check
+/// each (6 % of a step's instructions
+/// otherwise).
 pub(super) struct Ring<const L: usize> {
     /// Each sample written twice (at i and i + capacity) so that a stencil reads a plain slice.
-    pub buffer: Vec<[[f64; L]; 2]>,
+    buffer: Vec<[[f64; L]; 2]>,
     mask: usize,
 }
 
 impl<const L: usize> Ring<L> {
     fn new(samples: usize) -> Self {
-        let capacity = samples.next_power_of_two();
+        let capacity = samples.max(8).next_power_of_two();
         Ring {
             buffer: vec![[[0.0; L]; 2]; 2 * capacity],
             mask: capacity - 1,
@@ -69,11 +74,19 @@ impl<const L: usize> Ring<L> {
         }
     }
 
+    /// The samples it can hold.
+    pub fn capacity(&self) -> usize {
+        self.mask + 1
+    }
+
     #[inline]
     fn push(&mut self, index: usize, value: [[f64; L]; 2]) {
         let i = index & self.mask;
-        self.buffer[i] = value;
-        self.buffer[i + self.mask + 1] = value;
+        // SAFETY: i <= mask, so i and i + mask + 1 lie below the buffer's 2 (mask + 1).
+        unsafe {
+            *self.buffer.get_unchecked_mut(i) = value;
+            *self.buffer.get_unchecked_mut(i + self.mask + 1) = value;
+        }
     }
 
     /// Weighted sums of samples `first .. first + 6`; samples before t = 0 are zero (the ring
@@ -81,7 +94,8 @@ impl<const L: usize> Ring<L> {
     #[inline(always)]
     fn read(&self, first: isize, weights: &[f64; 6]) -> [[f64; L]; 2] {
         let i = (first as usize) & self.mask;
-        let h: &[[[f64; L]; 2]; 6] = self.buffer[i..i + 6]
+        // SAFETY: i <= mask and mask >= 7, so i + 6 lies below the buffer's 2 (mask + 1).
+        let h: &[[[f64; L]; 2]; 6] = unsafe { self.buffer.get_unchecked(i..i + 6) }
             .try_into()
             .expect("a slice of six is six");
         // Both waves (and every lane) in one pass: the products and sums work on whole rows.
@@ -98,6 +112,15 @@ impl<const L: usize> Ring<L> {
     #[inline]
     fn sample(&self, index: usize) -> [[f64; L]; 2] {
         self.buffer[index & self.mask]
+    }
+}
+
+impl Ring<1> {
+    /// Makes this ring lane `lane` of `lanes`, a ring of the same size.
+    pub fn copy_lane<const L: usize>(&mut self, lanes: &Ring<L>, lane: usize) {
+        for (sample, both) in self.buffer.iter_mut().zip(&lanes.buffer) {
+            *sample = [[both[0][lane]], [both[1][lane]]];
+        }
     }
 }
 
