@@ -18,7 +18,7 @@
 use super::exponential::{MapView, Places, Sparse};
 use super::network::relative_speed_of;
 use super::sinks::ObjectiveSink;
-use super::stepper::{emit_waves, stays, FrameView, LineLanes, Ring, State, StateView, Stepper};
+use super::stepper::{stays, FrameView, LineLanes, Ring, Shafts, State, StateView, Stepper};
 use crate::chain::Driveline;
 use crate::objectives::{RunningLanes, Term};
 
@@ -89,7 +89,7 @@ struct Lanes<'d, const L: usize> {
     lashes: Vec<LashLanes<L>>,
     z: Vec<[f64; L]>,
     rings: Vec<Ring<L>>,
-    lines: Vec<LineLanes<L>>,
+    shafts: Shafts<L>,
     step: LaneMap<L>,
     output: LaneMap<L>,
     /// Whether a lane's maps are those of its current lash modes.
@@ -145,13 +145,14 @@ impl<'d, const L: usize> Lanes<'d, L> {
             z.iter_mut().zip(&s.z).for_each(|(lanes, &v)| lanes[k] = v);
         }
         let rings = first.rings.iter().map(Ring::sized_as).collect();
-        let lines = (0..first.lines.len())
+        let laws = (0..first.net.lines.len())
             .map(|s| LineLanes {
-                impedance: std::array::from_fn(|k| steppers[k].lines[s].impedance[0]),
-                left_ratio: std::array::from_fn(|k| steppers[k].lines[s].left_ratio[0]),
-                right_ratio: std::array::from_fn(|k| steppers[k].lines[s].right_ratio[0]),
+                impedance: std::array::from_fn(|k| steppers[k].net.lines[s].impedance),
+                left_ratio: std::array::from_fn(|k| steppers[k].net.lines[s].left_ratio),
+                right_ratio: std::array::from_fn(|k| steppers[k].net.lines[s].right_ratio),
             })
             .collect();
+        let shafts = Shafts::new(&first.stencils, &first.ports, &first.middles, laws);
         let lashes = (first.lashes.iter())
             .map(|&t| {
                 let twist = &first.net.twists[t];
@@ -175,7 +176,7 @@ impl<'d, const L: usize> Lanes<'d, L> {
             steppers,
             z,
             rings,
-            lines,
+            shafts,
             step,
             output,
             ready: [true; L],
@@ -206,7 +207,7 @@ impl<'d, const L: usize> Lanes<'d, L> {
         }
         let (from, to) = (self.current, 1 - self.current);
         let maps = [self.step.view(from), self.output.view(from)];
-        self.steppers[0].advance(&mut self.z, &self.rings, maps, whole, from);
+        self.steppers[0].advance(&mut self.z, &self.shafts, &self.rings, maps, whole, from);
         let z = &self.z;
         let mut kept = [true; L];
         for lash in &self.lashes {
@@ -260,8 +261,7 @@ impl<'d, const L: usize> Lanes<'d, L> {
 
     #[inline(always)]
     fn emit(&mut self, n: usize) {
-        let ports = &self.steppers[0].ports[self.current];
-        emit_waves(&self.z, ports, &self.lines, &mut self.rings, n);
+        (self.shafts).emit(&self.z, &mut self.rings, n, self.current);
     }
 
     /// Feeds whole step `n` to the lanes' objectives: the speeds of every lane at once when

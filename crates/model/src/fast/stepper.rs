@@ -89,11 +89,11 @@ impl<const L: usize> Ring<L> {
         }
     }
 
-    /// Weighted sums of samples `first .. first + 6`; samples before t = 0 are zero (the ring
-    /// starts zeroed and is not overwritten there before the stencil has left them).
+    /// Weighted sums of samples `n + stencil.first ..` six on; samples before t = 0 are zero
+    /// (the ring starts zeroed and is not overwritten there before the stencil has left them).
     #[inline(always)]
-    fn read(&self, first: isize, weights: &[f64; 6]) -> [[f64; L]; 2] {
-        let i = (first as usize) & self.mask;
+    fn read(&self, n: isize, stencil: &Stencil<L>) -> [[f64; L]; 2] {
+        let (i, weights) = (((n + stencil.first) as usize) & self.mask, &stencil.weights);
         // SAFETY: i <= mask and mask >= 7, so i + 6 lies below the buffer's 2 (mask + 1).
         let h: &[[[f64; L]; 2]; 6] = unsafe { self.buffer.get_unchecked(i..i + 6) }
             .try_into()
@@ -102,7 +102,7 @@ impl<const L: usize> Ring<L> {
         let mut out = [[0.0; L]; 2];
         for w in 0..2 {
             for l in 0..L {
-                let term = |k: usize| h[k][w][l] * weights[k];
+                let term = |k: usize| h[k][w][l] * weights[k][w][l];
                 out[w][l] = ((term(0) + term(1)) + (term(2) + term(3))) + (term(4) + term(5));
             }
         }
@@ -124,6 +124,24 @@ impl Ring<1> {
     }
 }
 
+/// A 6-point read of a ring: the first sample's offset, and the weights repeated in the shape
+/// of a sample (both waves, every lane), so that the products take them straight from memory
+/// instead of repeating each one into a register first.
+#[derive(Clone, Copy)]
+pub(super) struct Stencil<const L: usize> {
+    first: isize,
+    weights: [[[f64; L]; 2]; 6],
+}
+
+impl<const L: usize> Stencil<L> {
+    pub fn new(first: isize, weights: [f64; 6]) -> Self {
+        Stencil {
+            first,
+            weights: weights.map(|w| [[w; L]; 2]),
+        }
+    }
+}
+
 /// What writing a shaft's outgoing waves needs of it, in each of L lanes.
 #[derive(Clone, Copy)]
 pub(super) struct LineLanes<const L: usize> {
@@ -132,47 +150,108 @@ pub(super) struct LineLanes<const L: usize> {
     pub right_ratio: [f64; L],
 }
 
-/// Writes the waves leaving every shaft end at whole step `n` from frame `ports` of z: the wave
-/// arriving at an end reflected, plus twice the impedance times the end's speed.
-#[inline(always)]
-pub(super) fn emit_waves<const L: usize>(
-    z: &[[f64; L]],
-    ports: &[Port],
-    lines: &[LineLanes<L>],
-    rings: &mut [Ring<L>],
-    n: usize,
-) {
-    for ((line, ring), port) in lines.iter().zip(rings).zip(ports) {
-        let (at_right, at_left) = (z[port.arriving], z[port.arriving + 1]);
-        let (left, right) = (z[port.speed_left], z[port.speed_right]);
-        let mut leaving = [[0.0; L]; 2];
-        for l in 0..L {
-            let w_left = line.left_ratio[l] * left[l];
-            let w_right = line.right_ratio[l] * right[l];
-            leaving[0][l] = at_left[l] + 2.0 * line.impedance[l] * w_left;
-            leaving[1][l] = at_right[l] - 2.0 * line.impedance[l] * w_right;
-        }
-        ring.push(n, leaving);
-    }
+/// One shaft as a step reads and writes it: its two reads, its places in z per frame, and its
+/// law.
+struct Shaft<const L: usize> {
+    whole_read: Stencil<L>,
+    half_read: Stencil<L>,
+    ports: [Port; 2],
+    middle: usize,
+    law: LineLanes<L>,
 }
 
-/// Reads into z the waves arriving at every shaft end at the end (frame `ports`) and the middle
-/// of the step from whole step `n`.
-#[inline(always)]
-fn read_arrivals<const L: usize>(
-    z: &mut [[f64; L]],
-    rings: &[Ring<L>],
-    stencils: &[[(isize, [f64; 6]); 2]],
-    ports: &[Port],
-    middles: &[usize],
-    n: isize,
-) {
-    let lines = stencils.iter().zip(rings);
-    for (([whole_read, half_read], ring), (port, &middle)) in lines.zip(ports.iter().zip(middles)) {
-        let arriving = ring.read(n + 1 + whole_read.0, &whole_read.1);
-        z[port.arriving..port.arriving + 2].copy_from_slice(&arriving);
-        let half = ring.read(n + half_read.0, &half_read.1);
-        z[middle..middle + 2].copy_from_slice(&half);
+/// Every shaft of a chain as the step's kernels use them, in each of L lanes, and a bound on
+/// their places in z found once when built: a kernel that finds z at least that long reads
+/// and writes them without a bounds check each.
+pub(super) struct Shafts<const L: usize> {
+    shafts: Vec<Shaft<L>>,
+    /// One more than the largest place of any shaft.
+    reach: usize,
+}
+
+impl<const L: usize> Shafts<L> {
+    /// The shafts of [`Stepper::stencils`], [`Stepper::ports`] and [`Stepper::middles`], with
+    /// the laws `laws`.
+    pub fn new(
+        stencils: &[[(isize, [f64; 6]); 2]],
+        ports: &[Vec<Port>; 2],
+        middles: &[usize],
+        laws: Vec<LineLanes<L>>,
+    ) -> Self {
+        let shafts: Vec<Shaft<L>> = (laws.into_iter().enumerate())
+            .map(|(s, law)| {
+                let [whole, half] = stencils[s];
+                Shaft {
+                    whole_read: Stencil::new(whole.0, whole.1),
+                    half_read: Stencil::new(half.0, half.1),
+                    ports: [ports[0][s], ports[1][s]],
+                    middle: middles[s],
+                    law,
+                }
+            })
+            .collect();
+        // The pairs of waves take two places each.
+        let reach = (shafts.iter())
+            .flat_map(|shaft| {
+                let [a, b] = (shaft.ports).map(|p| {
+                    (p.speed_left + 1)
+                        .max(p.speed_right + 1)
+                        .max(p.arriving + 2)
+                });
+                [a, b, shaft.middle + 2]
+            })
+            .max()
+            .unwrap_or(0);
+        Shafts { shafts, reach }
+    }
+
+    /// Writes the waves leaving every shaft end at whole step `n` from frame `frame` of z: the
+    /// wave arriving at an end reflected, plus twice the impedance times the end's speed.
+    #[inline(always)]
+    pub fn emit(&self, z: &[[f64; L]], rings: &mut [Ring<L>], n: usize, frame: usize) {
+        assert!(self.reach <= z.len(), "every place in z");
+        for (shaft, ring) in self.shafts.iter().zip(rings) {
+            let (port, line) = (&shaft.ports[frame], &shaft.law);
+            // SAFETY: every place of a port, and the one after its `arriving`, is below
+            // `reach` (`Shafts::new`, the only way to make one), which is at most z's length
+            // (asserted above).
+            let [at_right, at_left, left, right] = unsafe {
+                [
+                    port.arriving,
+                    port.arriving + 1,
+                    port.speed_left,
+                    port.speed_right,
+                ]
+                .map(|place| *z.get_unchecked(place))
+            };
+            let mut leaving = [[0.0; L]; 2];
+            for l in 0..L {
+                let w_left = line.left_ratio[l] * left[l];
+                let w_right = line.right_ratio[l] * right[l];
+                leaving[0][l] = at_left[l] + 2.0 * line.impedance[l] * w_left;
+                leaving[1][l] = at_right[l] - 2.0 * line.impedance[l] * w_right;
+            }
+            ring.push(n, leaving);
+        }
+    }
+
+    /// Reads into z the waves arriving at every shaft end at the end (frame `to`) and the
+    /// middle of the step from whole step `n`.
+    #[inline(always)]
+    fn read_arrivals(&self, z: &mut [[f64; L]], rings: &[Ring<L>], n: isize, to: usize) {
+        assert!(self.reach <= z.len(), "every place in z");
+        for (shaft, ring) in self.shafts.iter().zip(rings) {
+            let arriving = ring.read(n + 1, &shaft.whole_read);
+            let half = ring.read(n, &shaft.half_read);
+            let (end, middle) = (shaft.ports[to].arriving, shaft.middle);
+            // SAFETY: `end` and `middle`, and the places after them, are below `reach`
+            // (`Shafts::new`), which is at most z's length (asserted above).
+            unsafe {
+                z.get_unchecked_mut(end..end + 2).copy_from_slice(&arriving);
+                z.get_unchecked_mut(middle..middle + 2)
+                    .copy_from_slice(&half);
+            }
+        }
     }
 }
 
@@ -310,7 +389,7 @@ pub(super) struct Stepper<'d> {
     pub step: f64,
     /// Outgoing waves per line: (leaving the left end, leaving the right end).
     pub rings: Vec<Ring<1>>,
-    pub lines: Vec<LineLanes<1>>,
+    shafts: Shafts<1>,
     /// Stencils of the reads one delay before a whole step and before the middle of a step:
     /// first sample offset and weights.
     pub stencils: Vec<[(isize, [f64; 6]); 2]>,
@@ -364,7 +443,7 @@ impl<'d> Stepper<'d> {
             let k = back.floor();
             (k as isize - 2, lagrange6(back - k))
         };
-        let stencils = net
+        let stencils: Vec<_> = net
             .lines
             .iter()
             .map(|line| {
@@ -411,7 +490,7 @@ impl<'d> Stepper<'d> {
             }
             at
         });
-        let ports = [0, 1].map(|f| {
+        let ports: [Vec<_>; 2] = [0, 1].map(|f| {
             (net.lines.iter().enumerate())
                 .map(|(s, line)| Port {
                     arriving: frame.input(f, 2 + 2 * s),
@@ -420,10 +499,10 @@ impl<'d> Stepper<'d> {
                 })
                 .collect()
         });
-        let middles = (0..net.lines.len())
+        let middles: Vec<_> = (0..net.lines.len())
             .map(|s| frame.middle(2 + 2 * s))
             .collect();
-        let lines = (net.lines.iter())
+        let laws = (net.lines.iter())
             .map(|line| LineLanes {
                 impedance: [line.impedance],
                 left_ratio: [line.left_ratio],
@@ -432,7 +511,7 @@ impl<'d> Stepper<'d> {
             .collect();
         Stepper {
             driveline,
-            lines,
+            shafts: Shafts::new(&stencils, &ports, &middles, laws),
             ports,
             middles,
             rhs: vec![0.0; net.unknowns + 1],
@@ -551,13 +630,7 @@ impl<'d> Stepper<'d> {
     /// Writes the waves leaving every shaft end at whole step `n` (the current one).
     pub fn emit(&mut self, n: usize) {
         let z = self.z.as_chunks::<1>().0;
-        emit_waves(
-            z,
-            &self.ports[self.current],
-            &self.lines,
-            &mut self.rings,
-            n,
-        );
+        self.shafts.emit(z, &mut self.rings, n, self.current);
     }
 
     /// Advances the current whole step by one exact step and returns true, unless a corner of
@@ -579,7 +652,7 @@ impl<'d> Stepper<'d> {
         let lanes = z.as_chunks_mut::<1>().0;
         let program = self.program();
         let maps = [&program.step[from], &program.output[from]].map(Sparse::view);
-        self.advance(lanes, &self.rings, maps, whole, from);
+        self.advance(lanes, &self.shafts, &self.rings, maps, whole, from);
         let kept = self.lashes.iter().all(|&t| {
             let relative = relative_speed(&self.net.twists[t], |slot| z[self.speed_at[to][slot]]);
             let (before, after) = (z[self.twist_at[from][t]], z[self.twist_at[to][t]]);
@@ -595,12 +668,13 @@ impl<'d> Stepper<'d> {
 
     /// The arithmetic of the exact step from whole step `whole` in each of L lanes (designs of
     /// this stepper's structure, see [`super::lanes`]), from frame `from` of `z` into the other:
-    /// the input torque (the same in every lane) and the waves arriving from `rings` written in,
-    /// then the maps of the states and of the algebraic speeds applied.
+    /// the input torque (the same in every lane) and the waves arriving from `rings` (of
+    /// `shafts`) written in, then the maps of the states and of the algebraic speeds applied.
     #[inline(always)]
     pub fn advance<const L: usize>(
         &self,
         z: &mut [[f64; L]],
+        shafts: &Shafts<L>,
         rings: &[Ring<L>],
         [step, output]: [MapView<'_, L>; 2],
         whole: f64,
@@ -611,8 +685,7 @@ impl<'d> Stepper<'d> {
         for (place, torque) in self.torque_places(from).into_iter().zip(torques) {
             z[place] = [torque; L];
         }
-        let (stencils, ports) = (&self.stencils, &self.ports[to]);
-        read_arrivals(z, rings, stencils, ports, &self.middles, whole as isize);
+        shafts.read_arrivals(z, rings, whole as isize, to);
         // The states, and the algebraic speeds of blocks with states, which follow them.
         step.apply(z, self.frame.state(to, 0));
         output.apply(z, self.frame.algebraic(to, self.frame.stepped_algebraic));
@@ -839,8 +912,8 @@ impl<'d> Stepper<'d> {
         for (s, line) in self.net.lines.iter().enumerate() {
             let back = end - line.delay_steps;
             let k = back.floor();
-            let (first, weights) = (k as isize - 2, lagrange6(back - k));
-            let [[at_right], [at_left]] = self.rings[s].read(first, &weights);
+            let stencil = Stencil::new(k as isize - 2, lagrange6(back - k));
+            let [[at_right], [at_left]] = self.rings[s].read(0, &stencil);
             to.arriving[s] = (at_right, at_left);
         }
         to.position = end;
