@@ -133,33 +133,36 @@ impl<const L: usize> RunningLanes<L> {
     /// Feeds sample `x[l]` to lane l, as [`Running::push`] does.
     #[inline(always)]
     pub fn push(&mut self, x: [f64; L]) {
-        // Each part of the rule for all lanes at once, and selects rather than branches per lane:
-        // fewer instructions per sample than the rule lane by lane.
+        // Each field computed whole from the old ones, with selects rather than branches: the
+        // compiler then keeps the lanes side by side in vector registers.
         let magnitude = x.map(f64::abs);
-        let threshold = magnitude.map(|m| (1.0 - self.drop) * m);
-        let higher: [bool; L] = std::array::from_fn(|l| magnitude[l] > self.running[l]);
+        let (peak, running, fall_below) = (self.peak, self.running, self.fall_below);
+        let higher: [bool; L] = std::array::from_fn(|l| magnitude[l] > running[l]);
         let falling: [bool; L] =
-            std::array::from_fn(|l| !higher[l] & (magnitude[l] < self.fall_below[l]));
-        for l in 0..L {
+            std::array::from_fn(|l| !higher[l] & (magnitude[l] < fall_below[l]));
+        self.peak = std::array::from_fn(|l| {
             // `max` of the peak and a magnitude that is not NaN.
-            let larger = if self.peak[l] > magnitude[l] {
-                self.peak[l]
+            let larger = if peak[l] > magnitude[l] {
+                peak[l]
             } else {
                 magnitude[l]
             };
-            self.peak[l] = if x[l].is_nan() { f64::NAN } else { larger };
-            self.running[l] = if higher[l] {
-                magnitude[l]
+            if x[l].is_nan() {
+                f64::NAN
             } else {
-                self.running[l]
-            };
-            self.fall_below[l] = if higher[l] {
-                threshold[l]
+                larger
+            }
+        });
+        self.running = std::array::from_fn(|l| if higher[l] { magnitude[l] } else { running[l] });
+        self.fall_below = std::array::from_fn(|l| {
+            if higher[l] {
+                (1.0 - self.drop) * magnitude[l]
             } else {
-                self.fall_below[l]
-            };
-            self.sum_of_squares[l] += x[l] * x[l];
-        }
+                fall_below[l]
+            }
+        });
+        let sums = self.sum_of_squares;
+        self.sum_of_squares = std::array::from_fn(|l| sums[l] + x[l] * x[l]);
         self.count += 1;
         if falling.contains(&true) {
             for l in (0..L).filter(|&l| falling[l]) {

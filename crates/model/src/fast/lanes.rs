@@ -193,8 +193,10 @@ impl<'d, const L: usize> Lanes<'d, L> {
         if self.steppers[0].corner_inside(whole).is_some() {
             return [false; L];
         }
-        for k in 0..L {
-            if self.alive[k] && !self.ready[k] {
+        // Most steps follow an exact step in every lane: one comparison for all.
+        if self.ready != [true; L] {
+            let stale: [bool; L] = std::array::from_fn(|k| self.alive[k] && !self.ready[k]);
+            for k in (0..L).filter(|&k| stale[k]) {
                 let stepper = &mut self.steppers[k];
                 self.alive[k] = stepper.select_exact().is_ok()
                     && self.step.set_lane(k, &stepper.program().step)
@@ -416,14 +418,20 @@ fn evaluate_here<const L: usize>(
     for n in 1..=steps {
         let whole = (n - 1) as f64;
         let kept = lanes.exact_step(whole);
-        for (k, own) in own.iter_mut().enumerate() {
-            if !lanes.alive[k] {
-                continue;
-            }
-            if kept[k] {
-                own.state_is_current = false;
-            } else if !lanes.substeps(k, whole, own) {
-                lanes.alive[k] = false;
+        // Most steps are exact in every lane: one comparison for all (a lane that has left may
+        // send the rest by the longer way).
+        if kept == [true; L] {
+            own.iter_mut().for_each(|own| own.state_is_current = false);
+        } else {
+            for (k, own) in own.iter_mut().enumerate() {
+                if !lanes.alive[k] {
+                    continue;
+                }
+                if kept[k] {
+                    own.state_is_current = false;
+                } else if !lanes.substeps(k, whole, own) {
+                    lanes.alive[k] = false;
+                }
             }
         }
         lanes.current = 1 - lanes.current;

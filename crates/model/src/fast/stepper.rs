@@ -288,6 +288,26 @@ pub(super) fn stays(
     (side(before) == side(after)) & (mode_class(gap, stiffness, damping, after, relative) == class)
 }
 
+/// Where a step from one frame writes in z: the input torque at its start, middle and end, the
+/// first of the states at its end (and the algebraic speeds under them), and the first of the
+/// other algebraic speeds. Found once per frame rather than from the layout every step.
+struct StepPlaces {
+    torque: [usize; 3],
+    states: usize,
+    algebraic: usize,
+}
+
+impl StepPlaces {
+    fn of(frame: Frame, from: usize) -> Self {
+        let to = 1 - from;
+        StepPlaces {
+            torque: [frame.input(from, 1), frame.middle(1), frame.input(to, 1)],
+            states: frame.state(to, 0),
+            algebraic: frame.algebraic(to, frame.stepped_algebraic),
+        }
+    }
+}
+
 /// Where a shaft's values sit in z in one frame: the pair of waves arriving at its (right, left)
 /// ends, and the speeds of the nodes at its ends.
 #[derive(Clone, Copy, PartialEq)]
@@ -411,6 +431,7 @@ pub(super) struct Stepper<'d> {
     /// The exact steps' vector, its layout, and the frame that holds the current whole step.
     pub z: Vec<f64>,
     pub frame: Frame,
+    step_places: [StepPlaces; 2],
     pub current: usize,
     /// The current whole step's position (in steps) and lash modes.
     pub position: f64,
@@ -520,6 +541,7 @@ impl<'d> Stepper<'d> {
             programs: Vec::new(),
             program: 0,
             z,
+            step_places: [0, 1].map(|from| StepPlaces::of(frame, from)),
             frame,
             current: 0,
             position: 0.0,
@@ -682,13 +704,14 @@ impl<'d> Stepper<'d> {
     ) {
         let to = 1 - from;
         let torques = self.input_torques(whole);
-        for (place, torque) in self.torque_places(from).into_iter().zip(torques) {
+        let places = &self.step_places[from];
+        for (place, torque) in places.torque.into_iter().zip(torques) {
             z[place] = [torque; L];
         }
         shafts.read_arrivals(z, rings, whole as isize, to);
         // The states, and the algebraic speeds of blocks with states, which follow them.
-        step.apply(z, self.frame.state(to, 0));
-        output.apply(z, self.frame.algebraic(to, self.frame.stepped_algebraic));
+        step.apply(z, places.states);
+        output.apply(z, places.algebraic);
     }
 
     /// The input torque at the start, middle and end of the step from whole step `whole`,
@@ -712,17 +735,6 @@ impl<'d> Stepper<'d> {
             input.torque_at(t0 + inside),
             input.torque_at(t0 + 0.5 * h),
             input.torque_at(t0 + h - inside),
-        ]
-    }
-
-    /// The places in z of the input torque at the start, middle and end of a step from frame
-    /// `from`.
-    fn torque_places(&self, from: usize) -> [usize; 3] {
-        let frame = self.frame;
-        [
-            frame.input(from, 1),
-            frame.middle(1),
-            frame.input(1 - from, 1),
         ]
     }
 
