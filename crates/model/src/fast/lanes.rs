@@ -85,7 +85,7 @@ struct LashLanes<const L: usize> {
 /// L designs in lockstep: each one's own [`Stepper`] (for its maps, its sub-steps and its
 /// objectives) and the exact steps' vector and wave rings of all of them side by side.
 struct Lanes<'d, const L: usize> {
-    steppers: Vec<Stepper<'d>>,
+    steppers: [Stepper<'d>; L],
     lashes: Vec<LashLanes<L>>,
     z: Vec<[f64; L]>,
     rings: Vec<Ring<L>>,
@@ -101,7 +101,7 @@ struct Lanes<'d, const L: usize> {
 impl<'d, const L: usize> Lanes<'d, L> {
     /// The designs stepped together from their initial states, or None if they cannot be: their
     /// layouts, delays, input or maps' places differ, or one of them fails at once.
-    fn new(mut steppers: Vec<Stepper<'d>>, states: &[&State]) -> Option<Self> {
+    fn new(mut steppers: [Stepper<'d>; L], states: &[&State]) -> Option<Self> {
         for (stepper, &state) in steppers.iter_mut().zip(states) {
             stepper.load(state);
             stepper.select_exact().ok()?;
@@ -394,19 +394,19 @@ fn evaluate_here<const L: usize>(
     steps: usize,
     terms: &[Term],
 ) -> Option<[Option<Vec<f64>>; L]> {
-    let steppers: Vec<Stepper<'_>> = drivelines.iter().map(|d| Stepper::new(d, step)).collect();
-    let mut own: Vec<Own> = (steppers.iter())
-        .map(|s| {
-            let state = Box::new(s.initial());
-            let sink = ObjectiveSink::new(s, terms, s.driveline.spec.objectives.first_peak_drop);
-            Own {
-                work: [state.clone(), state.clone()],
-                state,
-                state_is_current: true,
-                sink,
-            }
-        })
-        .collect();
+    // Arrays, not Vecs: the loops over the lanes then have a length the compiler knows.
+    let steppers = drivelines.map(|d| Stepper::new(d, step));
+    let mut own: [Own; L] = std::array::from_fn(|k| {
+        let s = &steppers[k];
+        let state = Box::new(s.initial());
+        let sink = ObjectiveSink::new(s, terms, s.driveline.spec.objectives.first_peak_drop);
+        Own {
+            work: [state.clone(), state.clone()],
+            state,
+            state_is_current: true,
+            sink,
+        }
+    });
     if own.iter().any(|o| o.sink.needs_loads()) {
         return None;
     }
