@@ -815,12 +815,12 @@ fn phi_series(x: &[f64], n: usize, norm: f64) -> [Vec<f64>; 4] {
 /// matrices are mostly zero).
 fn multiply(a: &[f64], b: &[f64], n: usize) -> Vec<f64> {
     let mut out = vec![0.0; n * n];
-    for r in 0..n {
-        for k in 0..n {
-            let x = a[r * n + k];
+    // Row by row as slices: the same sums in the same order, without a bounds check per entry.
+    for (out_row, a_row) in out.chunks_exact_mut(n.max(1)).zip(a.chunks_exact(n.max(1))) {
+        for (&x, b_row) in a_row.iter().zip(b.chunks_exact(n.max(1))) {
             if x != 0.0 {
-                for c in 0..n {
-                    out[r * n + c] += x * b[k * n + c];
+                for (entry, &y) in out_row.iter_mut().zip(b_row) {
+                    *entry += x * y;
                 }
             }
         }

@@ -204,6 +204,9 @@ pub(super) struct Network {
     pub blocks: Vec<Block>,
     /// Slot and ratio of the input node.
     pub input: (usize, f64),
+    /// The matrix of a partial step's block, kept between them: a partial step would otherwise
+    /// allocate one (there are hundreds in a window with lash events).
+    matrix: Vec<f64>,
 }
 
 /// The nodal matrix of a block cannot be inverted (a node whose speed nothing sets).
@@ -351,6 +354,7 @@ impl Network {
             coupling_slot,
             lines,
             blocks,
+            matrix: Vec::new(),
         }
     }
 
@@ -373,8 +377,16 @@ impl Network {
     /// The nodal matrix of `block` (row-major) for a step `dt` with the lash modes `modes`: the
     /// inertias as 2 J / dt, dampings, companion conductances and line impedances.
     fn assemble(&self, block: usize, dt: f64, modes: &[Mode]) -> Vec<f64> {
+        let mut m = Vec::new();
+        self.assemble_into(block, dt, modes, &mut m);
+        m
+    }
+
+    /// [`Network::assemble`] into `m`.
+    fn assemble_into(&self, block: usize, dt: f64, modes: &[Mode], m: &mut Vec<f64>) {
         let Block { start, len, .. } = self.blocks[block];
-        let mut m = vec![0.0; len * len];
+        m.clear();
+        m.resize(len * len, 0.0);
         let local = |slot: usize| (slot >= start && slot < start + len).then(|| slot - start);
         for i in 0..len {
             m[i * len + i] = 2.0 * self.inertia[start + i] / dt + self.damping[start + i];
@@ -404,7 +416,6 @@ impl Network {
                 m[b * len + b] += line.impedance * line.right_ratio * line.right_ratio;
             }
         }
-        m
     }
 
     /// The inverse of `block`'s matrix at the full step `dt` for `modes`, computed once per
@@ -429,14 +440,18 @@ impl Network {
     /// Solves `block`'s system for a step of any length (a partial step to a lash event):
     /// `rhs` of the block in, speeds out.
     pub fn solve(
-        &self,
+        &mut self,
         block: usize,
         dt: f64,
         modes: &[Mode],
         rhs: &mut [f64],
     ) -> Result<(), Singular> {
         let len = self.blocks[block].len;
-        eliminate(self.assemble(block, dt, modes), len, rhs)
+        let mut m = std::mem::take(&mut self.matrix);
+        self.assemble_into(block, dt, modes, &mut m);
+        let solved = eliminate(&mut m, len, rhs);
+        self.matrix = m;
+        solved
     }
 }
 
@@ -456,10 +471,10 @@ fn pivot(m: &[f64], n: usize, col: usize, scale: f64) -> Result<(usize, f64), Si
 /// Solves the small dense system m x = rhs in place (Gaussian elimination with partial
 /// pivoting; singular as [`invert`] finds it): a partial step's matrix is used once, so it is
 /// not worth inverting.
-fn eliminate(mut m: Vec<f64>, n: usize, rhs: &mut [f64]) -> Result<(), Singular> {
+fn eliminate(m: &mut [f64], n: usize, rhs: &mut [f64]) -> Result<(), Singular> {
     let scale = m.iter().fold(0.0f64, |s, x| s.max(x.abs()));
     for col in 0..n {
-        let (pivot, p) = pivot(&m, n, col, scale)?;
+        let (pivot, p) = pivot(m, n, col, scale)?;
         if pivot != col {
             for j in col..n {
                 m.swap(pivot * n + j, col * n + j);
