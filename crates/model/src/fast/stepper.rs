@@ -102,7 +102,7 @@ impl<const L: usize> Ring<L> {
         let mut out = [[0.0; L]; 2];
         for w in 0..2 {
             for l in 0..L {
-                let term = |k: usize| h[k][w][l] * weights[k][w][l];
+                let term = |k: usize| h[k][w][l] * weights[k][l];
                 out[w][l] = ((term(0) + term(1)) + (term(2) + term(3))) + (term(4) + term(5));
             }
         }
@@ -124,20 +124,19 @@ impl Ring<1> {
     }
 }
 
-/// A 6-point read of a ring: the first sample's offset, and the weights repeated in the shape
-/// of a sample (both waves, every lane), so that the products take them straight from memory
-/// instead of repeating each one into a register first.
+/// A 6-point read of a ring: the first sample's offset, and each weight repeated over the
+/// lanes, so that a lanes' product loads it whole instead of repeating it into a register first.
 #[derive(Clone, Copy)]
 pub(super) struct Stencil<const L: usize> {
     first: isize,
-    weights: [[[f64; L]; 2]; 6],
+    weights: [[f64; L]; 6],
 }
 
 impl<const L: usize> Stencil<L> {
     pub fn new(first: isize, weights: [f64; 6]) -> Self {
         Stencil {
             first,
-            weights: weights.map(|w| [[w; L]; 2]),
+            weights: weights.map(|w| [w; L]),
         }
     }
 }
