@@ -650,16 +650,37 @@ fn product_fixed<const R: usize, const L: usize>(
     let (columns, _) = columns.as_chunks::<R>();
     // Two partial sums: each column's additions wait only on the column before the last.
     let (mut even, mut odd) = ([[0.0; L]; R], [[0.0; L]; R]);
-    let mut pairs = columns.chunks_exact(2).zip(places.chunks_exact(2));
-    for (pair, places) in &mut pairs {
-        // SAFETY: every place is below `reach` (`Places::new`, the only way to make one), which
-        // is at most z's length (asserted above).
-        let (a, b) = unsafe { (*z.get_unchecked(places[0]), *z.get_unchecked(places[1])) };
-        for r in 0..R {
-            for l in 0..L {
-                even[r][l] += pair[0][r][l] * a[l];
-                odd[r][l] += pair[1][r][l] * b[l];
-            }
+    // SAFETY: every place is below `reach` (`Places::new`, the only way to make one), which is
+    // at most z's length (asserted above).
+    let at = |place: usize| unsafe { *z.get_unchecked(place) };
+    // Four columns a turn where the sums leave registers for four values (half the loop's
+    // bookkeeping per column; more would spill the sums), else pairs; each column is still
+    // added into the sum of its parity in column order.
+    if R * L <= 16 {
+        let (quads, rest) = columns.as_chunks::<4>();
+        let (place_quads, rest_places) = places.as_chunks::<4>();
+        for (quad, places) in quads.iter().zip(place_quads) {
+            let values = places.map(at);
+            add_pair(
+                &mut even,
+                &mut odd,
+                [&quad[0], &quad[1]],
+                [values[0], values[1]],
+            );
+            add_pair(
+                &mut even,
+                &mut odd,
+                [&quad[2], &quad[3]],
+                [values[2], values[3]],
+            );
+        }
+        if let (Some(pair), Some(places)) = (rest.first_chunk::<2>(), rest_places.first_chunk()) {
+            add_pair(&mut even, &mut odd, [&pair[0], &pair[1]], places.map(at));
+        }
+    } else {
+        let pairs = columns.as_chunks::<2>().0.iter();
+        for (pair, places) in pairs.zip(places.as_chunks::<2>().0) {
+            add_pair(&mut even, &mut odd, [&pair[0], &pair[1]], places.map(at));
         }
     }
     if let (Some(last), Some(&p)) = (columns.last(), places.last()) {
@@ -676,6 +697,23 @@ fn product_fixed<const R: usize, const L: usize>(
     for r in 0..R {
         for l in 0..L {
             y[r][l] = even[r][l] + odd[r][l];
+        }
+    }
+}
+
+/// Adds columns `pair` times the values `values` of z into the sums `even` and `odd` of
+/// [`product_fixed`].
+#[inline(always)]
+fn add_pair<const R: usize, const L: usize>(
+    even: &mut [[f64; L]; R],
+    odd: &mut [[f64; L]; R],
+    pair: [&[[f64; L]; R]; 2],
+    values: [[f64; L]; 2],
+) {
+    for r in 0..R {
+        for l in 0..L {
+            even[r][l] += pair[0][r][l] * values[0][l];
+            odd[r][l] += pair[1][r][l] * values[1][l];
         }
     }
 }
