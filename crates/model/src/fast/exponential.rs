@@ -514,7 +514,9 @@ impl Sparse {
         at: impl Fn(usize, usize) -> f64,
         place: impl Fn(usize) -> usize,
     ) -> Self {
-        let (mut places, mut columns) = (Vec::new(), Vec::new());
+        // Room for every column up front: a map is built once per lash mode, but column by
+        // column the Vecs would grow several times each.
+        let (mut places, mut columns) = (Vec::with_capacity(cols), Vec::with_capacity(rows * cols));
         // A map of no rows (a block of massless groups only has no states) reads nothing.
         for c in (0..cols).filter(|_| rows > 0) {
             let p = place(c);
@@ -543,10 +545,12 @@ impl Sparse {
     /// serves several blocks at once (their places are merged into shared columns), its columns
     /// in the order of `key(place)` (see [`Frame::canonical`]).
     pub fn stack(parts: &[(&Sparse, usize)], rows: usize, key: impl Fn(usize) -> usize) -> Sparse {
-        let mut places: Vec<usize> = parts
-            .iter()
-            .flat_map(|(part, _)| part.places.iter().copied())
-            .collect();
+        let mut places = Vec::with_capacity(parts.iter().map(|(part, _)| part.places.len()).sum());
+        places.extend(
+            parts
+                .iter()
+                .flat_map(|(part, _)| part.places.iter().copied()),
+        );
         places.sort_unstable_by_key(|&p| key(p));
         places.dedup();
         let mut columns = vec![0.0; places.len() * rows];

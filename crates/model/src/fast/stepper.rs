@@ -784,7 +784,7 @@ impl<'d> Stepper<'d> {
             .collect();
         // The states, and under them the algebraic speeds of blocks with states.
         let step = [0, 1].map(|f| {
-            let mut parts = Vec::new();
+            let mut parts = Vec::with_capacity(2 * blocks.len());
             for &(layout, discrete) in &blocks {
                 parts.push((&discrete.step[f], layout.offset));
                 if layout.states() > 0 {
