@@ -154,9 +154,12 @@ impl<const L: usize> RunningLanes<L> {
             }
         });
         self.running = std::array::from_fn(|l| if higher[l] { magnitude[l] } else { running[l] });
+        // In every lane, not only where a new maximum needs it: inside the select the product
+        // was taken by a branch per lane.
+        let threshold = magnitude.map(|m| (1.0 - self.drop) * m);
         self.fall_below = std::array::from_fn(|l| {
             if higher[l] {
-                (1.0 - self.drop) * magnitude[l]
+                threshold[l]
             } else {
                 fall_below[l]
             }
