@@ -270,7 +270,7 @@ impl<'d, const L: usize> Lanes<'d, L> {
     /// they are all the objectives need, else each lane's sink from its [`State`] after
     /// sub-steps (whose torques are the companion models') or from its lane of z.
     #[inline(always)]
-    fn record(&self, n: usize, own: &mut [Own], speeds: &mut Option<Speeds<L>>) {
+    fn record(&self, n: usize, own: &mut [Own], speeds: &mut Option<Vec<Speed<L>>>) {
         let Some(speeds) = speeds else {
             for (k, own) in own.iter_mut().enumerate() {
                 if self.alive[k] {
@@ -280,13 +280,11 @@ impl<'d, const L: usize> Lanes<'d, L> {
             return;
         };
         // After sub-steps too: a lane's speeds in z are those of its `State`, copied in.
-        let places = &speeds.places[self.current];
-        for ((statistics, ratios), &place) in (speeds.statistics.iter_mut())
-            .zip(&speeds.ratios)
-            .zip(places)
-        {
-            let z = self.z[place];
-            statistics.push(std::array::from_fn(|k| ratios[k] * z[k]));
+        for speed in speeds {
+            let (z, ratios) = (self.z[speed.at[self.current]], speed.ratios);
+            speed
+                .statistics
+                .push(std::array::from_fn(|k| ratios[k] * z[k]));
         }
     }
 
@@ -309,18 +307,17 @@ impl<'d, const L: usize> Lanes<'d, L> {
     }
 }
 
-/// The speeds of [`ObjectiveSink::speed_columns`], when they are all that every lane's
-/// objectives need, tracked for all lanes together: where each sits in z (per frame, the same
-/// in every lane), each lane's ratio, and the statistics.
-struct Speeds<const L: usize> {
-    places: [Vec<usize>; 2],
-    ratios: Vec<[f64; L]>,
-    statistics: Vec<RunningLanes<L>>,
+/// A speed of [`ObjectiveSink::speed_columns`] tracked for all lanes together: where it sits in
+/// z (per frame, the same in every lane), each lane's ratio, and the statistics.
+struct Speed<const L: usize> {
+    at: [usize; 2],
+    ratios: [f64; L],
+    statistics: RunningLanes<L>,
 }
 
-impl<const L: usize> Speeds<L> {
-    /// The speeds of the lanes' sinks, if all of them track speeds only.
-    fn of(steppers: &[Stepper<'_>], own: &[Own]) -> Option<Self> {
+impl<const L: usize> Speed<L> {
+    /// The speeds of the lanes' sinks, when they are all that every lane's objectives need.
+    fn all_of(steppers: &[Stepper<'_>], own: &[Own]) -> Option<Vec<Self>> {
         let columns = (own.iter())
             .map(|o| o.sink.speed_columns())
             .collect::<Option<Vec<_>>>()?;
@@ -336,13 +333,12 @@ impl<const L: usize> Speeds<L> {
         if (steppers.iter()).any(|s| s.driveline.spec.objectives.first_peak_drop != drop) {
             return None;
         }
-        Some(Speeds {
-            places: [0, 1].map(|f| slots.iter().map(|&c| steppers[0].speed_at[f][c]).collect()),
-            ratios: (0..slots.len())
-                .map(|i| std::array::from_fn(|k| columns[k][i].1))
-                .collect(),
-            statistics: slots.iter().map(|_| RunningLanes::new(drop)).collect(),
-        })
+        let speed = |(i, &slot): (usize, &usize)| Speed {
+            at: [0, 1].map(|f| steppers[0].speed_at[f][slot]),
+            ratios: std::array::from_fn(|k| columns[k][i].1),
+            statistics: RunningLanes::new(drop),
+        };
+        Some(slots.iter().enumerate().map(speed).collect())
     }
 }
 
@@ -410,7 +406,7 @@ fn evaluate_here<const L: usize>(
     if own.iter().any(|o| o.sink.needs_loads()) {
         return None;
     }
-    let mut speeds = Speeds::of(&steppers, &own);
+    let mut speeds = Speed::all_of(&steppers, &own);
     let states: Vec<&State> = own.iter().map(|o| &*o.state).collect();
     let mut lanes = Lanes::<L>::new(steppers, &states)?;
     lanes.emit(0);
@@ -443,7 +439,7 @@ fn evaluate_here<const L: usize>(
         let mut own = own.next().expect("one per lane");
         if let Some(speeds) = &speeds {
             own.sink
-                .set_speed_statistics(speeds.statistics.iter().map(|s| s.lane(k)));
+                .set_speed_statistics(speeds.iter().map(|s| s.statistics.lane(k)));
         }
         lanes.alive[k].then(|| own.sink.finish_each(terms))
     }))
