@@ -189,8 +189,8 @@ impl<'d, const L: usize> Lanes<'d, L> {
     /// says per lane whether its lashes kept their modes (all false when an input corner lies
     /// inside the step: every lane then takes it in sub-steps).
     #[inline(always)]
-    fn exact_step(&mut self, whole: f64) -> [bool; L] {
-        if self.steppers[0].corner_inside(whole).is_some() {
+    fn exact_step(&mut self, whole: isize) -> [bool; L] {
+        if self.steppers[0].corner_inside(whole as f64).is_some() {
             return [false; L];
         }
         // Most steps follow an exact step in every lane: one comparison for all.
@@ -412,7 +412,8 @@ fn evaluate_here<const L: usize>(
     lanes.emit(0);
     lanes.record(0, &mut own, &mut speeds);
     for n in 1..=steps {
-        let whole = (n - 1) as f64;
+        // Signed: one instruction to a position, where an unsigned index takes several.
+        let whole = (n - 1) as isize;
         let kept = lanes.exact_step(whole);
         // Most steps are exact in every lane: one comparison for all (a lane that has left may
         // send the rest by the longer way).
@@ -425,7 +426,7 @@ fn evaluate_here<const L: usize>(
                 }
                 if kept[k] {
                     own.state_is_current = false;
-                } else if !lanes.substeps(k, whole, own) {
+                } else if !lanes.substeps(k, whole as f64, own) {
                     lanes.alive[k] = false;
                 }
             }

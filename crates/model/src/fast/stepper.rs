@@ -673,7 +673,7 @@ impl<'d> Stepper<'d> {
         let lanes = z.as_chunks_mut::<1>().0;
         let program = self.program();
         let maps = [&program.step[from], &program.output[from]].map(Sparse::view);
-        self.advance(lanes, &self.shafts, &self.rings, maps, whole, from);
+        self.advance(lanes, &self.shafts, &self.rings, maps, whole as isize, from);
         let kept = self.lashes.iter().all(|&t| {
             let relative = relative_speed(&self.net.twists[t], |slot| z[self.speed_at[to][slot]]);
             let (before, after) = (z[self.twist_at[from][t]], z[self.twist_at[to][t]]);
@@ -691,6 +691,8 @@ impl<'d> Stepper<'d> {
     /// this stepper's structure, see [`super::lanes`]), from frame `from` of `z` into the other:
     /// the input torque (the same in every lane) and the waves arriving from `rings` (of
     /// `shafts`) written in, then the maps of the states and of the algebraic speeds applied.
+    /// `whole` is an index, as the waves' samples are counted: its conversion to the input's
+    /// position is one instruction, one from a position to it several.
     #[inline(always)]
     pub fn advance<const L: usize>(
         &self,
@@ -698,16 +700,16 @@ impl<'d> Stepper<'d> {
         shafts: &Shafts<L>,
         rings: &[Ring<L>],
         [step, output]: [MapView<'_, L>; 2],
-        whole: f64,
+        whole: isize,
         from: usize,
     ) {
         let to = 1 - from;
-        let torques = self.input_torques(whole);
+        let torques = self.input_torques(whole as f64);
         let places = &self.step_places[from];
         for (place, torque) in places.torque.into_iter().zip(torques) {
             z[place] = [torque; L];
         }
-        shafts.read_arrivals(z, rings, whole as isize, to);
+        shafts.read_arrivals(z, rings, whole, to);
         // The states, and the algebraic speeds of blocks with states, which follow them.
         step.apply(z, places.states);
         output.apply(z, places.algebraic);
