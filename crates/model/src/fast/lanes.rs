@@ -147,7 +147,7 @@ impl<'d, const L: usize> Lanes<'d, L> {
         let rings = first.rings.iter().map(Ring::sized_as).collect();
         let laws = (0..first.net.lines.len())
             .map(|s| LineLanes {
-                impedance: std::array::from_fn(|k| steppers[k].net.lines[s].impedance),
+                twice_impedance: std::array::from_fn(|k| 2.0 * steppers[k].net.lines[s].impedance),
                 left_ratio: std::array::from_fn(|k| steppers[k].net.lines[s].left_ratio),
                 right_ratio: std::array::from_fn(|k| steppers[k].net.lines[s].right_ratio),
             })

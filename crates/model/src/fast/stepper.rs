@@ -144,7 +144,8 @@ impl<const L: usize> Stencil<L> {
 /// What writing a shaft's outgoing waves needs of it, in each of L lanes.
 #[derive(Clone, Copy)]
 pub(super) struct LineLanes<const L: usize> {
-    pub impedance: [f64; L],
+    /// 2 x the impedance, the product the waves' rule starts with, found once.
+    pub twice_impedance: [f64; L],
     pub left_ratio: [f64; L],
     pub right_ratio: [f64; L],
 }
@@ -227,8 +228,8 @@ impl<const L: usize> Shafts<L> {
             for l in 0..L {
                 let w_left = line.left_ratio[l] * left[l];
                 let w_right = line.right_ratio[l] * right[l];
-                leaving[0][l] = at_left[l] + 2.0 * line.impedance[l] * w_left;
-                leaving[1][l] = at_right[l] - 2.0 * line.impedance[l] * w_right;
+                leaving[0][l] = at_left[l] + line.twice_impedance[l] * w_left;
+                leaving[1][l] = at_right[l] - line.twice_impedance[l] * w_right;
             }
             ring.push(n, leaving);
         }
@@ -524,7 +525,7 @@ impl<'d> Stepper<'d> {
             .collect();
         let laws = (net.lines.iter())
             .map(|line| LineLanes {
-                impedance: [line.impedance],
+                twice_impedance: [2.0 * line.impedance],
                 left_ratio: [line.left_ratio],
                 right_ratio: [line.right_ratio],
             })
