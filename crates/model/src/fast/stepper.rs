@@ -209,7 +209,11 @@ impl<const L: usize> Shafts<L> {
     /// wave arriving at an end reflected, plus twice the impedance times the end's speed.
     #[inline(always)]
     pub fn emit(&self, z: &[[f64; L]], rings: &mut [Ring<L>], n: usize, frame: usize) {
-        assert!(self.reach <= z.len(), "every place in z");
+        // Once here rather than per shaft in the loop.
+        assert!(
+            self.reach <= z.len() && frame < 2,
+            "every place in z, one of two frames"
+        );
         for (shaft, ring) in self.shafts.iter().zip(rings) {
             let (port, line) = (&shaft.ports[frame], &shaft.law);
             // SAFETY: every place of a port, and the one after its `arriving`, is below
@@ -239,7 +243,11 @@ impl<const L: usize> Shafts<L> {
     /// middle of the step from whole step `n`.
     #[inline(always)]
     fn read_arrivals(&self, z: &mut [[f64; L]], rings: &[Ring<L>], n: isize, to: usize) {
-        assert!(self.reach <= z.len(), "every place in z");
+        // Once here rather than per shaft in the loop.
+        assert!(
+            self.reach <= z.len() && to < 2,
+            "every place in z, one of two frames"
+        );
         for (shaft, ring) in self.shafts.iter().zip(rings) {
             let arriving = ring.read(n + 1, &shaft.whole_read);
             let half = ring.read(n, &shaft.half_read);
