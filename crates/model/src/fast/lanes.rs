@@ -186,12 +186,13 @@ impl<'d, const L: usize> Lanes<'d, L> {
     }
 
     /// Takes the exact step from whole step `whole` in every lane into the other frame, and
-    /// says per lane whether its lashes kept their modes (all false when an input corner lies
-    /// inside the step: every lane then takes it in sub-steps).
+    /// says per lane whether its lashes kept their modes, as bit k for lane k (none when an
+    /// input corner lies inside the step: every lane then takes it in sub-steps). Bits, not
+    /// flags: the lanes' comparisons give them at once.
     #[inline(always)]
-    fn exact_step(&mut self, whole: isize) -> [bool; L] {
+    fn exact_step(&mut self, whole: isize) -> u32 {
         if self.steppers[0].corner_inside(whole as f64).is_some() {
-            return [false; L];
+            return 0;
         }
         // Most steps follow an exact step in every lane: one comparison for all.
         if self.ready != [true; L] {
@@ -225,7 +226,7 @@ impl<'d, const L: usize> Lanes<'d, L> {
                 );
             }
         }
-        kept
+        (0..L).fold(0, |bits, k| bits | (u32::from(kept[k]) << k))
     }
 
     /// Takes the step from whole step `whole` of lane `k` in sub-steps on its own stepper, as
@@ -417,14 +418,14 @@ fn evaluate_here<const L: usize>(
         let kept = lanes.exact_step(whole);
         // Most steps are exact in every lane: one comparison for all (a lane that has left may
         // send the rest by the longer way).
-        if kept == [true; L] {
+        if kept == (1 << L) - 1 {
             own.iter_mut().for_each(|own| own.state_is_current = false);
         } else {
             for (k, own) in own.iter_mut().enumerate() {
                 if !lanes.alive[k] {
                     continue;
                 }
-                if kept[k] {
+                if (kept >> k) & 1 == 1 {
                     own.state_is_current = false;
                 } else if !lanes.substeps(k, whole as f64, own) {
                     lanes.alive[k] = false;

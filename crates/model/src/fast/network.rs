@@ -392,8 +392,11 @@ impl Network {
             m[i * len + i] = 2.0 * self.inertia[start + i] / dt + self.damping[start + i];
         }
         for (t, twist) in self.twists.iter().enumerate() {
-            let (_, g) = twist.companion(modes[t], dt, 0.0, 0.0);
             let (a, b) = (local(twist.left), local(twist.right));
+            if a.is_none() && b.is_none() {
+                continue;
+            }
+            let (_, g) = twist.companion(modes[t], dt, 0.0, 0.0);
             let (ra, rb) = (twist.left_ratio, twist.right_ratio);
             if let Some(a) = a {
                 m[a * len + a] += g * ra * ra;
