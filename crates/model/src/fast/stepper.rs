@@ -49,8 +49,7 @@ impl From<Singular> for Fault {
 ///
 /// The buffer is private and keeps the length its constructors give it, 2 (mask + 1) samples
 /// with mask + 1 at least 8: the reads and writes of a step index it without a bounds check
-/// each (6 % of a step's instructions
-/// otherwise).
+/// each (6 % of a step's instructions otherwise).
 pub(super) struct Ring<const L: usize> {
     /// Each sample written twice (at i and i + capacity) so that a stencil reads a plain slice.
     buffer: Vec<[[f64; L]; 2]>,
