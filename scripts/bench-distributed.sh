@@ -8,6 +8,8 @@
 #
 # The machine's speed wanders between two runs by more than the effect measured, so with ROUNDS
 # the two runs alternate that many times and the median of the rounds' ratios is printed too.
+# Each run's CPU (user + system, every process) is printed beside its rate: the simulations cost
+# the same in both, so what the distributed run takes more is the bus's, whatever the drift.
 #
 # Binaries come from target/release (cargo build --release), or set BIN_DIR.
 set -euo pipefail
@@ -24,7 +26,8 @@ cleanup() {
   rm -rf "$work"
 }
 trap cleanup EXIT
-common=(--config "$config" --islands "$islands" --generations "$generations" --seed 1 --quiet)
+# No figures: the rate is the GA's (result.json's wall time ends before them), and so is the CPU.
+common=(--config "$config" --islands "$islands" --generations "$generations" --seed 1 --quiet --no-figures)
 # A free port on loopback: one that no one answers on (bash's /dev/tcp connects), below Linux's
 # range of ephemeral ports (32768 and up), so that no outgoing connection takes it meanwhile.
 free_port() {
@@ -45,15 +48,28 @@ port=$(free_port)
 # on the last line.
 round() {
   local r=$1
-  "$bin_dir/coordinator" "${common[@]}" --local-evaluators 2 --run-id "inproc$r" --out "$work/inproc$r" > /dev/null
+  # The CPU of every process too (user + system seconds): the machine's speed drifts between
+  # the two runs, but what the bus costs shows in the CPU beside the simulations' own.
+  local TIMEFORMAT='%U %S'
+  { time "$bin_dir/coordinator" "${common[@]}" --local-evaluators 2 --run-id "inproc$r" \
+    --out "$work/inproc$r" > /dev/null 2> "$work/inproc$r.log"; } 2> "$work/inproc$r.cpu" ||
+    { cat "$work/inproc$r.log" >&2; exit 1; }
   local evaluators=()
   for _ in 1 2; do
     "$bin_dir/evaluator" --connect "tcp/127.0.0.1:$port" --threads 1 --run-id "dist$r" > /dev/null 2>&1 &
     evaluators+=($!)
     pids+=($!)
   done
-  "$bin_dir/coordinator" "${common[@]}" --local-evaluators 0 --listen "tcp/127.0.0.1:$port" \
-    --run-id "dist$r" --out "$work/dist$r" > /dev/null 2> "$work/dist$r.log"
+  { time "$bin_dir/coordinator" "${common[@]}" --local-evaluators 0 --listen "tcp/127.0.0.1:$port" \
+    --run-id "dist$r" --out "$work/dist$r" > /dev/null 2> "$work/dist$r.log"; } 2> "$work/dist$r.cpu" ||
+    { cat "$work/dist$r.log" >&2; exit 1; }
+  # The evaluators' CPU so far, read before they are stopped (fields 14 and 15 of their stat:
+  # user and system clock ticks).
+  local ticks=0 stat
+  for pid in "${evaluators[@]}"; do
+    read -r -a stat < "/proc/$pid/stat" || continue
+    ticks=$((ticks + stat[13] + stat[14]))
+  done
   kill "${evaluators[@]}" 2>/dev/null || true
   wait "${evaluators[@]}" 2>/dev/null || true
 
@@ -72,10 +88,13 @@ round() {
     same=True
   fi
   awk -v ea="$(field "$a" evaluations)" -v ta="$(field "$a" wall_time_s)" \
-    -v eb="$(field "$b" evaluations)" -v tb="$(field "$b" wall_time_s)" -v same="$same" 'BEGIN {
+    -v eb="$(field "$b" evaluations)" -v tb="$(field "$b" wall_time_s)" -v same="$same" \
+    -v ca="$(cat "$work/inproc$r.cpu")" -v cb="$(cat "$work/dist$r.cpu")" \
+    -v ce="$ticks" -v hz="$(getconf CLK_TCK)" 'BEGIN {
     ra = ea / ta; rb = eb / tb
-    printf "in-process, 2 threads:        %d evaluations in %.2f s = %.1f/s\n", ea, ta, ra
-    printf "2 evaluator processes:        %d evaluations in %.2f s = %.1f/s\n", eb, tb, rb
+    split(ca, u); split(cb, v); ci = u[1] + u[2]; cc = v[1] + v[2]; cv = ce / hz
+    printf "in-process, 2 threads:        %d evaluations in %.2f s = %.1f/s, %.2f CPU-s\n", ea, ta, ra, ci
+    printf "2 evaluator processes:        %d evaluations in %.2f s = %.1f/s, %.2f CPU-s (coordinator %.2f, evaluators %.2f)\n", eb, tb, rb, cc + cv, cc, cv
     printf "distributed efficiency:       %.1f %%   (same best genome: %s)\n", 100 * rb / ra, same
   }'
 }
