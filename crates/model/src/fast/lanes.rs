@@ -264,7 +264,7 @@ impl<'d, const L: usize> Lanes<'d, L> {
 
     #[inline(always)]
     fn emit(&mut self, n: usize) {
-        (self.shafts).emit(&self.z, &mut self.rings, n, self.current);
+        self.shafts.emit(&self.z, &mut self.rings, n, self.current);
     }
 
     /// Feeds whole step `n` to the lanes' objectives: the speeds of every lane at once when
