@@ -7,7 +7,8 @@
 #                                                                  islands x 20 members, 1 round)
 #
 # The machine's speed wanders between two runs by more than the effect measured, so with ROUNDS
-# the two runs alternate that many times and the median of the rounds' ratios is printed too.
+# the two runs alternate that many times (the in-process run first in odd rounds, second in
+# even ones) and the median of the rounds' ratios is printed too.
 # Each run's CPU (user + system, every process) is printed beside its rate: the simulations cost
 # the same in both, so what the distributed run takes more is the bus's, whatever the drift.
 #
@@ -44,16 +45,17 @@ free_port() {
 }
 port=$(free_port)
 
-# One round: the in-process run, then the distributed one; prints both and the ratio (percent)
-# on the last line.
-round() {
+# The in-process run of round $1.
+in_process() {
   local r=$1
-  # The CPU of every process too (user + system seconds): the machine's speed drifts between
-  # the two runs, but what the bus costs shows in the CPU beside the simulations' own.
-  local TIMEFORMAT='%U %S'
   { time "$bin_dir/coordinator" "${common[@]}" --local-evaluators 2 --run-id "inproc$r" \
     --out "$work/inproc$r" > /dev/null 2> "$work/inproc$r.log"; } 2> "$work/inproc$r.cpu" ||
     { cat "$work/inproc$r.log" >&2; exit 1; }
+}
+
+# The distributed run of round $1; sets `ticks` to its evaluators' CPU in clock ticks.
+distributed() {
+  local r=$1
   local evaluators=()
   for _ in 1 2; do
     "$bin_dir/evaluator" --connect "tcp/127.0.0.1:$port" --threads 1 --run-id "dist$r" > /dev/null 2>&1 &
@@ -65,13 +67,32 @@ round() {
     { cat "$work/dist$r.log" >&2; exit 1; }
   # The evaluators' CPU so far, read before they are stopped (fields 14 and 15 of their stat:
   # user and system clock ticks).
-  local ticks=0 stat
+  ticks=0
+  local stat
   for pid in "${evaluators[@]}"; do
     read -r -a stat < "/proc/$pid/stat" || continue
     ticks=$((ticks + stat[13] + stat[14]))
   done
   kill "${evaluators[@]}" 2>/dev/null || true
   wait "${evaluators[@]}" 2>/dev/null || true
+}
+
+# One round: the in-process run and the distributed one, in-process first in odd rounds and
+# second in even ones, so that a drift of the machine's speed within a round (or a cost of
+# coming second) does not always fall on the same run; prints both and the ratio (percent) on
+# the last line.
+round() {
+  local r=$1
+  # The CPU of every process too (user + system seconds): the machine's speed drifts between
+  # the two runs, but what the bus costs shows in the CPU beside the simulations' own.
+  local TIMEFORMAT='%U %S'
+  if (( r % 2 == 1 )); then
+    in_process "$r"
+    distributed "$r"
+  else
+    distributed "$r"
+    in_process "$r"
+  fi
 
   local a=$work/inproc$r/result.json
   local b=$work/dist$r/result.json
