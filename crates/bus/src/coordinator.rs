@@ -1,8 +1,9 @@
 //! The coordinator's side of the bus: [`ZenohEvaluator`], a [`BatchEvaluator`] whose batches are
 //! computed by evaluator nodes pulling work over Zenoh.
 //!
-//! It owns a [`Dispatcher`] behind a mutex and a few tasks that only move bytes between it and
-//! Zenoh: the work queryable (requests in, leases out), the results subscriber, the liveliness
+//! It owns a [`Dispatcher`] behind a mutex, the work queryable (requests in, leases out) and the
+//! results subscriber, both served on Zenoh's own threads ([`serve_work`], [`take_results`]),
+//! and a few tasks that only move bytes between it and Zenoh: the liveliness
 //! subscriber (an evaluator's token gone re-issues its leases, and so does its session gone: see
 //! [`follow_evaluators`]), a ticker (lease expiry, parked requests) and the spec queryable. Every
 //! reply goes through one reply task. K local evaluator threads run as an [`EvaluatorNode`] on the
@@ -239,6 +240,8 @@ pub struct ZenohEvaluator {
     shared: Arc<Shared>,
     monitor: BusMonitor,
     replies: mpsc::UnboundedSender<Reply<Query>>,
+    /// The work queryable and the results subscriber (`None` once closed).
+    served: Option<Served>,
     tasks: Vec<JoinHandle<()>>,
     local: Option<LocalEvaluators>,
     /// The coordinator's own problem, for verification (`None`: verification off).
@@ -249,6 +252,12 @@ pub struct ZenohEvaluator {
     known: Option<Known>,
     /// Declared while this process serves the run (undeclared when it is dropped).
     _token: zenoh::liveliness::LivelinessToken,
+}
+
+/// The two declarations whose callbacks feed the dispatcher; dropping them undeclares them.
+struct Served {
+    _work: zenoh::query::Queryable<()>,
+    _results: zenoh::pubsub::Subscriber<()>,
 }
 
 /// Values by genome (its genes' bits), with the evaluator that gave each.
@@ -279,8 +288,11 @@ impl ZenohEvaluator {
             shared: &shared,
             reply_tx: &reply_tx,
         };
-        let mut tasks = vec![wiring.work_queryable().await?];
-        tasks.push(wiring.results_subscriber().await?);
+        let served = Served {
+            _work: wiring.work_queryable().await?,
+            _results: wiring.results_subscriber().await?,
+        };
+        let mut tasks = Vec::new();
         let token = wiring.coordinator_token().await?;
         tasks.push(
             wiring
@@ -311,6 +323,7 @@ impl ZenohEvaluator {
             shared,
             monitor,
             replies: reply_tx,
+            served: Some(served),
             tasks,
             local,
             known: verifier.as_ref().map(|_| HashMap::new()),
@@ -385,6 +398,7 @@ impl ZenohEvaluator {
         // them) are finished while their askers still listen; stopping the local node first
         // would drop its pending query's receiver, and Zenoh logs an ERROR for every reply it
         // then cannot deliver.
+        drop(self.served.take());
         for t in self.tasks.drain(..) {
             t.abort();
             let _ = t.await;
@@ -586,38 +600,32 @@ struct Wiring<'a> {
 }
 
 impl Wiring<'_> {
-    /// Declares the work queryable and spawns [`serve_work`] on it. A request under an id
-    /// without a token is refused at once on Zenoh's thread ([`EarlyRefusal`]); the others go
-    /// through a FIFO channel, as they did, to the dispatcher.
-    async fn work_queryable(&self) -> Result<JoinHandle<()>, BusError> {
+    /// Declares the work queryable, which serves each request on the Zenoh thread that hands
+    /// it over ([`serve_work`]). A request under an id without a token is refused there before
+    /// the dispatcher's lock is taken ([`EarlyRefusal`]).
+    async fn work_queryable(&self) -> Result<zenoh::query::Queryable<()>, BusError> {
         let early = EarlyRefusal::new(self.keys.run_id(), self.shared)?;
-        let (to_dispatcher, fifo) = zenoh::handlers::FifoChannel::default().into_handler();
-        let queryable = self.session.declare_queryable(self.keys.work()).with((
-            move |query: Query| {
-                if !early.refused(&query) {
-                    to_dispatcher.call(query);
-                }
-            },
-            fifo,
-        ));
-        let work = declare("work queryable", queryable).await?;
-        Ok(tokio::spawn(serve_work(
-            work,
+        let (shared, key, run_id) = (
             self.shared.clone(),
-            self.reply_tx.clone(),
+            self.keys.work(),
             self.keys.run_id().to_string(),
-        )))
+        );
+        let queryable =
+            (self.session.declare_queryable(self.keys.work())).callback(move |query: Query| {
+                if !early.refused(&query) {
+                    serve_work(query, &shared, &key, &run_id);
+                }
+            });
+        declare("work queryable", queryable).await
     }
 
-    /// Declares the results subscriber and spawns [`take_results`] on it.
-    async fn results_subscriber(&self) -> Result<JoinHandle<()>, BusError> {
-        let subscriber = self.session.declare_subscriber(self.keys.results());
-        let results = declare("results subscriber", subscriber).await?;
-        Ok(tokio::spawn(take_results(
-            results,
-            self.shared.clone(),
-            self.reply_tx.clone(),
-        )))
+    /// Declares the results subscriber, which takes each batch on the Zenoh thread that hands
+    /// it over ([`take_results`]).
+    async fn results_subscriber(&self) -> Result<zenoh::pubsub::Subscriber<()>, BusError> {
+        let (shared, key) = (self.shared.clone(), self.keys.work());
+        let subscriber = (self.session.declare_subscriber(self.keys.results()))
+            .callback(move |sample| take_results(&sample, &shared, &key));
+        declare("results subscriber", subscriber).await
     }
 
     /// This process serves the run: evaluators looking for runs find it by this token.
@@ -779,72 +787,56 @@ impl EarlyRefusal {
     }
 }
 
-/// Answers work queries: decoded and answered (or parked) by the dispatcher; a request of another
-/// protocol version gets a [`wire::Refusal`].
-async fn serve_work(
-    work: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<Query>>,
-    shared: Arc<Shared>,
-    reply_tx: mpsc::UnboundedSender<Reply<Query>>,
-    run_id: String,
-) {
-    while let Ok(query) = work.recv_async().await {
-        let payload = query
-            .payload()
-            .map(|p| p.to_bytes().into_owned())
-            .unwrap_or_default();
-        // An evaluator of another protocol version is told so (both versions named)
-        // and stops, rather than asking again forever for work it cannot do.
-        if let Err(wire::WireError::WrongVersion { found }) = wire::check_version(&payload) {
-            let refusal = wire::Refusal::wrong_version(&run_id, found);
-            tracing::warn!(reason = %refusal.text, "work request refused");
-            shared.lock().note_refused_request();
-            match wire::encode(&refusal) {
-                Ok(bytes) => {
-                    if let Err(e) = query.reply_err(bytes).await {
-                        tracing::debug!(error = %e, "refusal not delivered");
-                    }
-                }
-                Err(e) => tracing::error!(error = %e, "could not encode a refusal"),
-            }
-            continue;
-        }
-        let mut d = shared.lock();
-        let replies = d.on_work_request(query, &payload, Instant::now());
-        let newcomers = d.take_newcomers();
-        drop(d);
-        for r in replies {
-            let _ = reply_tx.send(r);
-        }
-        for id in newcomers {
-            shared.roster.asked_for_work(&id);
-        }
+/// Answers a work query, on the Zenoh thread that hands it over: decoded and answered (or
+/// parked) by the dispatcher, the replies sent from here ([`answer`]); a request of another
+/// protocol version gets a [`wire::Refusal`]. Not through a channel to a task: that cost a task
+/// wake-up per request and another per reply, most of the coordinator's own CPU in a
+/// distributed run (docs/guide/benchmarks.md#distributed-efficiency).
+fn serve_work(query: Query, shared: &Shared, key: &str, run_id: &str) {
+    let payload = query
+        .payload()
+        .map(|p| p.to_bytes().into_owned())
+        .unwrap_or_default();
+    // An evaluator of another protocol version is told so (both versions named) and stops,
+    // rather than asking again forever for work it cannot do.
+    if let Err(wire::WireError::WrongVersion { found }) = wire::check_version(&payload) {
+        let refusal = wire::Refusal::wrong_version(run_id, found);
+        tracing::warn!(reason = %refusal.text, "work request refused");
+        shared.lock().note_refused_request();
+        answer(key, query, Answer::Refused(refusal));
+        return;
+    }
+    let mut d = shared.lock();
+    let replies = d.on_work_request(query, &payload, Instant::now());
+    let newcomers = d.take_newcomers();
+    drop(d);
+    for (query, reply) in replies {
+        answer(key, query, reply);
+    }
+    for id in newcomers {
+        shared.roster.asked_for_work(&id);
     }
 }
 
-/// Takes result batches into the dispatcher and wakes the GA when the batch is complete.
-async fn take_results(
-    results: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
-    shared: Arc<Shared>,
-    reply_tx: mpsc::UnboundedSender<Reply<Query>>,
-) {
-    while let Ok(sample) = results.recv_async().await {
-        let payload = sample.payload().to_bytes();
-        let now = Instant::now();
-        let mut d = shared.lock();
-        let sender = d.authentic_sender(&payload);
-        let before = d.counters().clone();
-        let replies = d.on_results(&payload, now);
-        if let Some(sender) = sender {
-            shared
-                .roster
-                .took_results(&sender, &before, d.counters(), now);
-        }
-        // Also wakes the GA's thread for results to verify.
-        shared.done.notify_all();
-        drop(d);
-        for r in replies {
-            let _ = reply_tx.send(r);
-        }
+/// Takes a result batch into the dispatcher, on the Zenoh thread that hands it over, wakes the
+/// GA when the batch is complete and sends the replies the freed items allow ([`answer`]).
+fn take_results(sample: &zenoh::sample::Sample, shared: &Shared, key: &str) {
+    let payload = sample.payload().to_bytes();
+    let now = Instant::now();
+    let mut d = shared.lock();
+    let sender = d.authentic_sender(&payload);
+    let before = d.counters().clone();
+    let replies = d.on_results(&payload, now);
+    if let Some(sender) = sender {
+        shared
+            .roster
+            .took_results(&sender, &before, d.counters(), now);
+    }
+    // Also wakes the GA's thread for results to verify.
+    shared.done.notify_all();
+    drop(d);
+    for (query, reply) in replies {
+        answer(key, query, reply);
     }
 }
 
@@ -951,25 +943,33 @@ async fn serve_spec(
     }
 }
 
+/// Sends the replies that come from elsewhere than a request or a result batch: the GA's
+/// thread (a new batch), the ticker and the liveliness subscriber.
 async fn reply_loop(key: String, mut rx: mpsc::UnboundedReceiver<Reply<Query>>) {
-    while let Some((query, answer)) = rx.recv().await {
-        let sent = match answer {
-            Answer::Work(batch) => wire::encode(&batch).map(|bytes| (bytes, true)),
-            Answer::Refused(refusal) => wire::encode(&refusal).map(|bytes| (bytes, false)),
-        };
-        let delivered = match sent {
-            Ok((bytes, true)) => query.reply(key.as_str(), bytes).await,
-            Ok((bytes, false)) => query.reply_err(bytes).await,
-            Err(e) => {
-                tracing::error!(error = %e, "could not encode a work reply");
-                continue;
-            }
-        };
-        if let Err(e) = delivered {
-            // The evaluator's query timed out or it left: its lease expires or its token goes,
-            // and the items are re-issued.
-            tracing::debug!(error = %e, "work reply not delivered");
+    while let Some((query, reply)) = rx.recv().await {
+        answer(&key, query, reply);
+    }
+}
+
+/// Sends `reply` to `query` (a work reply on `key`, or a refusal). A reply is handed to Zenoh's
+/// transmission queue and does not wait, so this runs on Zenoh's threads as in the reply task.
+fn answer(key: &str, query: Query, reply: Answer) {
+    let sent = match reply {
+        Answer::Work(batch) => wire::encode(&batch).map(|bytes| (bytes, true)),
+        Answer::Refused(refusal) => wire::encode(&refusal).map(|bytes| (bytes, false)),
+    };
+    let delivered = match sent {
+        Ok((bytes, true)) => query.reply(key, bytes).wait(),
+        Ok((bytes, false)) => query.reply_err(bytes).wait(),
+        Err(e) => {
+            tracing::error!(error = %e, "could not encode a work reply");
+            return;
         }
+    };
+    if let Err(e) = delivered {
+        // The evaluator's query timed out or it left: its lease expires or its token goes, and
+        // the items are re-issued.
+        tracing::debug!(error = %e, "work reply not delivered");
     }
 }
 

@@ -90,14 +90,16 @@ pub struct EvaluatorOptions {
     pub answer_info: bool,
 }
 
-/// Items an evaluator thread holds by default: eight batches of the most genomes a problem
+/// Items an evaluator thread holds by default: 24 batches of the most genomes a problem
 /// evaluates together (the driveline's designs stepped in four lanes). Two would do to find a
-/// whole batch queued behind the one a thread runs, but every lease costs the coordinator its
-/// hand-offs: with leases of 16 instead of 4 (the node asks when half its slots are free), two
-/// evaluator processes on the paper problem kept their cores 75 to 77 % busy with simulations
-/// instead of 65 to 67 % (docs/guide/benchmarks.md#distributed-efficiency). The dispatcher's
-/// shares still split a small generation over many evaluators.
-pub const DEFAULT_PREFETCH_PER_THREAD: usize = 32;
+/// whole batch queued behind the one a thread runs, but every lease costs both ends their
+/// messages' wake-ups: with leases of 16 instead of 4 (the node asks when half its slots are
+/// free), two evaluator processes on the paper problem kept their cores 75 to 77 % busy with
+/// simulations instead of 65 to 67 %, and with 96 instead of 32 items the coordinator took about
+/// a fifth less CPU and the evaluators' other threads a quarter less
+/// (docs/guide/benchmarks.md#distributed-efficiency). The dispatcher's guided shares, not this,
+/// bound a lease, so a small generation is still split over many evaluators.
+pub const DEFAULT_PREFETCH_PER_THREAD: usize = 96;
 
 impl EvaluatorOptions {
     pub fn new(run_id: &str, threads: usize) -> Self {
