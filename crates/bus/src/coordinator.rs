@@ -5,10 +5,12 @@
 //! results subscriber, both served on Zenoh's own threads ([`serve_work`], [`take_results`]),
 //! and a few tasks that only move bytes between it and Zenoh: the liveliness
 //! subscriber (an evaluator's token gone re-issues its leases, and so does its session gone: see
-//! [`follow_evaluators`]), a ticker (lease expiry, parked requests) and the spec queryable. Every
-//! reply goes through one reply task. K local evaluator threads run as an [`EvaluatorNode`] on the
-//! same session and take work over the same path as remote evaluators, so an in-process run
-//! exercises the distributed code; if that node stops, it is restarted ([`super::local`]).
+//! [`follow_evaluators`]), a ticker (lease expiry, parked requests) and the spec queryable. The
+//! replies a request or a result batch allows go from the thread that served it ([`answer`]);
+//! the others (a new batch, the ticker's, a vanished token's) through one reply task. K local
+//! evaluator threads run as an [`EvaluatorNode`] on the same session and take work over the same
+//! path as remote evaluators, so an in-process run exercises the distributed code; if that node
+//! stops, it is restarted ([`super::local`]).
 //!
 //! With verification on ([`DispatcherConfig::verify_fraction`]) the thread waiting in
 //! `evaluate_batch` evaluates the sampled results again itself (the coordinator is the one party
