@@ -12,11 +12,20 @@
 # Each run's CPU (user + system, every process) is printed beside its rate: the simulations cost
 # the same in both, so what the distributed run takes more is the bus's, whatever the drift.
 #
-# Binaries come from target/release (cargo build --release), or set BIN_DIR.
+# PROCESSES=1 runs one evaluator process of two threads instead of two of one (one machine's
+# node instead of two machines'): beside the default it shows what splitting every generation
+# between two nodes' queues costs, with the second process's own threads. Binaries come from
+# target/release (cargo build --release), or set BIN_DIR.
 set -euo pipefail
 generations=${1:-5}
 islands=${2:-2}
 rounds=${3:-1}
+processes=${PROCESSES:-2}
+case $processes in
+  1 | 2) ;;
+  *) echo "error: PROCESSES is $processes; it must be 1 or 2 (the two threads of the in-process run)" >&2; exit 1 ;;
+esac
+threads=$((2 / processes))
 bin_dir=${BIN_DIR:-$(dirname "$0")/../target/release}
 config=$(dirname "$0")/../configs/paper.toml
 work=$(mktemp -d)
@@ -57,8 +66,8 @@ in_process() {
 distributed() {
   local r=$1
   local evaluators=()
-  for _ in 1 2; do
-    "$bin_dir/evaluator" --connect "tcp/127.0.0.1:$port" --threads 1 --run-id "dist$r" > /dev/null 2>&1 &
+  for _ in $(seq 1 "$processes"); do
+    "$bin_dir/evaluator" --connect "tcp/127.0.0.1:$port" --threads "$threads" --run-id "dist$r" > /dev/null 2>&1 &
     evaluators+=($!)
     pids+=($!)
   done
@@ -111,11 +120,11 @@ round() {
   awk -v ea="$(field "$a" evaluations)" -v ta="$(field "$a" wall_time_s)" \
     -v eb="$(field "$b" evaluations)" -v tb="$(field "$b" wall_time_s)" -v same="$same" \
     -v ca="$(cat "$work/inproc$r.cpu")" -v cb="$(cat "$work/dist$r.cpu")" \
-    -v ce="$ticks" -v hz="$(getconf CLK_TCK)" 'BEGIN {
+    -v ce="$ticks" -v hz="$(getconf CLK_TCK)" -v np="$processes" -v nt="$threads" 'BEGIN {
     ra = ea / ta; rb = eb / tb
     split(ca, u); split(cb, v); ci = u[1] + u[2]; cc = v[1] + v[2]; cv = ce / hz
     printf "in-process, 2 threads:        %d evaluations in %.2f s = %.1f/s, %.2f CPU-s\n", ea, ta, ra, ci
-    printf "2 evaluator processes:        %d evaluations in %.2f s = %.1f/s, %.2f CPU-s (coordinator %.2f, evaluators %.2f)\n", eb, tb, rb, cc + cv, cc, cv
+    printf "%d evaluator process(es) x %d: %d evaluations in %.2f s = %.1f/s, %.2f CPU-s (coordinator %.2f, evaluators %.2f)\n", np, nt, eb, tb, rb, cc + cv, cc, cv
     printf "distributed efficiency:       %.1f %%   (same best genome: %s)\n", 100 * rb / ra, same
   }'
 }
