@@ -792,7 +792,7 @@ impl EarlyRefusal {
 /// Answers a work query, on the Zenoh thread that hands it over: decoded and answered (or
 /// parked) by the dispatcher, the replies sent from here ([`answer`]); a request of another
 /// protocol version gets a [`wire::Refusal`]. Not through a channel to a task: that cost a task
-/// wake-up per request and another per reply, most of the coordinator's own CPU in a
+/// wake-up per request and another per reply, about 12 % of the coordinator's CPU in a
 /// distributed run (docs/guide/benchmarks.md#distributed-efficiency).
 fn serve_work(query: Query, shared: &Shared, key: &str, run_id: &str) {
     let payload = query
