@@ -767,7 +767,10 @@ pub fn main_table(inputs: &Inputs, cpu: &str) -> Vec<Row> {
         "> 600".to_string(),
         seconds_per_simulation(inputs),
         "s",
-        format!("CPU seconds per simulation of a whole FGA run (GA and bus included), {cpu}"),
+        format!(
+            "CPU seconds per simulation of a whole FGA run (GA and bus included; each simulation \
+             stops once its first peak is final), {cpu}"
+        ),
     ));
     rows.push(row(
         "GA run, float coding".to_string(),
@@ -1182,8 +1185,8 @@ fn codings(inputs: &Inputs) -> Vec<String> {
                 ),
                 general(r.result.best_fitness, 6),
                 r.result.evaluations.to_string(),
-                fixed(r.wall_s, 0),
-                fixed(r.cpu_s, 0),
+                fixed(r.wall_s, 1),
+                fixed(r.cpu_s, 1),
             ]);
         }
         lines.push(format!("| {seed} | {} |", cells.join(" | ")));
@@ -1200,8 +1203,8 @@ fn codings(inputs: &Inputs) -> Vec<String> {
              (ratio {}); simulations per run, FGA {} and BGA {}.",
             fixed(f.to_within, 0),
             fixed(b.to_within, 0),
-            fixed(f.cpu_s, 0),
-            fixed(b.cpu_s, 0),
+            fixed(f.cpu_s, 1),
+            fixed(b.cpu_s, 1),
             fixed(cpu_ratio, 2),
             fixed(f.simulations, 0),
             fixed(b.simulations, 0)
@@ -1225,7 +1228,7 @@ fn codings(inputs: &Inputs) -> Vec<String> {
             fixed(cpu_ratio, 2),
             fixed(b.simulations, 0),
             fixed(f.simulations, 0),
-            fixed(1000.0 * seconds_per_simulation(inputs), 0)
+            fixed(1000.0 * seconds_per_simulation(inputs), 2)
         ));
     }
     lines
@@ -1561,8 +1564,9 @@ mod tests {
         assert!(text.contains("Machine: a CPU, 2 cores."));
         assert!(text.contains("2.6, 37.1 Hz;"));
         assert!(text.contains("| 1 | input.torque | 0.9546 |"));
-        assert!(text
-            .contains("| 2 | 100 | 5.1 | 100 | 24 | 12 | 100 (not reached) | 6 | 100 | 16 | 8 |"));
+        assert!(text.contains(
+            "| 2 | 100 | 5.1 | 100 | 24.0 | 12.0 | 100 (not reached) | 6 | 100 | 16.0 | 8.0 |"
+        ));
         assert!(text.contains("*about the same number of evaluations* holds"));
         assert!(text.ends_with("`baseline/trace.png`\n"));
         assert!(!render(&inputs(), &machine, false).contains("Quick mode"));

@@ -1,7 +1,8 @@
 //! One paper-preset simulation over the 0.5 s window at the automatic step with the reference
 //! solver and with the fast one side by side (issue 11: the fast one in at most 0.5 ms on one
-//! core), the fast one computing only the paper's objective while stepping (the GA's path), plus
-//! the frequency response and natural frequencies of the same chain.
+//! core), the fast one computing only the paper's objective while stepping (the GA's path, which
+//! ends when the first peak is final) and the same over the whole window, plus the frequency
+//! response and natural frequencies of the same chain.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use dlga_model::spec::Solver;
@@ -31,6 +32,17 @@ fn bench(c: &mut Criterion) {
     c.bench_function(
         "objective of paper 0.5 s, fast solver while stepping",
         |b| b.iter(|| fast::evaluate(&driveline, &terms).unwrap()),
+    );
+    // The same stepping over the whole window: a peak over the window beside the first peak
+    // keeps the stepping from ending when the first peak is final (one speed tracked the same).
+    let whole_window = [
+        ("gearbox_out_speed_first_peak".to_string(), 1.0),
+        ("gearbox_out_speed_peak".to_string(), 0.0),
+    ];
+    let whole_window = objectives::plan_for(&driveline, &whole_window).expect("both exist");
+    c.bench_function(
+        "objective of paper 0.5 s, fast solver while stepping, whole window",
+        |b| b.iter(|| fast::evaluate(&driveline, &whole_window).unwrap()),
     );
     // The GA's batches: four designs over the paper problem's bounds, one by one and stepped
     // together (criterion's throughput line gives simulations per second).

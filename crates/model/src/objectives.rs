@@ -175,6 +175,23 @@ impl<const L: usize> RunningLanes<L> {
         }
     }
 
+    /// Whether lane l's first peak is already what the whole window will give, provided |x|
+    /// stays at most `bound` from now on: a fall has been recorded that stays above the floor
+    /// however high the overall peak gets within the bound (the falls before it are below the
+    /// floor already, and the floor only rises). The same floor product as
+    /// [`Running::first_peak`]'s, so the answer holds to the bit.
+    pub fn first_peak_is_final(&self, l: usize, bound: f64) -> bool {
+        let peak = self.peak[l];
+        if peak.is_nan() {
+            return false;
+        }
+        let floor_now = FIRST_PEAK_FLOOR * peak;
+        let highest = if bound > peak { bound } else { peak };
+        (self.falls[l].iter())
+            .find(|&&r| r > floor_now)
+            .is_some_and(|&r| r > FIRST_PEAK_FLOOR * highest)
+    }
+
     /// Lane l's statistics.
     pub fn lane(&self, l: usize) -> Running {
         Running(RunningLanes {
@@ -386,5 +403,36 @@ mod tests {
                 "lane {l}"
             );
         }
+    }
+
+    /// A first peak said to be final under a bound is what any continuation within the bound
+    /// gives, and one that a continuation within the bound changes is not said to be final.
+    #[test]
+    fn a_first_peak_final_under_a_bound_stays_under_any_continuation_within_it() {
+        // A swing to 1, a fall to 0.2 (past the drop of 0.5): the first peak so far is 1.
+        let mut lanes = RunningLanes::<1>::new(0.5);
+        for x in [0.0, 0.5, 1.0, 0.6, 0.2] {
+            lanes.push([x]);
+        }
+        let continued = |tail: &[f64]| {
+            let mut running = lanes.lane(0);
+            tail.iter().for_each(|&x| running.push(x));
+            running.first_peak()
+        };
+        // Final while the rest stays below 10 (the floor is a tenth of the overall peak).
+        assert!(lanes.first_peak_is_final(0, 9.99));
+        for high in [0.0, 3.0, 9.99] {
+            assert_eq!(continued(&[high, 0.1]), 1.0, "a later swing to {high}");
+        }
+        // Not under a bound of 10.5: a swing to 10.5 lifts the floor past 1 and the first peak
+        // becomes that swing's.
+        assert!(!lanes.first_peak_is_final(0, 10.5));
+        assert_eq!(continued(&[10.5, 0.1]), 10.5);
+        // Nothing is final before a fall, nor after a NaN.
+        let mut rising = RunningLanes::<1>::new(0.5);
+        [0.1, 0.5, 0.9].iter().for_each(|&x| rising.push([x]));
+        assert!(!rising.first_peak_is_final(0, 0.0));
+        lanes.push([f64::NAN]);
+        assert!(!lanes.first_peak_is_final(0, 0.0));
     }
 }

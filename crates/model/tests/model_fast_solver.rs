@@ -385,3 +385,74 @@ fn designs_stepped_together_give_each_designs_bits_alone() {
         }
     }
 }
+
+/// Objectives that are all first peaks of speeds end the stepping once the rest of the window
+/// cannot change them (the stored energy bounds every later speed), with the whole window's
+/// bits: paper designs over the GA's bounds, the paper's objective and three first peaks at
+/// once, against the objectives of the whole trace. A term that needs the whole window, or an
+/// input that lasts it, keeps the whole window.
+#[test]
+fn final_first_peaks_end_the_stepping_with_the_whole_windows_bits() {
+    let sets: [&[&str]; 2] = [
+        &["gearbox_out_speed_first_peak"],
+        &[
+            "gearbox_out_speed_first_peak",
+            "flywheel_speed_first_peak",
+            "differential_in_speed_first_peak",
+        ],
+    ];
+    for (flywheel, clutch, gap) in [
+        (0.3076, 527.12, 0.04),
+        (0.2, 700.0, 0.06),
+        (0.4, 400.0, 0.02),
+        (0.2, 400.0, 0.06),
+        (0.4, 700.0, 0.02),
+    ] {
+        let dl = paper_with(&[
+            &format!("flywheel.inertia={flywheel}"),
+            &format!("clutch.stiffness={clutch}"),
+            &format!("lash.gap={gap}"),
+        ]);
+        let whole =
+            objectives::compute(&run(&dl, Solver::Fast), dl.spec.objectives.first_peak_drop);
+        for names in sets {
+            let weights: Vec<(String, f64)> = names.iter().map(|n| (n.to_string(), 1.0)).collect();
+            let terms = objectives::plan_for(&dl, &weights).unwrap();
+            let values = fast::evaluate_each(&dl, &terms).unwrap();
+            for (name, value) in names.iter().zip(&values) {
+                assert_eq!(
+                    value.to_bits(),
+                    whole[*name].to_bits(),
+                    "{name} of {flywheel}, {clutch}, {gap}"
+                );
+            }
+            let (taken, steps) = fast::steps_taken(&dl, &terms).unwrap().unwrap();
+            // Measured: 14 to 47 % of the window over the GA's bounds.
+            assert!(
+                taken < steps / 2,
+                "{taken} of {steps} steps for {names:?} of {flywheel}, {clutch}, {gap}"
+            );
+        }
+    }
+    let paper = paper_with(&[]);
+    let with_a_peak = objectives::plan_for(
+        &paper,
+        &[
+            ("gearbox_out_speed_first_peak".to_string(), 1.0),
+            ("gearbox_out_speed_peak".to_string(), 1.0),
+        ],
+    )
+    .unwrap();
+    let (taken, steps) = fast::steps_taken(&paper, &with_a_peak).unwrap().unwrap();
+    assert_eq!(taken, steps, "a peak over the window");
+    let pushed_throughout = paper_with(&["input.duration=0.5"]);
+    let first_peak = objectives::plan_for(
+        &pushed_throughout,
+        &[("gearbox_out_speed_first_peak".to_string(), 1.0)],
+    )
+    .unwrap();
+    let (taken, steps) = fast::steps_taken(&pushed_throughout, &first_peak)
+        .unwrap()
+        .unwrap();
+    assert_eq!(taken, steps, "an input over the whole window");
+}

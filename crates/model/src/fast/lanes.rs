@@ -14,13 +14,17 @@
 //! [`Stepper`], as it would alone, and rejoins with the step's end. A lane that cannot go on (a
 //! singular matrix, modes that do not settle, maps whose places differ from the others') leaves;
 //! the caller runs that design alone.
+//!
+//! When every objective is the first peak of a speed, the lanes stop as soon as the stored
+//! energy shows that the rest of the window cannot change any of them ([`FinalPeaks`]): the
+//! paper's designs need 14 to 47 % of the window, with the whole window's bits.
 
 use super::exponential::{MapView, Places, Sparse};
 use super::network::relative_speed_of;
 use super::sinks::ObjectiveSink;
 use super::stepper::{stays, FrameView, LineLanes, Ring, Shafts, State, StateView, Stepper};
 use crate::chain::Driveline;
-use crate::objectives::{RunningLanes, Term};
+use crate::objectives::{RunningLanes, Statistic, Term};
 
 /// One map of the exact step (the states', or the algebraic speeds') for every lane: the places
 /// of a step from either frame, and each entry's value in every lane.
@@ -234,14 +238,8 @@ impl<'d, const L: usize> Lanes<'d, L> {
     /// the lane cannot go on.
     fn substeps(&mut self, k: usize, whole: f64, own: &mut Own) -> bool {
         let from = self.current;
+        self.lane_into_its_stepper(k);
         let stepper = &mut self.steppers[k];
-        for (value, lanes) in stepper.z.iter_mut().zip(&self.z) {
-            *value = lanes[k];
-        }
-        for (ring, lanes) in stepper.rings.iter_mut().zip(&self.rings) {
-            ring.copy_lane(lanes, k);
-        }
-        stepper.current = from;
         stepper.position = whole;
         if !own.state_is_current {
             stepper.store(&mut own.state);
@@ -258,6 +256,50 @@ impl<'d, const L: usize> Lanes<'d, L> {
         let lane_end = self.z[end_frame..end_frame + len].iter_mut();
         for (lanes, &value) in lane_end.zip(&stepper.z[own_frame..]) {
             lanes[k] = value;
+        }
+        true
+    }
+
+    /// Copies lane `k`'s vector and wave rings into its own stepper, at the current frame.
+    fn lane_into_its_stepper(&mut self, k: usize) -> &mut Stepper<'d> {
+        let stepper = &mut self.steppers[k];
+        for (value, lanes) in stepper.z.iter_mut().zip(&self.z) {
+            *value = lanes[k];
+        }
+        for (ring, lanes) in stepper.rings.iter_mut().zip(&self.rings) {
+            ring.copy_lane(lanes, k);
+        }
+        stepper.current = self.current;
+        stepper
+    }
+
+    /// Whether every lane still stepped has first peaks that the rest of the window cannot
+    /// change, at whole step `n` (see [`FinalPeaks`]).
+    fn first_peaks_final(
+        &mut self,
+        n: usize,
+        speeds: &[Speed<L>],
+        finals: &mut FinalPeaks<L>,
+    ) -> bool {
+        let alive = self.alive;
+        for k in (0..L).filter(|&k| alive[k]) {
+            // The rule's cheap half first: a fall above the floor, in every term.
+            if !speeds
+                .iter()
+                .all(|s| s.statistics.first_peak_is_final(k, 0.0))
+            {
+                return false;
+            }
+            let stepper = self.lane_into_its_stepper(k);
+            stepper.store(&mut finals.scratch);
+            let energy = stepper.stored_energy(n, &finals.scratch);
+            let bounded = |(speed, reach): (&Speed<L>, &[f64; L])| {
+                let bound = (ENERGY_MARGIN * energy * reach[k]).sqrt();
+                speed.statistics.first_peak_is_final(k, bound)
+            };
+            if !speeds.iter().zip(&finals.reach).all(bounded) {
+                return false;
+            }
         }
         true
     }
@@ -343,6 +385,70 @@ impl<const L: usize> Speed<L> {
     }
 }
 
+/// Whole steps between two looks at whether the lanes' first peaks are final: 4 ms of the
+/// paper's window, so that a look (a copy of each lane's vector and rings and a sum over the
+/// waves in transit) costs under 1 % of the steps it may save.
+const FINAL_CHECK_EVERY: usize = 128;
+
+/// Factor on the stored energy for the bound of the speeds to come. The chain's energy cannot
+/// grow once the input is over, and the solver's follows it: within 1e-6 of constant without
+/// damping and lash, and the lash's sub-steps and the wave interpolation only take energy out
+/// (`crates/model/tests/model_sim.rs`).
+const ENERGY_MARGIN: f64 = 1.01;
+
+/// What lets the lanes stop before the window's end when every objective is the first peak of a
+/// speed. Once the input torque is over the chain is passive (every damping is at least zero,
+/// wheels held or free), so its stored energy E cannot grow, and a node of an inertial group
+/// (inertia J, speed ratio r to the group) keeps |speed| <= |r| sqrt(2 E / J) for the rest of
+/// the window. A first peak whose fall stays above the floor of [`crate::objectives`] under
+/// that bound ([`RunningLanes::first_peak_is_final`]) is the value the whole window gives, to
+/// the bit; when every term of every lane still stepped is, the stepping ends.
+struct FinalPeaks<const L: usize> {
+    /// The first whole step after the input's end.
+    from: usize,
+    /// Per speed and lane: 2 r^2 / J, so that the bound is sqrt(E x this).
+    reach: Vec<[f64; L]>,
+    scratch: Box<State>,
+}
+
+impl<const L: usize> FinalPeaks<L> {
+    /// For objectives that are all first peaks of speeds of inertial groups, tracked in `speeds`.
+    fn of(
+        terms: &[Term],
+        own: &[Own],
+        steppers: &[Stepper<'_>],
+        speeds: &[Speed<L>],
+    ) -> Option<Self> {
+        if terms.iter().any(|t| t.statistic != Statistic::FirstPeak) {
+            return None;
+        }
+        let columns = (own.iter())
+            .map(|o| o.sink.speed_columns())
+            .collect::<Option<Vec<_>>>()?;
+        let reach = (0..speeds.len())
+            .map(|i| {
+                let reach: [f64; L] = std::array::from_fn(|k| {
+                    let (slot, ratio) = columns[k][i];
+                    let inertia = steppers[k].net.inertia.get(slot).copied().unwrap_or(0.0);
+                    2.0 * ratio * ratio / inertia
+                });
+                reach.iter().all(|r| r.is_finite()).then_some(reach)
+            })
+            .collect::<Option<Vec<_>>>()?;
+        Some(FinalPeaks {
+            from: steppers[0].corners[3].max(0.0).ceil() as usize + 1,
+            reach,
+            scratch: Box::new(steppers[0].initial()),
+        })
+    }
+
+    /// Whether whole step `n` is one to look at.
+    #[inline(always)]
+    fn due(&self, n: usize) -> bool {
+        n >= self.from && n.is_multiple_of(FINAL_CHECK_EVERY)
+    }
+}
+
 /// What a lane keeps of its own: its state for sub-steps and its objectives.
 struct Own {
     state: Box<State>,
@@ -353,15 +459,16 @@ struct Own {
 }
 
 /// The objectives `terms` of L designs of one chain stepped together over `steps` steps of
-/// `step`, each lane's the same bits as [`super::evaluate_each`] gives the design alone; None
-/// where the designs cannot be stepped together, and a lane None where that design had to leave
-/// (run it alone).
+/// `step`, each lane's the same bits as [`super::evaluate_each`] gives the design alone, and
+/// the steps taken (fewer than `steps` when the objectives were final before the window's end:
+/// [`FinalPeaks`]); None where the designs cannot be stepped together, and a lane None where
+/// that design had to leave (run it alone).
 pub(super) fn evaluate<const L: usize>(
     drivelines: [&Driveline; L],
     step: f64,
     steps: usize,
     terms: &[Term],
-) -> Option<[Option<Vec<f64>>; L]> {
+) -> Option<([Option<Vec<f64>>; L], usize)> {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2, just checked.
@@ -380,7 +487,7 @@ fn evaluate_avx2<const L: usize>(
     step: f64,
     steps: usize,
     terms: &[Term],
-) -> Option<[Option<Vec<f64>>; L]> {
+) -> Option<([Option<Vec<f64>>; L], usize)> {
     evaluate_here(drivelines, step, steps, terms)
 }
 
@@ -390,7 +497,7 @@ fn evaluate_here<const L: usize>(
     step: f64,
     steps: usize,
     terms: &[Term],
-) -> Option<[Option<Vec<f64>>; L]> {
+) -> Option<([Option<Vec<f64>>; L], usize)> {
     // Arrays, not Vecs: the loops over the lanes then have a length the compiler knows.
     let steppers = drivelines.map(|d| Stepper::new(d, step));
     let mut own: [Own; L] = std::array::from_fn(|k| {
@@ -408,10 +515,12 @@ fn evaluate_here<const L: usize>(
         return None;
     }
     let mut speeds = Speed::all_of(&steppers, &own);
+    let mut finals = (speeds.as_deref()).and_then(|s| FinalPeaks::of(terms, &own, &steppers, s));
     let states: Vec<&State> = own.iter().map(|o| &*o.state).collect();
     let mut lanes = Lanes::<L>::new(steppers, &states)?;
     lanes.emit(0);
     lanes.record(0, &mut own, &mut speeds);
+    let mut taken = steps;
     for n in 1..=steps {
         // Signed: one instruction to a position, where an unsigned index takes several.
         let whole = (n - 1) as isize;
@@ -435,14 +544,26 @@ fn evaluate_here<const L: usize>(
         lanes.current = 1 - lanes.current;
         lanes.emit(n);
         lanes.record(n, &mut own, &mut speeds);
+        if let (Some(finals), Some(speeds)) = (&mut finals, &speeds) {
+            // Not right after a lane's sub-steps: its stepper then holds the modes its next
+            // exact step is chosen from.
+            if finals.due(n)
+                && lanes.ready == [true; L]
+                && lanes.first_peaks_final(n, speeds, finals)
+            {
+                taken = n;
+                break;
+            }
+        }
     }
     let mut own = own.into_iter();
-    Some(std::array::from_fn(|k| {
+    let values = std::array::from_fn(|k| {
         let mut own = own.next().expect("one per lane");
         if let Some(speeds) = &speeds {
             own.sink
                 .set_speed_statistics(speeds.iter().map(|s| s.statistics.lane(k)));
         }
         lanes.alive[k].then(|| own.sink.finish_each(terms))
-    }))
+    });
+    Some((values, taken))
 }

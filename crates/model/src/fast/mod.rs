@@ -117,7 +117,7 @@ pub fn evaluate_each(driveline: &Driveline, terms: &[Term]) -> Result<Vec<f64>, 
     let steps = (window / step).round() as usize;
     // A lane of one: the lanes' loop reads only z and the lane's own copies of its laws (the
     // loop below serves the objectives that need whole states, and designs that leave a lane).
-    if let Some([Some(values)]) = lanes::evaluate::<1>([driveline], step, steps, terms) {
+    if let Some(([Some(values)], _)) = lanes::evaluate::<1>([driveline], step, steps, terms) {
         return Ok(values);
     }
     let drop = driveline.spec.objectives.first_peak_drop;
@@ -133,6 +133,24 @@ pub fn evaluate_each(driveline: &Driveline, terms: &[Term]) -> Result<Vec<f64>, 
                 .collect())
         }
     }
+}
+
+/// How many whole steps [`evaluate_each`] takes for `driveline`'s objectives `terms`, and how
+/// many the window has: fewer when every objective is a first peak of a speed that the rest of
+/// the window cannot change (see [`lanes`]). None when the design is not stepped in a lane (its
+/// objectives need whole states, or it had to leave): it then takes the whole window.
+pub fn steps_taken(
+    driveline: &Driveline,
+    terms: &[Term],
+) -> Result<Option<(usize, usize)>, ModelError> {
+    let (window, step) = window_and_step(driveline, &SimOptions::default(), auto_step)?;
+    let steps = (window / step).round() as usize;
+    Ok(
+        match lanes::evaluate::<1>([driveline], step, steps, terms) {
+            Some(([Some(_)], taken)) => Some((taken, steps)),
+            _ => None,
+        },
+    )
 }
 
 /// Designs stepped together by [`evaluate_each_many`].
@@ -194,7 +212,8 @@ fn in_lanes<const L: usize>(
     terms: &[Term],
 ) -> Vec<Option<Vec<f64>>> {
     let designs = std::array::from_fn(|k| drivelines[chunk[k]]);
-    lanes::evaluate::<L>(designs, step, steps, terms).map_or_else(|| vec![None; L], Vec::from)
+    lanes::evaluate::<L>(designs, step, steps, terms)
+        .map_or_else(|| vec![None; L], |(values, _)| Vec::from(values))
 }
 
 /// Runs the window, handing every whole step to `sink`.
