@@ -15,7 +15,8 @@
 # PROCESSES=1 runs one evaluator process of two threads instead of two of one (one machine's
 # node instead of two machines'): beside the default it shows what splitting every generation
 # between two nodes' queues costs, with the second process's own threads. Binaries come from
-# target/release (cargo build --release), or set BIN_DIR.
+# target/release (cargo build --release), or set BIN_DIR. EVALUATOR_ARGS adds flags to every
+# evaluator (e.g. EVALUATOR_ARGS="--prefetch 16").
 set -euo pipefail
 generations=${1:-5}
 islands=${2:-2}
@@ -67,7 +68,9 @@ distributed() {
   local r=$1
   local evaluators=()
   for _ in $(seq 1 "$processes"); do
-    "$bin_dir/evaluator" --connect "tcp/127.0.0.1:$port" --threads "$threads" --run-id "dist$r" > /dev/null 2>&1 &
+    # shellcheck disable=SC2086 # EVALUATOR_ARGS is a list of flags.
+    "$bin_dir/evaluator" --connect "tcp/127.0.0.1:$port" --threads "$threads" --run-id "dist$r" \
+      ${EVALUATOR_ARGS:-} > /dev/null 2>&1 &
     evaluators+=($!)
     pids+=($!)
   done

@@ -35,8 +35,10 @@ pub struct EvaluatorArgs {
     /// Worker threads (default: one per core).
     #[arg(long, value_name = "K")]
     pub threads: Option<usize>,
-    /// Items held per thread, running or queued (eight batches of the driveline's four lanes,
-    /// so that a lease is worth its messages); raise it for objectives much faster than 1 ms.
+    /// Items held per thread, running or queued (24 batches of the driveline's four lanes, so
+    /// that a lease is worth its messages: 16 and 32 cost the paper's distributed run more
+    /// coordinator CPU and 6 to 10 points of efficiency); raise it for objectives much faster
+    /// than the driveline's.
     #[arg(long, value_name = "N", default_value_t = DEFAULT_PREFETCH_PER_THREAD)]
     pub prefetch: usize,
     /// Run id of the coordinator to serve (its --run-id); without it, the only run on the bus.
