@@ -182,7 +182,8 @@ impl<const L: usize> RunningLanes<L> {
     /// [`Running::first_peak`]'s, so the answer holds to the bit.
     pub fn first_peak_is_final(&self, l: usize, bound: f64) -> bool {
         let peak = self.peak[l];
-        if peak.is_nan() {
+        // A bound that is not a number (a NaN energy) bounds nothing.
+        if peak.is_nan() || bound.is_nan() {
             return false;
         }
         let floor_now = FIRST_PEAK_FLOOR * peak;
@@ -427,6 +428,7 @@ mod tests {
         // Not under a bound of 10.5: a swing to 10.5 lifts the floor past 1 and the first peak
         // becomes that swing's.
         assert!(!lanes.first_peak_is_final(0, 10.5));
+        assert!(!lanes.first_peak_is_final(0, f64::NAN));
         assert_eq!(continued(&[10.5, 0.1]), 10.5);
         // Nothing is final before a fall, nor after a NaN.
         let mut rising = RunningLanes::<1>::new(0.5);
