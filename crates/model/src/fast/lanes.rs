@@ -353,6 +353,8 @@ impl<'d, const L: usize> Lanes<'d, L> {
 /// A speed of [`ObjectiveSink::speed_columns`] tracked for all lanes together: where it sits in
 /// z (per frame, the same in every lane), each lane's ratio, and the statistics.
 struct Speed<const L: usize> {
+    /// The unknown the speed is of, and where it sits in z.
+    slot: usize,
     at: [usize; 2],
     ratios: [f64; L],
     statistics: RunningLanes<L>,
@@ -377,6 +379,7 @@ impl<const L: usize> Speed<L> {
             return None;
         }
         let speed = |(i, &slot): (usize, &usize)| Speed {
+            slot,
             at: [0, 1].map(|f| steppers[0].speed_at[f][slot]),
             ratios: std::array::from_fn(|k| columns[k][i].1),
             statistics: RunningLanes::new(drop),
@@ -413,24 +416,15 @@ struct FinalPeaks<const L: usize> {
 
 impl<const L: usize> FinalPeaks<L> {
     /// For objectives that are all first peaks of speeds of inertial groups, tracked in `speeds`.
-    fn of(
-        terms: &[Term],
-        own: &[Own],
-        steppers: &[Stepper<'_>],
-        speeds: &[Speed<L>],
-    ) -> Option<Self> {
+    fn of(terms: &[Term], steppers: &[Stepper<'_>], speeds: &[Speed<L>]) -> Option<Self> {
         if terms.iter().any(|t| t.statistic != Statistic::FirstPeak) {
             return None;
         }
-        let columns = (own.iter())
-            .map(|o| o.sink.speed_columns())
-            .collect::<Option<Vec<_>>>()?;
-        let reach = (0..speeds.len())
-            .map(|i| {
+        let reach = (speeds.iter())
+            .map(|speed| {
                 let reach: [f64; L] = std::array::from_fn(|k| {
-                    let (slot, ratio) = columns[k][i];
-                    let inertia = steppers[k].net.inertia.get(slot).copied().unwrap_or(0.0);
-                    2.0 * ratio * ratio / inertia
+                    let inertia = (steppers[k].net.inertia.get(speed.slot).copied()).unwrap_or(0.0);
+                    2.0 * speed.ratios[k] * speed.ratios[k] / inertia
                 });
                 reach.iter().all(|r| r.is_finite()).then_some(reach)
             })
@@ -515,7 +509,7 @@ fn evaluate_here<const L: usize>(
         return None;
     }
     let mut speeds = Speed::all_of(&steppers, &own);
-    let mut finals = (speeds.as_deref()).and_then(|s| FinalPeaks::of(terms, &own, &steppers, s));
+    let mut finals = (speeds.as_deref()).and_then(|s| FinalPeaks::of(terms, &steppers, s));
     let states: Vec<&State> = own.iter().map(|o| &*o.state).collect();
     let mut lanes = Lanes::<L>::new(steppers, &states)?;
     lanes.emit(0);

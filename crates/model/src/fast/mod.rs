@@ -113,8 +113,7 @@ pub fn evaluate(driveline: &Driveline, terms: &[Term]) -> Result<f64, ModelError
 /// one simulation, as [`evaluate`] computes their sum: for a problem of several objectives.
 pub fn evaluate_each(driveline: &Driveline, terms: &[Term]) -> Result<Vec<f64>, ModelError> {
     let options = SimOptions::default();
-    let (window, step) = window_and_step(driveline, &options, auto_step)?;
-    let steps = (window / step).round() as usize;
+    let (step, steps) = step_and_steps(driveline, &options)?;
     // A lane of one: the lanes' loop reads only z and the lane's own copies of its laws (the
     // loop below serves the objectives that need whole states, and designs that leave a lane).
     if let Some(([Some(values)], _)) = lanes::evaluate::<1>([driveline], step, steps, terms) {
@@ -135,6 +134,12 @@ pub fn evaluate_each(driveline: &Driveline, terms: &[Term]) -> Result<Vec<f64>, 
     }
 }
 
+/// The fast solver's step for `driveline` under `options`, and the whole steps of its window.
+fn step_and_steps(driveline: &Driveline, options: &SimOptions) -> Result<(f64, usize), ModelError> {
+    let (window, step) = window_and_step(driveline, options, auto_step)?;
+    Ok((step, (window / step).round() as usize))
+}
+
 /// How many whole steps [`evaluate_each`] takes for `driveline`'s objectives `terms`, and how
 /// many the window has: fewer when every objective is a first peak of a speed that the rest of
 /// the window cannot change (see [`lanes`]). None when the design is not stepped in a lane (its
@@ -143,8 +148,7 @@ pub fn steps_taken(
     driveline: &Driveline,
     terms: &[Term],
 ) -> Result<Option<(usize, usize)>, ModelError> {
-    let (window, step) = window_and_step(driveline, &SimOptions::default(), auto_step)?;
-    let steps = (window / step).round() as usize;
+    let (step, steps) = step_and_steps(driveline, &SimOptions::default())?;
     Ok(
         match lanes::evaluate::<1>([driveline], step, steps, terms) {
             Some(([Some(_)], taken)) => Some((taken, steps)),
@@ -171,10 +175,10 @@ pub fn evaluate_each_many(
     // key together.
     let mut runnable = Vec::new();
     for (i, driveline) in drivelines.iter().enumerate() {
-        match window_and_step(driveline, &options, auto_step) {
-            Ok((window, step)) => {
+        match step_and_steps(driveline, &options) {
+            Ok((step, steps)) => {
                 let size = [driveline.groups.len(), driveline.couplings.len()];
-                runnable.push((step, (window / step).round() as usize, size, i));
+                runnable.push((step, steps, size, i));
             }
             Err(e) => results[i] = Some(Err(e)),
         }
