@@ -834,8 +834,11 @@ fn take_results(sample: &zenoh::sample::Sample, shared: &Shared, key: &str) {
             .roster
             .took_results(&sender, &before, d.counters(), now);
     }
-    // Also wakes the GA's thread for results to verify.
-    shared.done.notify_all();
+    // Only when it has something to do: a wake-up per result batch is a context switch each on
+    // cores that the evaluators keep busy.
+    if d.has_work_for_the_ga() {
+        shared.done.notify_all();
+    }
     drop(d);
     for (query, reply) in replies {
         answer(key, query, reply);

@@ -52,6 +52,17 @@ use super::BusError;
 use dlga_ga::pool::evaluate_guarded;
 use dlga_ga::problem::Problem;
 
+/// Items a node holds at most, running or queued: `prefetch_per_thread` for each thread.
+fn target(threads: usize, prefetch_per_thread: usize) -> usize {
+    threads * prefetch_per_thread.max(1)
+}
+
+/// What the node may hold before it asks for more: half its [`target`] free.
+fn low_water(threads: usize, prefetch_per_thread: usize) -> usize {
+    let target = target(threads, prefetch_per_thread);
+    target - target.div_ceil(2)
+}
+
 /// Builds the problem from the spec text served by the coordinator (the project TOML). The
 /// evaluator command passes the project loader's (`dlga::cli::evaluator::project_builder`); tests
 /// pass their own.
@@ -208,18 +219,48 @@ enum Outcome {
     Declined(wire::ItemKey),
 }
 
-/// What the send task is handed: the outcomes of one worker's batch (or of items given back),
-/// or, before a work request, a call to send everything it holds and say when that is done.
+/// What the send task is handed: the outcomes of one worker's batch (or of items given back)
+/// and when they were ready, or, before a work request, a call to send everything it holds and
+/// say when that is done.
 enum ToSend {
-    Outcomes(Vec<(Lease, Outcome)>),
+    Outcomes(Vec<(Lease, Outcome)>, Instant),
     Flush(oneshot::Sender<()>),
 }
 
-type Outcomes = mpsc::UnboundedSender<ToSend>;
+/// The way to the send task. While it holds outcomes back it is woken only by what it must send
+/// at once (a lease done, a flush, items given back) or by its hold running out, and takes the
+/// rest of its messages then: a wake-up per batch done would be a context switch each on cores
+/// that the workers keep busy.
+#[derive(Clone)]
+struct Outcomes {
+    messages: mpsc::UnboundedSender<ToSend>,
+    urgent: Arc<Notify>,
+}
+
+impl Outcomes {
+    /// Queues `message`, and wakes the send task if it is `urgent`; Err once the task is gone.
+    fn send(&self, message: ToSend, urgent: bool) -> Result<(), ()> {
+        self.messages.send(message).map_err(|_| ())?;
+        if urgent {
+            self.urgent.notify_one();
+        }
+        Ok(())
+    }
+}
+
+impl Drop for Outcomes {
+    /// A sender that goes may be the last: the send task then sends what it holds and ends.
+    fn drop(&mut self) {
+        self.urgent.notify_one();
+    }
+}
 
 struct Job {
     problem: Arc<dyn Problem>,
     lease: Lease,
+    /// Items of the lease not evaluated yet (shared by its jobs): the worker that takes it to
+    /// zero tells the send task to send the lease now.
+    unfinished: Arc<AtomicUsize>,
     item: WorkItem,
 }
 
@@ -237,7 +278,11 @@ struct Local {
     ready: Condvar,
     /// Items queued or being evaluated.
     outstanding: AtomicUsize,
-    /// Signalled by a worker whenever an item is done (room for more).
+    /// The fetch task asks for more once `outstanding` is at most this (half the target free).
+    low_water: usize,
+    /// Signalled by a worker when the items it finished leave `outstanding` at `low_water` or
+    /// below: the fetch task is woken only when it will ask, not by every batch done (each
+    /// wake-up is a context switch on cores that the workers keep busy).
     room: Notify,
 }
 
@@ -305,10 +350,18 @@ impl EvaluatorNode {
             .map_err(|e| BusError::Zenoh(format!("cannot declare the results publisher: {e}")))?;
 
         let stats = stats.0.clone();
-        let local = Arc::new(Local::default());
+        let local = Arc::new(Local {
+            low_water: low_water(options.threads, options.prefetch_per_thread),
+            ..Local::default()
+        });
         let (stop, stop_rx) = watch::channel(false);
         let (fatal_tx, fatal) = watch::channel(None);
-        let (results_tx, results_rx) = mpsc::unbounded_channel();
+        let (messages, results_rx) = mpsc::unbounded_channel();
+        let urgent = Arc::new(Notify::new());
+        let results_tx = Outcomes {
+            messages,
+            urgent: urgent.clone(),
+        };
 
         let workers = (0..options.threads)
             .map(|n| {
@@ -327,6 +380,7 @@ impl EvaluatorNode {
             Header::new(keys.run_id()),
             id.clone(),
             results_rx,
+            urgent,
             stats.clone(),
             options.result_hold,
         ));
@@ -475,11 +529,19 @@ fn work(local: &Local, stats: &Stats, tx: &Outcomes) {
                 )
             })
             .collect();
-        if tx.send(ToSend::Outcomes(outcomes)).is_err() {
+        // Every job's count goes down (`count`, unlike `any`, visits them all).
+        let leases_done = (batch.iter())
+            .filter(|job| job.unfinished.fetch_sub(1, Ordering::AcqRel) == 1)
+            .count();
+        let completes_a_lease = leases_done > 0;
+        let message = ToSend::Outcomes(outcomes, Instant::now());
+        if tx.send(message, completes_a_lease).is_err() {
             return;
         }
-        local.outstanding.fetch_sub(batch.len(), Ordering::AcqRel);
-        local.room.notify_one();
+        let before = local.outstanding.fetch_sub(batch.len(), Ordering::AcqRel);
+        if before - batch.len() <= local.low_water {
+            local.room.notify_one();
+        }
     }
 }
 
@@ -510,24 +572,31 @@ async fn send_results(
     header: Header,
     evaluator: String,
     mut rx: mpsc::UnboundedReceiver<ToSend>,
+    urgent: Arc<Notify>,
     stats: Arc<Stats>,
     hold: Duration,
 ) {
     let mut holding = Holding::new(hold);
     let mut ready = Vec::new();
     loop {
-        let deadline = holding.deadline().map(tokio::time::Instant::from_std);
-        let open = tokio::select! {
-            n = rx.recv_many(&mut ready, 4096) => n > 0,
-            () = sleep_until_some(deadline) => true,
+        let open = match holding.deadline() {
+            // Nothing held: the next outcome starts a hold, so any message is worth waking for.
+            None => rx.recv_many(&mut ready, 4096).await > 0,
+            Some(deadline) => {
+                tokio::select! {
+                    () = urgent.notified() => {}
+                    () = tokio::time::sleep_until(deadline.into()) => {}
+                }
+                take_queued(&mut rx, &mut ready)
+            }
         };
         let now = Instant::now();
         let mut flushed = Vec::new();
         for message in ready.drain(..) {
             match message {
-                ToSend::Outcomes(outcomes) => {
+                ToSend::Outcomes(outcomes, at) => {
                     for (lease, outcome) in outcomes {
-                        holding.push(lease, lease.items, outcome, now);
+                        holding.push(lease, lease.items, outcome, at);
                     }
                 }
                 ToSend::Flush(done) => flushed.push(done),
@@ -568,11 +637,14 @@ async fn send_results(
     }
 }
 
-/// Sleeps until `deadline`, or forever without one.
-async fn sleep_until_some(deadline: Option<tokio::time::Instant>) {
-    match deadline {
-        Some(deadline) => tokio::time::sleep_until(deadline).await,
-        None => std::future::pending().await,
+/// Moves every message queued now into `ready`; false once every sender is gone and none is left.
+fn take_queued(rx: &mut mpsc::UnboundedReceiver<ToSend>, ready: &mut Vec<ToSend>) -> bool {
+    loop {
+        match rx.try_recv() {
+            Ok(message) => ready.push(message),
+            Err(mpsc::error::TryRecvError::Empty) => return true,
+            Err(mpsc::error::TryRecvError::Disconnected) => return false,
+        }
     }
 }
 
@@ -644,8 +716,8 @@ async fn coordinator_arrived(
 
 impl Fetcher {
     async fn run(mut self, mut stop: watch::Receiver<bool>) {
-        let target = self.options.threads * self.options.prefetch_per_thread.max(1);
-        let low_water = target - target.div_ceil(2);
+        let target = target(self.options.threads, self.options.prefetch_per_thread);
+        let low_water = self.local.low_water;
         let (first_backoff, last_backoff) = self.options.backoff;
         let mut backoff = first_backoff;
         // Coordinators of the run that arrive: each ends a back-off at once. With history: a
@@ -686,7 +758,7 @@ impl Fetcher {
             // Results held back go first, so that the coordinator counts what this node really
             // holds when it sizes the lease.
             let (done, flushed) = oneshot::channel();
-            if self.outcomes.send(ToSend::Flush(done)).is_ok() {
+            if self.outcomes.send(ToSend::Flush(done), true).is_ok() {
                 tokio::select! {
                     _ = flushed => {}
                     _ = stop.changed() => return,
@@ -896,12 +968,14 @@ impl Fetcher {
             self.unusable(batch.spec_hash, format!("work does not fit it: {misfit}"));
             return self.decline(lease, batch.items);
         }
+        let unfinished = Arc::new(AtomicUsize::new(batch.items.len()));
         let jobs: Vec<Job> = batch
             .items
             .into_iter()
             .map(|item| Job {
                 problem: problem.clone(),
                 lease,
+                unfinished: unfinished.clone(),
                 item,
             })
             .collect();
@@ -920,7 +994,9 @@ impl Fetcher {
         let outcomes = (items.into_iter())
             .map(|item| (lease, Outcome::Declined(item.key)))
             .collect();
-        let _ = self.outcomes.send(ToSend::Outcomes(outcomes));
+        let _ = self
+            .outcomes
+            .send(ToSend::Outcomes(outcomes, Instant::now()), true);
     }
 
     /// Marks a spec hash unusable here, or, for the coordinator's own node, stops the node.

@@ -411,6 +411,11 @@ impl<T> Dispatcher<T> {
         self.batch_len > 0 && self.remaining == 0
     }
 
+    /// Whether the GA's thread has something to do: take a complete batch, or verify a result.
+    pub fn has_work_for_the_ga(&self) -> bool {
+        self.is_complete() || !self.checks.is_empty()
+    }
+
     /// The fitness of every item of a complete batch, in submission order; closes the batch.
     pub fn take_results(&mut self) -> Option<Vec<f64>> {
         self.take_results_with_sources()

@@ -26,7 +26,11 @@ fn config() -> DispatcherConfig {
 }
 
 fn dispatcher() -> Dispatcher<u32> {
-    Dispatcher::new(RUN, spec_hash(SPEC), 2, config())
+    dispatcher_with(config())
+}
+
+fn dispatcher_with(config: DispatcherConfig) -> Dispatcher<u32> {
+    Dispatcher::new(RUN, spec_hash(SPEC), 2, config)
 }
 
 fn batch(n: u32) -> Vec<EvalRequest> {
@@ -132,6 +136,38 @@ fn one_evaluator_completes_a_batch_in_order() {
     assert_eq!(d.take_results().unwrap(), expected(10));
     assert_eq!(d.counters().results, 10);
     assert_eq!(d.counters().duplicates, 0);
+}
+
+#[test]
+fn the_ga_has_work_only_when_its_batch_is_done_or_a_result_waits_for_verification() {
+    let t0 = Instant::now();
+    let mut d = dispatcher();
+    d.on_evaluator_joined("a");
+    d.submit(&batch(10), t0).unwrap();
+    let mut token = 0;
+    while !d.is_complete() {
+        assert!(!d.has_work_for_the_ga(), "woken before its batch is done");
+        token += 1;
+        let work = take(&mut d, token, "a", 4, t0);
+        d.on_results(&results_of("a", &work), t0);
+    }
+    assert!(d.has_work_for_the_ga());
+    d.take_results().unwrap();
+    assert!(!d.has_work_for_the_ga(), "no batch, nothing to do");
+
+    let mut d = dispatcher_with(DispatcherConfig {
+        verify_fraction: 1.0,
+        ..config()
+    });
+    d.on_evaluator_joined("a");
+    d.submit(&batch(10), t0).unwrap();
+    let work = take(&mut d, 1, "a", 4, t0);
+    d.on_results(&results_of("a", &work), t0);
+    assert!(!d.is_complete());
+    assert!(
+        d.has_work_for_the_ga(),
+        "results to verify wait for the GA's thread"
+    );
 }
 
 #[test]
@@ -579,15 +615,10 @@ fn requests_without_a_token_get_no_lease_and_leave_nothing_behind() {
     }
     assert_eq!(take(&mut d, 1, "honest", 1000, t0).items.len(), 20);
     // The table is bounded: tokens beyond it are counted and ignored.
-    let mut small = Dispatcher::<u32>::new(
-        RUN,
-        spec_hash(SPEC),
-        2,
-        DispatcherConfig {
-            max_evaluators: 3,
-            ..config()
-        },
-    );
+    let mut small = dispatcher_with(DispatcherConfig {
+        max_evaluators: 3,
+        ..config()
+    });
     for i in 0..10 {
         small.on_evaluator_joined(&format!("e{i}"));
     }
@@ -600,15 +631,10 @@ fn requests_without_a_token_get_no_lease_and_leave_nothing_behind() {
 #[test]
 fn ten_thousand_tokenless_ids_leave_every_table_as_it_was_and_tokens_stop_at_the_bound() {
     let t0 = Instant::now();
-    let mut d = Dispatcher::<u32>::new(
-        RUN,
-        spec_hash(SPEC),
-        2,
-        DispatcherConfig {
-            max_evaluators: 4096,
-            ..config()
-        },
-    );
+    let mut d = dispatcher_with(DispatcherConfig {
+        max_evaluators: 4096,
+        ..config()
+    });
     d.on_evaluator_joined("honest");
     d.submit(&batch(40), t0).unwrap();
     // The honest evaluator holds a lease: the tables hold a batch, a queue and a holder.
@@ -814,15 +840,10 @@ fn items_given_back_are_reissued_at_once_and_their_giver_gets_no_more() {
 #[test]
 fn a_wrong_fitness_catches_its_evaluator_and_its_results_are_computed_again() {
     let t0 = Instant::now();
-    let mut d = Dispatcher::<u32>::new(
-        RUN,
-        spec_hash(SPEC),
-        2,
-        DispatcherConfig {
-            verify_fraction: 0.5,
-            ..config()
-        },
-    );
+    let mut d = dispatcher_with(DispatcherConfig {
+        verify_fraction: 0.5,
+        ..config()
+    });
     d.on_evaluator_joined("liar");
     d.on_evaluator_joined("honest");
     d.submit(&batch(40), t0).unwrap();
@@ -945,15 +966,10 @@ fn every_value_of_a_multi_objective_result_is_kept_and_verified() {
     // -0.0 instead of 0.0, the same number but other bits.
     let run = |differ: usize| {
         let t0 = Instant::now();
-        let mut d = Dispatcher::<u32>::new(
-            RUN,
-            spec_hash(SPEC),
-            2,
-            DispatcherConfig {
-                verify_fraction: 1.0,
-                ..config()
-            },
-        );
+        let mut d = dispatcher_with(DispatcherConfig {
+            verify_fraction: 1.0,
+            ..config()
+        });
         d.on_evaluator_joined("e");
         let requests = batch(4);
         d.submit(&requests, t0).unwrap();

@@ -155,6 +155,89 @@ async fn results_held_for_their_lease_all_arrive() {
     node.stop().await;
 }
 
+/// The test problem, except that every genome but the first of [`batch`] waits for a gate.
+struct Gated {
+    inner: TestProblem,
+    gate: Arc<Gate>,
+}
+
+/// Closed until opened; opened when dropped too, so that a failing test leaves no thread waiting.
+#[derive(Default)]
+struct Gate {
+    open: Mutex<bool>,
+    opened: std::sync::Condvar,
+}
+
+impl Gate {
+    fn open(&self) {
+        *self.open.lock().unwrap() = true;
+        self.opened.notify_all();
+    }
+}
+
+struct OpenOnDrop(Arc<Gate>);
+
+impl Drop for OpenOnDrop {
+    fn drop(&mut self) {
+        self.0.open();
+    }
+}
+
+impl dlga_ga::problem::Problem for Gated {
+    fn variables(&self) -> &[dlga_ga::problem::Variable] {
+        self.inner.variables()
+    }
+
+    fn evaluate(&self, genes: &[f64]) -> f64 {
+        if genes != batch(0, 1)[0].genes {
+            let open = self.gate.open.lock().unwrap();
+            drop(self.gate.opened.wait_while(open, |open| !*open).unwrap());
+        }
+        self.inner.evaluate(genes)
+    }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_result_whose_lease_is_not_done_goes_after_the_hold() {
+    let endpoint = free_endpoint();
+    let coordinator = listener_session(&endpoint).await;
+    let ev = Arc::new(Mutex::new(
+        ZenohEvaluator::start(coordinator, options("gated"))
+            .await
+            .unwrap(),
+    ));
+    let gate = Arc::new(Gate::default());
+    let _opens = OpenOnDrop(gate.clone());
+    let gated = gate.clone();
+    let builder: dlga_bus::ProblemBuilder = Arc::new(move |_: &str| {
+        let problem = Gated {
+            inner: TestProblem::new(0),
+            gate: gated.clone(),
+        };
+        Ok(Arc::new(problem) as Arc<dyn dlga_ga::problem::Problem>)
+    });
+    // One thread holding 8: after the first item it still holds more than half, so no work
+    // request flushes its result; the rest of its lease waits at the gate, so the lease is not
+    // done either. Only the hold lets the first result go.
+    let mut o = EvaluatorOptions::new("gated", 1);
+    o.prefetch_per_thread = 8;
+    o.result_hold = Duration::from_millis(50);
+    let node = EvaluatorNode::start(client_session(&endpoint).await, o, builder)
+        .await
+        .unwrap();
+    let requests = batch(0, 8);
+    let all = tokio::spawn(evaluate(ev.clone(), requests.clone()));
+    let m = ev.lock().unwrap().monitor();
+    wait_until("the first result, alone, while its lease waits", T, || {
+        m.counters().results >= 1
+    })
+    .await;
+    assert_eq!(m.counters().results, 1, "only the first item could be done");
+    gate.open();
+    assert_eq!(all.await.unwrap(), direct(&requests));
+    node.stop().await;
+}
+
 #[tokio::test(flavor = "multi_thread")]
 async fn an_evaluator_answers_for_its_info_from_its_first_work_request() {
     // A coordinator asks an evaluator for its host once its first work request comes; a second
