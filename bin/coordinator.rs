@@ -6,6 +6,11 @@ use std::process::ExitCode;
 use clap::Parser;
 use dlga::cli::coordinator::{run, Args};
 
+// The simulations' many small allocations cost a tenth less CPU with mimalloc than with glibc's
+// malloc (docs/guide/benchmarks.md#solver-speed).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 // One worker: the coordinator's own async work (work replies, the dispatcher behind its mutex,
 // the ticker, Zenoh's hand-offs) is light and serial, while the GA runs on a blocking thread and
 // the simulations on the evaluators' threads; a second worker only added wake-ups between the

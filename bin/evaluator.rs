@@ -6,6 +6,11 @@ use std::process::ExitCode;
 use clap::Parser;
 use dlga::cli::evaluator::{project_builder, run_evaluator, EvaluatorArgs};
 
+// The simulations' many small allocations cost a tenth less CPU with mimalloc than with glibc's
+// malloc (docs/guide/benchmarks.md#solver-speed).
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 // One worker: the node's async work (the fetch and send tasks) is light and serial, and the
 // simulations run on their own threads; a second worker only woke beside them (two evaluator
 // processes on 2 cores, scripts/bench-distributed.sh 150 4, alternated: 3.26 to 3.74 s against
