@@ -530,10 +530,10 @@ fn work(local: &Local, stats: &Stats, tx: &Outcomes) {
             })
             .collect();
         // Every job's count goes down (`count`, unlike `any`, visits them all).
-        let leases_done = (batch.iter())
+        let completes_a_lease = (batch.iter())
             .filter(|job| job.unfinished.fetch_sub(1, Ordering::AcqRel) == 1)
-            .count();
-        let completes_a_lease = leases_done > 0;
+            .count()
+            > 0;
         let message = ToSend::Outcomes(outcomes, Instant::now());
         if tx.send(message, completes_a_lease).is_err() {
             return;
@@ -872,7 +872,7 @@ impl Fetcher {
     /// One work query to every queryable of the work key; queues the work that came.
     async fn fetch(&mut self, want: usize) -> Round {
         let mut round = Round::default();
-        let capacity = self.options.threads * self.options.prefetch_per_thread.max(1);
+        let capacity = target(self.options.threads, self.options.prefetch_per_thread);
         let request = WorkRequest {
             header: Header::new(self.keys.run_id()),
             evaluator: self.id.clone(),

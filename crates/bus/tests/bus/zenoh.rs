@@ -216,16 +216,17 @@ async fn a_result_whose_lease_is_not_done_goes_after_the_hold() {
         };
         Ok(Arc::new(problem) as Arc<dyn dlga_ga::problem::Problem>)
     });
-    // One thread holding 8: after the first item it still holds more than half, so no work
-    // request flushes its result; the rest of its lease waits at the gate, so the lease is not
-    // done either. Only the hold lets the first result go.
+    // One thread holding 8, from a batch of 32: its first lease is all 8 (more than half its
+    // target), so after the first item it still holds more than half and no work request
+    // flushes that result; the rest of the lease waits at the gate, so the lease is not done
+    // either. Only the hold lets the first result go.
     let mut o = EvaluatorOptions::new("gated", 1);
     o.prefetch_per_thread = 8;
     o.result_hold = Duration::from_millis(50);
     let node = EvaluatorNode::start(client_session(&endpoint).await, o, builder)
         .await
         .unwrap();
-    let requests = batch(0, 8);
+    let requests = batch(0, 32);
     let all = tokio::spawn(evaluate(ev.clone(), requests.clone()));
     let m = ev.lock().unwrap().monitor();
     wait_until("the first result, alone, while its lease waits", T, || {
