@@ -106,6 +106,95 @@ impl SessionOptions {
     }
 }
 
+/// The Zenoh runtimes the `coordinator` and `evaluator` commands run on unless `ZENOH_RUNTIME` says
+/// otherwise: all handed over to one worker thread (`app`). By default Zenoh runs six threads in
+/// five runtimes, and a message goes from one to the next (a TCP link accepted by a listener is
+/// polled by the acceptor's thread, which wakes an rx thread for every message), so on cores kept
+/// busy by simulations each hop is a context switch: in a distributed run of the paper's problem
+/// (two evaluator processes on 2 cores) one thread took half the context switches and 30 % of
+/// the coordinator's CPU out (docs/guide/benchmarks.md#distributed-efficiency).
+pub const ONE_ZENOH_RUNTIME: &str =
+    "(acc: (handover: app), rx: (handover: app), tx: (handover: app), net: (handover: app))";
+
+/// Sets `ZENOH_RUNTIME` to [`ONE_ZENOH_RUNTIME`] if it is not set, and checks it if it is. Zenoh
+/// reads it once, when its first runtime starts, and setting the environment is sound only while
+/// no other thread runs: call it first in `main`, before the async runtime is built.
+pub fn choose_zenoh_runtime() -> Result<(), BusError> {
+    match std::env::var(ZENOH_RUNTIME) {
+        Err(std::env::VarError::NotPresent) => {
+            std::env::set_var(ZENOH_RUNTIME, ONE_ZENOH_RUNTIME);
+            Ok(())
+        }
+        Err(std::env::VarError::NotUnicode(_)) => Err(BusError::Config(format!(
+            "{ZENOH_RUNTIME} is not valid UTF-8; unset it to run Zenoh on one thread, or see docs/guide/deployment.md"
+        ))),
+        Ok(value) => check_zenoh_runtime(&value),
+    }
+}
+
+const ZENOH_RUNTIME: &str = "ZENOH_RUNTIME";
+
+/// What Zenoh reads from `ZENOH_RUNTIME`: a setting for each of its runtimes, each optional.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)] // read only to be checked
+struct ZenohRuntimes {
+    #[serde(default)]
+    app: Option<zenoh_runtime::RuntimeParam>,
+    #[serde(default)]
+    acc: Option<zenoh_runtime::RuntimeParam>,
+    #[serde(default)]
+    tx: Option<zenoh_runtime::RuntimeParam>,
+    #[serde(default)]
+    rx: Option<zenoh_runtime::RuntimeParam>,
+    #[serde(default)]
+    net: Option<zenoh_runtime::RuntimeParam>,
+}
+
+/// Parses `value` as Zenoh does (RON with implicit `Some`), where Zenoh would panic on an error.
+fn check_zenoh_runtime(value: &str) -> Result<(), BusError> {
+    ron::Options::default()
+        .with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
+        .from_str::<ZenohRuntimes>(value)
+        .map(|_| ())
+        .map_err(|e| {
+            BusError::Config(format!(
+                "{ZENOH_RUNTIME}={value:?} is not a Zenoh runtime setting: {e}; write it as \
+                 '(app: (worker_threads: 2), rx: (handover: app))' with the runtimes app, acc, \
+                 tx, rx and net, use '()' for Zenoh's defaults, or unset it to run Zenoh on one \
+                 thread (docs/guide/deployment.md)"
+            ))
+        })
+}
+
 fn json_list(items: &[String]) -> String {
     serde_json::Value::from(items.to_vec()).to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zenoh_runtime_settings_are_read_as_zenoh_reads_them() {
+        for good in [
+            ONE_ZENOH_RUNTIME,
+            "()",
+            "(app: (worker_threads: 4), rx: (handover: app))",
+        ] {
+            assert!(check_zenoh_runtime(good).is_ok(), "{good}");
+        }
+        for (bad, says) in [
+            ("(bogus: (worker_threads: 1))", "bogus"),
+            ("(rx: (handover: nowhere))", "nowhere"),
+            ("(app: (worker_threads: -1))", "worker_threads"),
+            ("app: 2", "ZENOH_RUNTIME"),
+        ] {
+            let message = check_zenoh_runtime(bad).unwrap_err().to_string();
+            assert!(
+                message.contains(says) && message.contains("docs/guide"),
+                "{message}"
+            );
+        }
+    }
 }

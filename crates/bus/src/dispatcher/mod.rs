@@ -12,7 +12,8 @@
 //!   of evaluators is bounded ([`evaluators`]).
 //! - Pull: an evaluator asks for up to N items when it has room; it gets at most its share of what
 //!   is queued (guided self-scheduling: `queued / (2 × active evaluators)`, at least one), never
-//!   more in all than it declared (threads × prefetch) nor than its share of the unfinished items,
+//!   more in all than it declared (threads × prefetch) nor than its share of the unfinished items
+//!   (half of it beside other evaluators, or two grains a thread if that is more),
 //!   so a fast evaluator, which asks more often, gets more work and the last items of a batch are
 //!   spread out. Only evaluators that hold leases or asked within `park_timeout` count as
 //!   active: tokens that never ask do not shrink anybody's share.
@@ -949,7 +950,7 @@ impl<T> Dispatcher<T> {
     }
 
     /// How many items `evaluator` may be granted now: what it asks, what its declared capacity
-    /// leaves, its guided share of the queue and its share of the unfinished items, both counted
+    /// leaves, its guided share of the queue and (half) its share of the unfinished items, both counted
     /// in its grains (the items a thread of it evaluates together), and whole grains of that
     /// while it may have more than one: an evaluator that steps designs in lanes of 4 and gets 3
     /// runs two lanes and one alone, at about 1.7 times the cost of each in a full group.
@@ -965,7 +966,14 @@ impl<T> Dispatcher<T> {
         let active = self.evaluators.active(now, self.config.park_timeout).max(1);
         let grain = e.grain;
         let guided = self.queue.len().div_ceil(2 * active * grain).max(1) * grain;
-        let fair = self.remaining.div_ceil(active * grain).max(1) * grain;
+        // Beside other evaluators, half its share of the unfinished items, so that a batch's
+        // last items wait here for whoever runs out first (a node cannot hand on what it has
+        // queued, and its items may take five times as long as another's), but two grains a
+        // thread, so that none of its threads waits for a round trip while its next grain is on
+        // the way. Alone, its threads share its queue.
+        let halves = if active > 1 { 2 } else { 1 };
+        let share = self.remaining.div_ceil(halves * active * grain).max(1) * grain;
+        let fair = share.max(2 * (e.threads.max(1) as usize) * grain);
         let n = max_items
             .min(e.capacity.saturating_sub(e.held))
             .min(fair.saturating_sub(e.held))

@@ -59,11 +59,22 @@ fn request_of(evaluator: &str, max_items: u32, capacity: u32) -> Vec<u8> {
 
 /// The same, of an evaluator whose threads evaluate `grain` items together.
 fn request_in_grains(evaluator: &str, max_items: u32, capacity: u32, grain: u32) -> Vec<u8> {
+    request_of_node(evaluator, max_items, capacity, grain, 1)
+}
+
+/// The same, of an evaluator of `threads` threads.
+fn request_of_node(
+    evaluator: &str,
+    max_items: u32,
+    capacity: u32,
+    grain: u32,
+    threads: u32,
+) -> Vec<u8> {
     wire::encode(&WorkRequest {
         header: Header::new(RUN),
         evaluator: evaluator.into(),
         max_items,
-        threads: 1,
+        threads,
         capacity,
         host: format!("host-of-{evaluator}"),
         grain,
@@ -236,6 +247,117 @@ fn leases_come_in_whole_grains_while_the_queue_allows() {
     let ungrained = lease_sizes(1);
     let split: usize = ungrained.iter().filter(|&&n| n % 4 != 0).sum();
     assert!(split > 3, "{ungrained:?}");
+}
+
+#[test]
+fn the_last_items_of_a_batch_wait_for_whoever_runs_out_first() {
+    // Two one-thread evaluators stepping designs in fours, each with room for 96 items: "slow"
+    // takes a lease and then asks again and again without answering (its designs take long);
+    // "fast" answers every lease at once. A node cannot hand on what it has queued, so what slow
+    // holds when the queue runs dry is what fast waits for at the batch's end.
+    let t0 = Instant::now();
+    let mut d = dispatcher();
+    let ask = |d: &mut Dispatcher<u32>, token: u32, e: &str| -> Vec<WorkBatch> {
+        (d.on_work_request(token, &request_in_grains(e, 96, 96, 4), t0)
+            .into_iter())
+        .map(|(_, answer)| work_of(answer))
+        .filter(|work| !work.items.is_empty())
+        .collect()
+    };
+    d.on_evaluator_joined("slow");
+    d.on_evaluator_joined("fast");
+    assert!(ask(&mut d, 1, "slow").is_empty() && ask(&mut d, 2, "fast").is_empty());
+    // Both wait when the batch comes: slow's guided share of the queue is 160 / (2 x 2) = 40.
+    let served = d.submit(&batch(160), t0).unwrap();
+    let mut slow_held = Vec::new();
+    for (token, answer) in served {
+        let work = work_of(answer);
+        if token == 1 {
+            slow_held.push(work);
+        } else {
+            d.on_results(&results_of("fast", &work), t0);
+        }
+    }
+    assert_eq!(d.leased_to("slow"), 40);
+    let mut token = 2;
+    let mut most_slow_held = 40;
+    // Until fast finds nothing left to do.
+    loop {
+        token += 1;
+        let done = ask(&mut d, token, "fast");
+        if done.is_empty() {
+            break;
+        }
+        for work in done {
+            d.on_results(&results_of("fast", &work), t0);
+        }
+        token += 1;
+        slow_held.extend(ask(&mut d, token, "slow"));
+        most_slow_held = most_slow_held.max(d.leased_to("slow"));
+    }
+    // Slow may hold half its share of the unfinished items (a quarter of them, with two
+    // evaluators) or two grains, whichever is more: it got nothing beyond its first lease, and
+    // fast did the other 120. With its whole share, slow would have taken 12 more of them.
+    assert_eq!(most_slow_held, 40);
+    assert_eq!(d.remaining(), 40);
+    for work in slow_held {
+        d.on_results(&results_of("slow", &work), t0);
+    }
+    assert_eq!(d.take_results().unwrap(), expected(160));
+}
+
+#[test]
+fn a_node_keeps_a_grain_queued_for_each_thread_at_the_end_of_a_batch() {
+    // A node of two threads stepping designs in fours, beside another evaluator, at the end of a
+    // batch of 32: a quarter of the unfinished items is 8, but it may hold two grains a thread,
+    // so that each thread has its next grain at hand when it finishes one.
+    let t0 = Instant::now();
+    let mut d = dispatcher();
+    d.on_evaluator_joined("node");
+    d.on_evaluator_joined("other");
+    let node = |max: u32| request_of_node("node", max, 32, 4, 2);
+    assert!(d
+        .on_work_request(1, &request_in_grains("other", 96, 96, 4), t0)
+        .is_empty());
+    assert!(d.on_work_request(2, &node(32), t0).is_empty());
+    // Both wait when the batch comes: each gets its guided share, 32 / 4 = 8 and 24 / 4 = 6
+    // rounded up to whole grains.
+    let served: Vec<(u32, usize)> = (d.submit(&batch(32), t0).unwrap().into_iter())
+        .map(|(token, a)| (token, work_of(a).items.len()))
+        .collect();
+    assert_eq!(served, vec![(1, 8), (2, 8)]);
+    let mut ask = |token: u32| -> usize {
+        let replies = d.on_work_request(token, &node(32), t0);
+        replies
+            .into_iter()
+            .map(|(_, a)| work_of(a).items.len())
+            .sum()
+    };
+    // Then a grain at a time, to 16; the last 8 wait for whoever runs out first.
+    assert_eq!(ask(3), 4);
+    assert_eq!(ask(4), 4);
+    assert_eq!(ask(5), 0);
+    assert_eq!(d.leased_to("node"), 16);
+}
+
+#[test]
+fn an_evaluator_alone_may_hold_its_whole_share() {
+    // With nobody else to run out, a node's threads share its queue: it may hold all it has room
+    // for.
+    let t0 = Instant::now();
+    let mut d = dispatcher();
+    d.on_evaluator_joined("node");
+    assert!(d.submit(&batch(32), t0).unwrap().is_empty());
+    let mut held = 0;
+    for token in 1..=4 {
+        let replies = d.on_work_request(token, &request_of_node("node", 32, 32, 4, 2), t0);
+        held += replies
+            .into_iter()
+            .map(|(_, a)| work_of(a).items.len())
+            .sum::<usize>();
+    }
+    assert_eq!(held, 32);
+    assert_eq!(d.leased_to("node"), 32);
 }
 
 #[test]
