@@ -226,9 +226,11 @@ async fn a_result_whose_lease_is_not_done_goes_after_the_hold() {
     let node = EvaluatorNode::start(client_session(&endpoint).await, o, builder)
         .await
         .unwrap();
+    // The monitor first: the spawned batch holds `ev`'s lock until its last result, which waits
+    // for the gate this test opens.
+    let m = ev.lock().unwrap().monitor();
     let requests = batch(0, 32);
     let all = tokio::spawn(evaluate(ev.clone(), requests.clone()));
-    let m = ev.lock().unwrap().monitor();
     wait_until("the first result, alone, while its lease waits", T, || {
         m.counters().results >= 1
     })
