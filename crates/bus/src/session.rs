@@ -137,7 +137,6 @@ const ZENOH_RUNTIME: &str = "ZENOH_RUNTIME";
 /// What Zenoh reads from `ZENOH_RUNTIME`: a setting for each of its runtimes, each optional.
 #[derive(serde::Deserialize)]
 #[serde(deny_unknown_fields)]
-#[allow(dead_code)] // read only to be checked
 struct ZenohRuntimes {
     #[serde(default)]
     app: Option<zenoh_runtime::RuntimeParam>,
@@ -151,20 +150,38 @@ struct ZenohRuntimes {
     net: Option<zenoh_runtime::RuntimeParam>,
 }
 
-/// Parses `value` as Zenoh does (RON with implicit `Some`), where Zenoh would panic on an error.
+/// Parses `value` as Zenoh does (RON with implicit `Some`) and checks the thread counts, which
+/// tokio refuses to be 0: Zenoh would panic on either.
 fn check_zenoh_runtime(value: &str) -> Result<(), BusError> {
-    ron::Options::default()
+    let wrong = |why: String| {
+        BusError::Config(format!(
+            "{ZENOH_RUNTIME}={value:?} is not a Zenoh runtime setting: {why}; write it as \
+             '(app: (worker_threads: 2), rx: (handover: app))' with the runtimes app, acc, tx, rx \
+             and net, use '()' for Zenoh's defaults, or unset it to run Zenoh on one thread \
+             (docs/guide/deployment.md)"
+        ))
+    };
+    let runtimes = ron::Options::default()
         .with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
         .from_str::<ZenohRuntimes>(value)
-        .map(|_| ())
-        .map_err(|e| {
-            BusError::Config(format!(
-                "{ZENOH_RUNTIME}={value:?} is not a Zenoh runtime setting: {e}; write it as \
-                 '(app: (worker_threads: 2), rx: (handover: app))' with the runtimes app, acc, \
-                 tx, rx and net, use '()' for Zenoh's defaults, or unset it to run Zenoh on one \
-                 thread (docs/guide/deployment.md)"
-            ))
-        })
+        .map_err(|e| wrong(e.to_string()))?;
+    let named = [
+        ("app", runtimes.app),
+        ("acc", runtimes.acc),
+        ("tx", runtimes.tx),
+        ("rx", runtimes.rx),
+        ("net", runtimes.net),
+    ];
+    for (name, param) in named {
+        let Some(param) = param else { continue };
+        if param.worker_threads == 0 || param.max_blocking_threads == 0 {
+            return Err(wrong(format!(
+                "{name} has worker_threads {} and max_blocking_threads {}, and both must be at least 1",
+                param.worker_threads, param.max_blocking_threads
+            )));
+        }
+    }
+    Ok(())
 }
 
 fn json_list(items: &[String]) -> String {
@@ -189,6 +206,8 @@ mod tests {
             ("(rx: (handover: nowhere))", "nowhere"),
             ("(app: (worker_threads: -1))", "worker_threads"),
             ("app: 2", "ZENOH_RUNTIME"),
+            ("(rx: (worker_threads: 0))", "rx has worker_threads 0"),
+            ("(tx: (max_blocking_threads: 0))", "max_blocking_threads 0"),
         ] {
             let message = check_zenoh_runtime(bad).unwrap_err().to_string();
             assert!(

@@ -950,10 +950,10 @@ impl<T> Dispatcher<T> {
     }
 
     /// How many items `evaluator` may be granted now: what it asks, what its declared capacity
-    /// leaves, its guided share of the queue and (half) its share of the unfinished items, both counted
-    /// in its grains (the items a thread of it evaluates together), and whole grains of that
-    /// while it may have more than one: an evaluator that steps designs in lanes of 4 and gets 3
-    /// runs two lanes and one alone, at about 1.7 times the cost of each in a full group.
+    /// leaves, its guided share of the queue and (half) its share of the unfinished items, both
+    /// counted in its grains (the items a thread of it evaluates together), and whole grains of
+    /// that while it may have more than one: an evaluator that steps designs in lanes of 4 and
+    /// gets 3 runs two lanes and one alone, at about 1.7 times the cost of each in a full group.
     fn allowance(&self, evaluator: &Arc<str>, max_items: usize, now: Instant) -> usize {
         let Some(e) = self.evaluators.get(evaluator) else {
             return 0;
