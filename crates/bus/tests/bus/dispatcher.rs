@@ -132,6 +132,19 @@ fn take(d: &mut Dispatcher<u32>, token: u32, evaluator: &str, max: u32, now: Ins
     work_of(answer)
 }
 
+/// The non-empty work `request` gets now (nothing if it is parked).
+fn granted(d: &mut Dispatcher<u32>, token: u32, request: &[u8], now: Instant) -> Vec<WorkBatch> {
+    (d.on_work_request(token, request, now).into_iter())
+        .map(|(_, answer)| work_of(answer))
+        .filter(|work| !work.items.is_empty())
+        .collect()
+}
+
+/// How many items `works` hold in all.
+fn items_in(works: &[WorkBatch]) -> usize {
+    works.iter().map(|w| w.items.len()).sum()
+}
+
 #[test]
 fn one_evaluator_completes_a_batch_in_order() {
     let t0 = Instant::now();
@@ -257,12 +270,8 @@ fn the_last_items_of_a_batch_wait_for_whoever_runs_out_first() {
     // holds when the queue runs dry is what fast waits for at the batch's end.
     let t0 = Instant::now();
     let mut d = dispatcher();
-    let ask = |d: &mut Dispatcher<u32>, token: u32, e: &str| -> Vec<WorkBatch> {
-        (d.on_work_request(token, &request_in_grains(e, 96, 96, 4), t0)
-            .into_iter())
-        .map(|(_, answer)| work_of(answer))
-        .filter(|work| !work.items.is_empty())
-        .collect()
+    let ask = |d: &mut Dispatcher<u32>, token: u32, e: &str| {
+        granted(d, token, &request_in_grains(e, 96, 96, 4), t0)
     };
     d.on_evaluator_joined("slow");
     d.on_evaluator_joined("fast");
@@ -326,13 +335,7 @@ fn a_node_keeps_a_grain_queued_for_each_thread_at_the_end_of_a_batch() {
         .map(|(token, a)| (token, work_of(a).items.len()))
         .collect();
     assert_eq!(served, vec![(1, 8), (2, 8)]);
-    let mut ask = |token: u32| -> usize {
-        let replies = d.on_work_request(token, &node(32), t0);
-        replies
-            .into_iter()
-            .map(|(_, a)| work_of(a).items.len())
-            .sum()
-    };
+    let mut ask = |token: u32| items_in(&granted(&mut d, token, &node(32), t0));
     // Then a grain at a time, to 16; the last 8 wait for whoever runs out first.
     assert_eq!(ask(3), 4);
     assert_eq!(ask(4), 4);
@@ -350,11 +353,12 @@ fn an_evaluator_alone_may_hold_its_whole_share() {
     assert!(d.submit(&batch(32), t0).unwrap().is_empty());
     let mut held = 0;
     for token in 1..=4 {
-        let replies = d.on_work_request(token, &request_of_node("node", 32, 32, 4, 2), t0);
-        held += replies
-            .into_iter()
-            .map(|(_, a)| work_of(a).items.len())
-            .sum::<usize>();
+        held += items_in(&granted(
+            &mut d,
+            token,
+            &request_of_node("node", 32, 32, 4, 2),
+            t0,
+        ));
     }
     assert_eq!(held, 32);
     assert_eq!(d.leased_to("node"), 32);
