@@ -137,7 +137,12 @@ pub async fn run_evaluator(args: EvaluatorArgs, builder: ProblemBuilder) -> Resu
     if let Err(e) = session.close().await {
         tracing::debug!(error = %e, "session close");
     }
-    tracing::info!(evaluated = stats.evaluated, "evaluator stopped");
+    tracing::info!(
+        evaluated = stats.evaluated,
+        work_replies = stats.work_replies,
+        result_messages = stats.published,
+        "evaluator stopped"
+    );
     match fatal {
         Some(reason) => Err(BusError::Config(reason)),
         None => Ok(()),

@@ -1,9 +1,10 @@
 //! The evaluator loop: pull work from the coordinator, compute fitness on K threads, publish it.
 //!
 //! Three parts, so that no simulation ever runs on a Zenoh thread:
-//! - a fetch task asks the work queryable for items whenever the local queue has room for at
-//!   least half its target (`threads × prefetch_per_thread`), so the next items are already here
-//!   when a thread finishes (never idle), and a fast evaluator asks more often and gets more;
+//! - a fetch task asks the work queryable for items once what the node holds would last its
+//!   threads only a few round trips ([`super::pace`]; at most half its target, `threads ×
+//!   prefetch_per_thread`), so the next items are already here when a thread finishes (never
+//!   idle), and a fast evaluator asks more often and gets more;
 //! - K plain OS threads take items (as many of one problem at a time as it evaluates together,
 //!   [`Problem::batch_size`]) and run `Problem::evaluate_values_many`;
 //! - a send task batches whatever fitness values are ready into one message.
@@ -45,6 +46,7 @@ use zenoh::Session;
 use super::dispatcher::whole_grains;
 use super::holding::Holding;
 use super::keys::RunKeys;
+use super::pace::{self, ItemTime, RoundTrips};
 use super::wire::{
     self, Header, Refusal, ResultBatch, ResultItem, SpecReply, WorkBatch, WorkItem, WorkRequest,
 };
@@ -55,12 +57,6 @@ use dlga_ga::problem::Problem;
 /// Items a node holds at most, running or queued: `prefetch_per_thread` for each thread.
 fn target(threads: usize, prefetch_per_thread: usize) -> usize {
     threads * prefetch_per_thread.max(1)
-}
-
-/// What the node may hold before it asks for more: half its [`target`] free.
-fn low_water(threads: usize, prefetch_per_thread: usize) -> usize {
-    let target = target(threads, prefetch_per_thread);
-    target - target.div_ceil(2)
 }
 
 /// Builds the problem from the spec text served by the coordinator (the project TOML). The
@@ -104,8 +100,8 @@ pub struct EvaluatorOptions {
 /// Items an evaluator thread holds by default: 24 batches of the most genomes a problem
 /// evaluates together (the driveline's designs stepped in four lanes). Two would do to find a
 /// whole batch queued behind the one a thread runs, but every lease costs both ends their
-/// messages' wake-ups: with leases of 16 instead of 4 (the node asks when half its slots are
-/// free), two evaluator processes on the paper problem kept their cores 75 to 77 % busy with
+/// messages' wake-ups: with leases of 16 instead of 4 (the node then asked when half its slots
+/// were free), two evaluator processes on the paper problem kept their cores 75 to 77 % busy with
 /// simulations instead of 65 to 67 %, and with 96 instead of 32 items the coordinator took about
 /// a fifth less CPU and the evaluators' other threads a quarter less
 /// (docs/guide/benchmarks.md#distributed-efficiency). The dispatcher's guided shares, not this,
@@ -210,8 +206,11 @@ struct Lease {
 }
 
 /// Longest a result waits by default for the rest of its lease before it is sent anyway
-/// ([`Holding`]): slower objectives still report every 20 ms.
-pub const DEFAULT_RESULT_HOLD: Duration = Duration::from_millis(20);
+/// ([`Holding`]): slower objectives still report every 200 ms, and each report extends the
+/// lease (30 s by default). Since the node asks for more work only when its items would last a
+/// few round trips, a lease of the paper problem lasts 20 ms and more, and a hold of 20 ms sent
+/// many of them in two halves.
+pub const DEFAULT_RESULT_HOLD: Duration = Duration::from_millis(200);
 
 /// What becomes of one leased item: its fitness, or given back.
 enum Outcome {
@@ -278,8 +277,10 @@ struct Local {
     ready: Condvar,
     /// Items queued or being evaluated.
     outstanding: AtomicUsize,
-    /// The fetch task asks for more once `outstanding` is at most this (half the target free).
-    low_water: usize,
+    /// The fetch task asks for more once `outstanding` is at most this ([`pace::low_water`]).
+    low_water: AtomicUsize,
+    /// How long the workers take per item, for [`pace::low_water`].
+    item_time: ItemTime,
     /// Signalled by a worker when the items it finished leave `outstanding` at `low_water` or
     /// below: the fetch task is woken only when it will ask, not by every batch done (each
     /// wake-up is a context switch on cores that the workers keep busy).
@@ -350,8 +351,9 @@ impl EvaluatorNode {
             .map_err(|e| BusError::Zenoh(format!("cannot declare the results publisher: {e}")))?;
 
         let stats = stats.0.clone();
+        let target = target(options.threads, options.prefetch_per_thread);
         let local = Arc::new(Local {
-            low_water: low_water(options.threads, options.prefetch_per_thread),
+            low_water: AtomicUsize::new(pace::low_water(target, options.threads, 1, None, None)),
             ..Local::default()
         });
         let (stop, stop_rx) = watch::channel(false);
@@ -509,12 +511,14 @@ fn work(local: &Local, stats: &Stats, tx: &Outcomes) {
         };
         let problem = &batch[0].problem;
         let genomes: Vec<&[f64]> = batch.iter().map(|j| j.item.genes.as_slice()).collect();
+        let started = Instant::now();
         // A problem that panics on some genome gives a failed evaluation, not a dead thread.
         let results = evaluate_guarded(
             &genomes,
             |g| problem.evaluate_values_many(g),
             || (f64::NAN, Vec::new()),
         );
+        local.item_time.record(started.elapsed(), batch.len());
         let outcomes: Vec<(Lease, Outcome)> = (batch.iter().zip(results))
             .map(|(job, (fitness, extra))| {
                 bump(&stats.evaluated);
@@ -539,7 +543,7 @@ fn work(local: &Local, stats: &Stats, tx: &Outcomes) {
             return;
         }
         let before = local.outstanding.fetch_sub(batch.len(), Ordering::AcqRel);
-        if before - batch.len() <= local.low_water {
+        if before - batch.len() <= local.low_water.load(Ordering::Relaxed) {
             local.room.notify_one();
         }
     }
@@ -671,6 +675,8 @@ struct Fetcher {
 struct Round {
     /// A valid work batch of this run came (even an empty one).
     answered: bool,
+    /// Items that came.
+    items: usize,
     /// The last permanent refusal of this run.
     refusal: Option<Refusal>,
     /// The last transient failure: a Zenoh error (e.g. `Timeout`), an error reply that is not a
@@ -717,7 +723,7 @@ async fn coordinator_arrived(
 impl Fetcher {
     async fn run(mut self, mut stop: watch::Receiver<bool>) {
         let target = target(self.options.threads, self.options.prefetch_per_thread);
-        let low_water = self.local.low_water;
+        let mut round_trips = RoundTrips::default();
         let (first_backoff, last_backoff) = self.options.backoff;
         let mut backoff = first_backoff;
         // Coordinators of the run that arrive: each ends a back-off at once. With history: a
@@ -738,7 +744,15 @@ impl Fetcher {
         // Transient failures since the last answered query (logged once per burst).
         let mut burst = 0u64;
         loop {
-            // Wait for room: ask only when at least half the target is free.
+            // Wait for room: ask only when what is held would last a few round trips.
+            let low_water = pace::low_water(
+                target,
+                self.options.threads,
+                self.grain(),
+                round_trips.typical(),
+                self.local.item_time.get(),
+            );
+            self.local.low_water.store(low_water, Ordering::Relaxed);
             loop {
                 let notified = self.local.room.notified();
                 if self.local.outstanding.load(Ordering::Acquire) <= low_water {
@@ -755,6 +769,7 @@ impl Fetcher {
             let want = target - self.local.outstanding.load(Ordering::Acquire).min(target);
             // Whole batches of what its threads evaluate together, where there is room for one.
             let want = whole_grains(want, self.grain());
+            let asked = Instant::now();
             // Results held back go first, so that the coordinator counts what this node really
             // holds when it sizes the lease.
             let (done, flushed) = oneshot::channel();
@@ -772,6 +787,9 @@ impl Fetcher {
                 return;
             }
             if round.answered {
+                if round.items > 0 {
+                    round_trips.record(asked.elapsed());
+                }
                 backoff = first_backoff;
                 if burst > 0 {
                     tracing::info!(errors = burst, "work queries answered again");
@@ -906,6 +924,7 @@ impl Fetcher {
                         Ok(batch) => {
                             bump(&self.stats.work_replies);
                             round.answered = true;
+                            round.items += batch.items.len();
                             self.enqueue(batch).await;
                         }
                         Err(e) => {

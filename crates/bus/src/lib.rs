@@ -8,7 +8,8 @@
 //! - [`session`]: opening a Zenoh session from endpoints and an optional Zenoh config file;
 //!   `certificate`: when this process's own TLS certificate expires (refused before, said when).
 //! - [`evaluator`]: the evaluator node: pull work, evaluate on K threads, publish fitness;
-//!   `holding`: which of its results wait for the rest of their lease (no I/O, no clock).
+//!   `holding`: which of its results wait for the rest of their lease, `pace`: when it asks for
+//!   more work (both no I/O, no clock).
 //! - [`coordinator`]: [`ZenohEvaluator`], the GA's `BatchEvaluator` over the bus; `local`: its own
 //!   evaluator threads, restarted if they stop.
 //! - [`migrants`]: [`MigrantBus`], migrants between coordinator processes that split a run's
@@ -32,6 +33,7 @@ mod holding;
 pub mod keys;
 mod local;
 pub mod migrants;
+mod pace;
 pub mod roster;
 pub mod session;
 pub mod status;
