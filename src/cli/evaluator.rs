@@ -141,6 +141,7 @@ pub async fn run_evaluator(args: EvaluatorArgs, builder: ProblemBuilder) -> Resu
         evaluated = stats.evaluated,
         work_replies = stats.work_replies,
         result_messages = stats.published,
+        results_with_requests = stats.carried,
         "evaluator stopped"
     );
     match fatal {

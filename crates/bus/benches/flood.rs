@@ -159,6 +159,7 @@ async fn flood_requests() {
                     capacity: u32::MAX,
                     host: "elsewhere".into(),
                     grain: 1,
+                    results: Vec::new(),
                 })
                 .unwrap()
             })

@@ -808,8 +808,17 @@ fn serve_work(query: Query, shared: &Shared, key: &str, run_id: &str) {
         answer(key, query, Answer::Refused(refusal));
         return;
     }
+    let now = Instant::now();
     let mut d = shared.lock();
-    let replies = d.on_work_request(query, &payload, Instant::now());
+    let Some(mut request) = d.decode_work_request(&payload) else {
+        return;
+    };
+    // The results it carries first, as on the results key: the lease counts what they free.
+    let mut replies = Vec::new();
+    for batch in std::mem::take(&mut request.results) {
+        replies.extend(take_in(&mut d, shared, &batch, now));
+    }
+    replies.extend(d.on_request(query, request, now));
     let newcomers = d.take_newcomers();
     drop(d);
     for (query, reply) in replies {
@@ -820,15 +829,30 @@ fn serve_work(query: Query, shared: &Shared, key: &str, run_id: &str) {
     }
 }
 
-/// Takes a result batch into the dispatcher, on the Zenoh thread that hands it over, wakes the
-/// GA when the batch is complete and sends the replies the freed items allow ([`answer`]).
+/// Takes a result batch into the dispatcher, on the Zenoh thread that hands it over, and sends
+/// the replies the freed items allow ([`answer`]).
 fn take_results(sample: &zenoh::sample::Sample, shared: &Shared, key: &str) {
     let payload = sample.payload().to_bytes();
-    let now = Instant::now();
     let mut d = shared.lock();
-    let sender = d.authentic_sender(&payload);
+    let replies = take_in(&mut d, shared, &payload, Instant::now());
+    drop(d);
+    for (query, reply) in replies {
+        answer(key, query, reply);
+    }
+}
+
+/// Result batch `payload` (published, or carried by a work request) into the locked dispatcher
+/// `d` and the roster; wakes the GA when its batch is complete. Returns the replies to parked
+/// requests that the freed items allow.
+fn take_in(
+    d: &mut Dispatcher<Query>,
+    shared: &Shared,
+    payload: &[u8],
+    now: Instant,
+) -> Vec<Reply<Query>> {
+    let sender = d.authentic_sender(payload);
     let before = d.counters().clone();
-    let replies = d.on_results(&payload, now);
+    let replies = d.on_results(payload, now);
     if let Some(sender) = sender {
         shared
             .roster
@@ -839,10 +863,7 @@ fn take_results(sample: &zenoh::sample::Sample, shared: &Shared, key: &str) {
     if d.has_work_for_the_ga() {
         shared.done.notify_all();
     }
-    drop(d);
-    for (query, reply) in replies {
-        answer(key, query, reply);
-    }
+    replies
 }
 
 /// Follows evaluators' liveliness tokens: a vanished token re-issues its leases at once; tokens

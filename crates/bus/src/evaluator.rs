@@ -143,7 +143,10 @@ pub struct EvaluatorStats {
     pub transient_errors: u64,
     /// Permanent refusals received (each counts; only a long run of nothing else ends the node).
     pub refusals: u64,
+    /// Result batches published on the results key.
     pub published: u64,
+    /// Result batches carried by a work request instead (those held when the node asked).
+    pub carried: u64,
 }
 
 /// Reads an [`EvaluatorNode`]'s figures from anywhere.
@@ -170,6 +173,7 @@ struct Stats {
     transient_errors: AtomicU64,
     refusals: AtomicU64,
     published: AtomicU64,
+    carried: AtomicU64,
 }
 
 impl Stats {
@@ -188,6 +192,7 @@ impl Stats {
             transient_errors: g(&self.transient_errors),
             refusals: g(&self.refusals),
             published: g(&self.published),
+            carried: g(&self.carried),
         }
     }
 }
@@ -219,11 +224,13 @@ enum Outcome {
 }
 
 /// What the send task is handed: the outcomes of one worker's batch (or of items given back)
-/// and when they were ready, or, before a work request, a call to send everything it holds and
-/// say when that is done.
+/// and when they were ready; before a work request, a call for everything it holds, encoded,
+/// for the request to carry (one message instead of two, and the coordinator counts them before
+/// it sizes the lease); or result batches a request could not carry after all, to publish.
 enum ToSend {
     Outcomes(Vec<(Lease, Outcome)>, Instant),
-    Flush(oneshot::Sender<()>),
+    Flush(oneshot::Sender<Vec<Vec<u8>>>),
+    Publish(Vec<Vec<u8>>),
 }
 
 /// The way to the send task. While it holds outcomes back it is woken only by what it must send
@@ -568,9 +575,10 @@ fn yield_to_messages() {
     }
 }
 
-/// Publishes fitness values and items given back, one message per work reply they came in
+/// Sends fitness values and items given back, one result batch per work reply they came in
 /// (spec and ticket), as [`Holding`] lets them go: when all of the reply's items are done, when
-/// the first of them has waited `hold`, before the node asks for more work, or when it stops.
+/// the first of them has waited `hold`, or when it stops (published on the results key), and
+/// before the node asks for more work (handed to the request, which carries them).
 async fn send_results(
     publisher: zenoh::pubsub::Publisher<'static>,
     header: Header,
@@ -595,7 +603,8 @@ async fn send_results(
             }
         };
         let now = Instant::now();
-        let mut flushed = Vec::new();
+        let mut flush = None;
+        let mut to_publish = Vec::new();
         for message in ready.drain(..) {
             match message {
                 ToSend::Outcomes(outcomes, at) => {
@@ -603,10 +612,13 @@ async fn send_results(
                         holding.push(lease, lease.items, outcome, at);
                     }
                 }
-                ToSend::Flush(done) => flushed.push(done),
+                // One request at a time asks: a newer call finds nothing left for an older one.
+                ToSend::Flush(carry) => flush = Some(carry),
+                ToSend::Publish(batches) => to_publish.extend(batches),
             }
         }
-        for (lease, outcomes) in holding.take_due(now, !open || !flushed.is_empty()) {
+        let mut due = Vec::new();
+        for (lease, outcomes) in holding.take_due(now, !open || flush.is_some()) {
             let mut batch = ResultBatch {
                 header: header.clone(),
                 spec_hash: lease.spec_hash,
@@ -623,17 +635,26 @@ async fn send_results(
             }
             batch.mac = batch.expected_mac(lease.ticket);
             match wire::encode(&batch) {
-                Ok(bytes) => match publisher.put(bytes).await {
-                    Ok(()) => bump(&stats.published),
-                    Err(e) => {
-                        tracing::warn!(error = %e, "could not publish results; the coordinator will re-issue them")
-                    }
-                },
+                Ok(bytes) => due.push(bytes),
                 Err(e) => tracing::error!(error = %e, "could not encode results"),
             }
         }
-        for done in flushed {
-            let _ = done.send(());
+        match flush {
+            // A fetch task that has stopped asking leaves them to be published.
+            Some(carry) => {
+                if let Err(batches) = carry.send(due) {
+                    to_publish.extend(batches);
+                }
+            }
+            None => to_publish.extend(due),
+        }
+        for bytes in to_publish {
+            match publisher.put(bytes).await {
+                Ok(()) => bump(&stats.published),
+                Err(e) => {
+                    tracing::warn!(error = %e, "could not publish results; the coordinator will re-issue them")
+                }
+            }
         }
         if !open {
             return;
@@ -770,17 +791,18 @@ impl Fetcher {
             // Whole batches of what its threads evaluate together, where there is room for one.
             let want = whole_grains(want, self.grain());
             let asked = Instant::now();
-            // Results held back go first, so that the coordinator counts what this node really
-            // holds when it sizes the lease.
-            let (done, flushed) = oneshot::channel();
-            if self.outcomes.send(ToSend::Flush(done), true).is_ok() {
+            // Results held back go with the request, so that the coordinator counts what this
+            // node really holds when it sizes the lease.
+            let (carry, carried) = oneshot::channel();
+            let mut results = Vec::new();
+            if self.outcomes.send(ToSend::Flush(carry), true).is_ok() {
                 tokio::select! {
-                    _ = flushed => {}
+                    batches = carried => results = batches.unwrap_or_default(),
                     _ = stop.changed() => return,
                 }
             }
             let round = tokio::select! {
-                round = self.fetch(want) => round,
+                round = self.fetch(want, results) => round,
                 _ = stop.changed() => return,
             };
             if self.fatal.borrow().is_some() {
@@ -878,6 +900,13 @@ impl Fetcher {
         Ok(rx)
     }
 
+    /// Hands result batches that a work request could not carry to the send task, to publish.
+    fn publish_instead(&self, results: Vec<Vec<u8>>) {
+        if !results.is_empty() {
+            let _ = self.outcomes.send(ToSend::Publish(results), true);
+        }
+    }
+
     /// Items a thread evaluates together: the largest batch of the problems built so far (1
     /// before the first).
     fn grain(&self) -> usize {
@@ -887,8 +916,9 @@ impl Fetcher {
             .unwrap_or(1)
     }
 
-    /// One work query to every queryable of the work key; queues the work that came.
-    async fn fetch(&mut self, want: usize) -> Round {
+    /// One work query to every queryable of the work key, carrying the encoded result batches
+    /// `results` (published instead if the query cannot be sent); queues the work that came.
+    async fn fetch(&mut self, want: usize, results: Vec<Vec<u8>>) -> Round {
         let mut round = Round::default();
         let capacity = target(self.options.threads, self.options.prefetch_per_thread);
         let request = WorkRequest {
@@ -899,22 +929,27 @@ impl Fetcher {
             capacity: u32::try_from(capacity).unwrap_or(u32::MAX),
             host: self.host.clone(),
             grain: u32::try_from(self.grain()).unwrap_or(u32::MAX),
+            results,
         };
         let payload = match wire::encode(&request) {
             Ok(payload) => payload,
             Err(e) => {
+                self.publish_instead(request.results);
                 round.transient = Some(e.to_string());
                 return round;
             }
         };
+        let carried = request.results.len() as u64;
         let mut replies = match self.query_all(self.keys.work(), Some(payload)).await {
             Ok(r) => r,
             Err(e) => {
+                self.publish_instead(request.results);
                 bump(&self.stats.transient_errors);
                 round.transient = Some(format!("the query could not be sent: {e}"));
                 return round;
             }
         };
+        self.stats.carried.fetch_add(carried, Ordering::Relaxed);
         while let Some(reply) = replies.recv().await {
             match reply.result() {
                 Ok(sample) => {

@@ -18,7 +18,7 @@ use dlga_ga::evaluate::EvalRequest;
 /// the evaluator's capacity and host, and refusals name a missing token or an untrusted evaluator;
 /// 4: a result carries the further objectives and the constraint violation of a problem of several
 /// objectives).
-pub const PROTOCOL_VERSION: u16 = 5;
+pub const PROTOCOL_VERSION: u16 = 6;
 
 /// Upper bound of one encoded message (a work batch of a few thousand genomes fits easily, and a
 /// project TOML is far smaller); anything larger is refused before it is decoded.
@@ -102,6 +102,10 @@ pub struct WorkRequest {
     /// the problem): the coordinator leases whole multiples of it while the queue allows, so
     /// that designs stepped together in lanes come in full groups.
     pub grain: u32,
+    /// Result batches the node held when it asked, each encoded as it would be published on the
+    /// results key (with its own MAC): one message instead of two, and the coordinator takes
+    /// them in before it sizes the lease, so that it counts what the node really holds.
+    pub results: Vec<Vec<u8>>,
 }
 
 /// The key of one individual: results are matched, and duplicates dropped, by it.

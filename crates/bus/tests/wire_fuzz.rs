@@ -111,6 +111,7 @@ fn decoders() -> Vec<Decoder> {
         capacity: 2,
         host: "a-host".into(),
         grain: 1,
+        results: vec![vec![0xab; 5]],
     };
     let work = |n: u32| WorkBatch {
         header: header(),

@@ -493,23 +493,44 @@ impl<T> Dispatcher<T> {
         self.counters.rejected += 1;
     }
 
-    /// A work request (the payload of a query on the work key) arrived. Returns the replies (the
-    /// request's own, unless it is parked, and that of a request of the same evaluator it
-    /// replaces); a malformed request drops `token` unanswered.
+    /// A work request (the payload of a query on the work key) arrived: the result batches it
+    /// carries are taken in first, as if they had come on the results key (they count whatever
+    /// the request itself gets: a refusal, a lease, a place in the line), so that the lease is
+    /// sized by what the node holds. Returns the replies (those the results free for parked
+    /// requests, the request's own, unless it is parked, and that of a request of the same
+    /// evaluator it replaces); a malformed request drops `token` unanswered.
     pub fn on_work_request(&mut self, token: T, payload: &[u8], now: Instant) -> Vec<Reply<T>> {
-        let request = match wire::decode::<WorkRequest>(payload) {
-            Ok(r) if r.header.check_run(&self.run_id).is_ok() => r,
+        let Some(mut request) = self.decode_work_request(payload) else {
+            return Vec::new();
+        };
+        let mut replies = Vec::new();
+        for batch in std::mem::take(&mut request.results) {
+            replies.extend(self.on_results(&batch, now));
+        }
+        replies.extend(self.on_request(token, request, now));
+        replies
+    }
+
+    /// The work request in `payload`, if it is one of this run (else counted as rejected).
+    pub fn decode_work_request(&mut self, payload: &[u8]) -> Option<WorkRequest> {
+        match wire::decode::<WorkRequest>(payload) {
+            Ok(r) if r.header.check_run(&self.run_id).is_ok() => Some(r),
             Ok(r) => {
                 tracing::warn!(run = %r.header.run_id, "work request for another run refused");
                 self.counters.rejected += 1;
-                return Vec::new();
+                None
             }
             Err(e) => {
                 tracing::warn!(error = %e, "work request refused");
                 self.counters.rejected += 1;
-                return Vec::new();
+                None
             }
-        };
+        }
+    }
+
+    /// A decoded work request of this run, whose result batches were taken in already (see
+    /// [`Dispatcher::on_work_request`]).
+    pub fn on_request(&mut self, token: T, request: WorkRequest, now: Instant) -> Vec<Reply<T>> {
         let id = request.evaluator.as_str();
         if self.evaluators.is_untrusted(id) {
             self.counters.untrusted += 1;

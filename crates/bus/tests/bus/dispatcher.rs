@@ -78,6 +78,7 @@ fn request_of_node(
         capacity,
         host: format!("host-of-{evaluator}"),
         grain,
+        results: Vec::new(),
     })
     .unwrap()
 }
@@ -160,6 +161,52 @@ fn one_evaluator_completes_a_batch_in_order() {
     assert_eq!(d.take_results().unwrap(), expected(10));
     assert_eq!(d.counters().results, 10);
     assert_eq!(d.counters().duplicates, 0);
+}
+
+#[test]
+fn the_results_a_work_request_carries_count_as_published_ones() {
+    let t0 = Instant::now();
+    let carrying = |evaluator: &str, results: Vec<Vec<u8>>| {
+        wire::encode(&WorkRequest {
+            header: Header::new(RUN),
+            evaluator: evaluator.into(),
+            max_items: 8,
+            threads: 1,
+            capacity: 8,
+            host: String::new(),
+            grain: 1,
+            results,
+        })
+        .unwrap()
+    };
+    let mut d = dispatcher();
+    d.on_evaluator_joined("a");
+    d.submit(&batch(16), t0).unwrap();
+    let first = granted(&mut d, 1, &carrying("a", Vec::new()), t0);
+    assert_eq!(items_in(&first), 8, "its whole capacity");
+    // Holding its whole capacity, it gets more only because the results it carries are taken
+    // in first: the guided share of the 8 left.
+    let second = granted(
+        &mut d,
+        2,
+        &carrying("a", vec![results_of("a", &first[0])]),
+        t0,
+    );
+    assert_eq!(items_in(&second), 4);
+    assert_eq!(d.counters().results, 8);
+    // Carried results are checked as published ones: under another MAC none is kept.
+    let forged = signed("a", second[0].ticket ^ 1, true_results(&second[0]));
+    let third = granted(&mut d, 3, &carrying("a", vec![forged]), t0);
+    assert_eq!(d.counters().results, 8);
+    let mut held = [second, third].concat();
+    let mut token = 4;
+    while !d.is_complete() {
+        let results = held.iter().map(|work| results_of("a", work)).collect();
+        held = granted(&mut d, token, &carrying("a", results), t0);
+        token += 1;
+        assert!(token < 100, "the batch never completed");
+    }
+    assert_eq!(d.take_results().unwrap(), expected(16));
 }
 
 #[test]
@@ -493,6 +540,7 @@ fn bad_messages_are_refused_and_counted() {
         capacity: 1,
         host: String::new(),
         grain: 1,
+        results: Vec::new(),
     })
     .unwrap();
     let oversized = vec![0u8; wire::MAX_MESSAGE_BYTES + 1];

@@ -176,6 +176,7 @@ fn request(evaluator: &str, max_items: u32) -> Vec<u8> {
         capacity: u32::MAX,
         host: "elsewhere".into(),
         grain: 1,
+        results: Vec::new(),
     })
     .unwrap()
 }
@@ -308,6 +309,7 @@ async fn a_hog_cannot_hold_a_run_still() {
                 capacity: u32::MAX,
                 host: "hog".into(),
                 grain: 1,
+                results: Vec::new(),
             })
             .unwrap();
             tokio::spawn(async move {

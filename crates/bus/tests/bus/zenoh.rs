@@ -150,8 +150,13 @@ async fn results_held_for_their_lease_all_arrive() {
     }
     let stats = node.stats();
     assert_eq!(stats.evaluated, 360);
-    // Results went by the lease, not by the evaluation (one at a time for this problem).
-    assert!(stats.published < stats.evaluated / 2, "{stats:?}");
+    // Results went by the lease, not by the evaluation (one at a time for this problem), and
+    // those held when the node asked for more went with its work request.
+    assert!(
+        stats.published + stats.carried < stats.evaluated / 2,
+        "{stats:?}"
+    );
+    assert!(stats.carried > 0, "{stats:?}");
     node.stop().await;
 }
 
@@ -346,6 +351,7 @@ async fn evaluator_closed_mid_batch_loses_nothing() {
                 capacity: 50,
                 host: "thief-host".into(),
                 grain: 1,
+                results: Vec::new(),
             })
             .unwrap();
             let replies = thief
@@ -559,6 +565,7 @@ async fn other_protocol_version_is_refused_with_both_versions_named() {
         capacity: 4,
         host: String::new(),
         grain: 1,
+        results: Vec::new(),
     };
     request.header.version = wire::PROTOCOL_VERSION + 1;
     let payload = wire::encode(&request).unwrap();
