@@ -7,7 +7,8 @@
 //!   idle), and a fast evaluator asks more often and gets more;
 //! - K plain OS threads take items (as many of one problem at a time as it evaluates together,
 //!   [`Problem::batch_size`]) and run `Problem::evaluate_values_many`;
-//! - a send task batches whatever fitness values are ready into one message.
+//! - a send task batches whatever fitness values are ready into one message, and hands what it
+//!   holds when the node asks for more work to the fetch task, whose request carries it.
 //!
 //! The problem is not configured locally: the first item with an unknown spec hash makes the
 //! fetch task ask the coordinator's spec queryable for the text, check that it hashes to the
@@ -801,6 +802,8 @@ impl Fetcher {
                     _ = stop.changed() => return,
                 }
             }
+            // A stop before the query is sent drops the results it carries: the node's token then
+            // goes, and the coordinator re-issues their items at once.
             let round = tokio::select! {
                 round = self.fetch(want, results) => round,
                 _ = stop.changed() => return,
