@@ -810,15 +810,10 @@ fn serve_work(query: Query, shared: &Shared, key: &str, run_id: &str) {
     }
     let now = Instant::now();
     let mut d = shared.lock();
-    let Some(mut request) = d.decode_work_request(&payload) else {
-        return;
-    };
-    // The results it carries first, as on the results key: the lease counts what they free.
-    let mut replies = Vec::new();
-    for batch in std::mem::take(&mut request.results) {
-        replies.extend(take_in(&mut d, shared, &batch, now));
-    }
-    replies.extend(d.on_request(query, request, now));
+    // The results it carries as on the results key: the sender's figures, the GA woken.
+    let replies = d.on_work_request_with(query, &payload, now, |d, batch| {
+        take_in(d, shared, batch, now)
+    });
     let newcomers = d.take_newcomers();
     drop(d);
     for (query, reply) in replies {

@@ -500,19 +500,32 @@ impl<T> Dispatcher<T> {
     /// requests, the request's own, unless it is parked, and that of a request of the same
     /// evaluator it replaces); a malformed request drops `token` unanswered.
     pub fn on_work_request(&mut self, token: T, payload: &[u8], now: Instant) -> Vec<Reply<T>> {
+        self.on_work_request_with(token, payload, now, |d, batch| d.on_results(batch, now))
+    }
+
+    /// [`Dispatcher::on_work_request`], each carried result batch taken in by `take_in` (which
+    /// must pass it to [`Dispatcher::on_results`]): for the coordinator, which also notes the
+    /// sender's figures and wakes the GA when a batch is complete.
+    pub fn on_work_request_with(
+        &mut self,
+        token: T,
+        payload: &[u8],
+        now: Instant,
+        mut take_in: impl FnMut(&mut Self, &[u8]) -> Vec<Reply<T>>,
+    ) -> Vec<Reply<T>> {
         let Some(mut request) = self.decode_work_request(payload) else {
             return Vec::new();
         };
         let mut replies = Vec::new();
         for batch in std::mem::take(&mut request.results) {
-            replies.extend(self.on_results(&batch, now));
+            replies.extend(take_in(self, &batch));
         }
         replies.extend(self.on_request(token, request, now));
         replies
     }
 
     /// The work request in `payload`, if it is one of this run (else counted as rejected).
-    pub fn decode_work_request(&mut self, payload: &[u8]) -> Option<WorkRequest> {
+    fn decode_work_request(&mut self, payload: &[u8]) -> Option<WorkRequest> {
         match wire::decode::<WorkRequest>(payload) {
             Ok(r) if r.header.check_run(&self.run_id).is_ok() => Some(r),
             Ok(r) => {
@@ -528,9 +541,8 @@ impl<T> Dispatcher<T> {
         }
     }
 
-    /// A decoded work request of this run, whose result batches were taken in already (see
-    /// [`Dispatcher::on_work_request`]).
-    pub fn on_request(&mut self, token: T, request: WorkRequest, now: Instant) -> Vec<Reply<T>> {
+    /// A decoded work request of this run, whose result batches were taken in already.
+    fn on_request(&mut self, token: T, request: WorkRequest, now: Instant) -> Vec<Reply<T>> {
         let id = request.evaluator.as_str();
         if self.evaluators.is_untrusted(id) {
             self.counters.untrusted += 1;
