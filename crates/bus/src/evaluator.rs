@@ -7,8 +7,9 @@
 //!   idle), and a fast evaluator asks more often and gets more;
 //! - K plain OS threads take items (as many of one problem at a time as it evaluates together,
 //!   [`Problem::batch_size`]) and run `Problem::evaluate_values_many`;
-//! - a send task batches whatever fitness values are ready into one message, and hands what it
-//!   holds when the node asks for more work to the fetch task, whose request carries it.
+//! - a send task holds the fitness values back ([`Holding`]): it hands them to the fetch task
+//!   when the node asks for more work, whose request carries them, and publishes them in one
+//!   message when the node has none of that coordinator's items left (or they waited the hold).
 //!
 //! The problem is not configured locally: the first item with an unknown spec hash makes the
 //! fetch task ask the coordinator's spec queryable for the text, check that it hashes to the
@@ -34,7 +35,7 @@
 //! stop only a node that no coordinator of the run answers, which has nothing to do anyway.
 
 use std::collections::{HashMap, VecDeque};
-use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
@@ -88,8 +89,8 @@ pub struct EvaluatorOptions {
     /// up to the second. A coordinator of the run that arrives (its liveliness token) ends the
     /// wait at once, so a long wait costs nothing when a coordinator starts.
     pub backoff: (Duration, Duration),
-    /// Longest a result waits for the rest of its lease before it is sent anyway
-    /// ([`DEFAULT_RESULT_HOLD`]).
+    /// Longest a result waits for the node's next work request or its last item of that
+    /// coordinator before it is sent anyway ([`DEFAULT_RESULT_HOLD`]).
     pub result_hold: Duration,
     /// Answer coordinators that ask this process for its host and threads (the status's
     /// roster, [`super::roster::serve_info`]). The queryable is declared before the node's token,
@@ -202,20 +203,19 @@ fn bump(counter: &AtomicU64) {
     counter.fetch_add(1, Ordering::Relaxed);
 }
 
-/// Which work reply an item came in: its results go out under that spec and ticket, together
-/// once all `items` of the reply are done.
+/// Where an item's result goes: under the spec and ticket of the coordinator whose reply it came
+/// in, together with the rest of that coordinator's results held ([`Holding`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-struct Lease {
+struct Destination {
     spec_hash: u64,
     ticket: u128,
-    items: usize,
 }
 
-/// Longest a result waits by default for the rest of its lease before it is sent anyway
-/// ([`Holding`]): slower objectives still report every 200 ms, and each report extends the
-/// lease (30 s by default). Since the node asks for more work only when its items would last a
-/// few round trips, a lease of the paper problem lasts 20 ms and more, and a hold of 20 ms sent
-/// many of them in two halves.
+/// Longest a result waits by default for the node's next work request or its last item of that
+/// coordinator before it is sent anyway ([`Holding`]): slower objectives still report every
+/// 200 ms, and each report extends the lease (30 s by default). Since the node asks for more work
+/// only when its items would last a few round trips, a lease of the paper problem lasts 20 ms
+/// and more, and a hold of 20 ms sent many of them in two halves.
 pub const DEFAULT_RESULT_HOLD: Duration = Duration::from_millis(200);
 
 /// What becomes of one leased item: its fitness, or given back.
@@ -224,49 +224,77 @@ enum Outcome {
     Declined(wire::ItemKey),
 }
 
-/// What the send task is handed: the outcomes of one worker's batch (or of items given back)
-/// and when they were ready; before a work request, a call for everything it holds, encoded,
-/// for the request to carry (one message instead of two, and the coordinator counts them before
-/// it sizes the lease); or result batches a request could not carry after all, to publish.
+/// What the send task is handed: how many items of a destination were queued (before any of
+/// their outcomes); the outcomes of one worker's batch (or of items given back) and when they
+/// were ready; before a work request, a call for everything it holds, encoded, for the request
+/// to carry (one message instead of two, and the coordinator counts them before it sizes the
+/// lease); or result batches a request could not carry after all, to publish.
 enum ToSend {
-    Outcomes(Vec<(Lease, Outcome)>, Instant),
+    Leased(Destination, usize),
+    Outcomes(Vec<(Destination, Outcome)>, Instant),
     Flush(oneshot::Sender<Vec<Vec<u8>>>),
     Publish(Vec<Vec<u8>>),
 }
 
 /// The way to the send task. While it holds outcomes back it is woken only by what it must send
-/// at once (a lease done, a flush, items given back) or by its hold running out, and takes the
-/// rest of its messages then: a wake-up per batch done would be a context switch each on cores
-/// that the workers keep busy.
+/// at once (a destination's last item done, a flush, items given back) or by its hold running
+/// out, and takes the rest of its messages then: a wake-up per batch done would be a context
+/// switch each on cores that the workers keep busy.
 #[derive(Clone)]
 struct Outcomes {
     messages: mpsc::UnboundedSender<ToSend>,
-    urgent: Arc<Notify>,
+    signals: Arc<SendSignals>,
+}
+
+/// What wakes the send task, and when it sends every outcome as it comes.
+#[derive(Default)]
+struct SendSignals {
+    urgent: Notify,
+    /// A work query of this node is open. The coordinator may keep it until this node's results
+    /// show room (it leases no more than the node declared, counting items it has no result
+    /// for), as at a generation's end, so outcomes go as they come instead of when the node
+    /// runs dry.
+    asking: AtomicBool,
 }
 
 impl Outcomes {
-    /// Queues `message`, and wakes the send task if it is `urgent`; Err once the task is gone.
+    /// Queues `message`, and wakes the send task if it is `urgent` or the node is asking for
+    /// work; Err once the task is gone.
     fn send(&self, message: ToSend, urgent: bool) -> Result<(), ()> {
         self.messages.send(message).map_err(|_| ())?;
-        if urgent {
-            self.urgent.notify_one();
+        if urgent || self.asking() {
+            self.wake();
         }
         Ok(())
+    }
+
+    /// Wakes the send task for what was queued before.
+    fn wake(&self) {
+        self.signals.urgent.notify_one();
+    }
+
+    fn asking(&self) -> bool {
+        self.signals.asking.load(Ordering::Acquire)
+    }
+
+    /// Says whether a work query of this node is open.
+    fn set_asking(&self, asking: bool) {
+        self.signals.asking.store(asking, Ordering::Release);
     }
 }
 
 impl Drop for Outcomes {
     /// A sender that goes may be the last: the send task then sends what it holds and ends.
     fn drop(&mut self) {
-        self.urgent.notify_one();
+        self.wake();
     }
 }
 
 struct Job {
     problem: Arc<dyn Problem>,
-    lease: Lease,
-    /// Items of the lease not evaluated yet (shared by its jobs): the worker that takes it to
-    /// zero tells the send task to send the lease now.
+    destination: Destination,
+    /// Items of the destination queued or being evaluated (shared by all its jobs): the worker
+    /// that takes it to zero wakes the send task, whose results for it are then due.
     unfinished: Arc<AtomicUsize>,
     item: WorkItem,
 }
@@ -367,10 +395,10 @@ impl EvaluatorNode {
         let (stop, stop_rx) = watch::channel(false);
         let (fatal_tx, fatal) = watch::channel(None);
         let (messages, results_rx) = mpsc::unbounded_channel();
-        let urgent = Arc::new(Notify::new());
+        let signals = Arc::new(SendSignals::default());
         let results_tx = Outcomes {
             messages,
-            urgent: urgent.clone(),
+            signals: signals.clone(),
         };
 
         let workers = (0..options.threads)
@@ -390,7 +418,7 @@ impl EvaluatorNode {
             Header::new(keys.run_id()),
             id.clone(),
             results_rx,
-            urgent,
+            signals,
             stats.clone(),
             options.result_hold,
         ));
@@ -406,6 +434,7 @@ impl EvaluatorNode {
                 stats: stats.clone(),
                 fatal: fatal_tx,
                 outcomes: results_tx,
+                unfinished: HashMap::new(),
                 host: super::roster::host_name(),
             }
             .run(stop_rx),
@@ -527,12 +556,12 @@ fn work(local: &Local, stats: &Stats, tx: &Outcomes) {
             || (f64::NAN, Vec::new()),
         );
         local.item_time.record(started.elapsed(), batch.len());
-        let outcomes: Vec<(Lease, Outcome)> = (batch.iter().zip(results))
+        let outcomes: Vec<(Destination, Outcome)> = (batch.iter().zip(results))
             .map(|(job, (fitness, extra))| {
                 bump(&stats.evaluated);
                 let key = job.item.key;
                 (
-                    job.lease,
+                    job.destination,
                     Outcome::Fitness(ResultItem {
                         key,
                         fitness,
@@ -541,14 +570,19 @@ fn work(local: &Local, stats: &Stats, tx: &Outcomes) {
                 )
             })
             .collect();
-        // Every job's count goes down (`count`, unlike `any`, visits them all).
-        let completes_a_lease = (batch.iter())
+        let message = ToSend::Outcomes(outcomes, Instant::now());
+        if tx.send(message, false).is_err() {
+            return;
+        }
+        // Counted down after the outcomes are queued, so that the send task, woken by the last
+        // of a destination's items, finds every outcome of it. Every job's count goes down
+        // (`count`, unlike `any`, visits them all).
+        let drains_a_destination = (batch.iter())
             .filter(|job| job.unfinished.fetch_sub(1, Ordering::AcqRel) == 1)
             .count()
             > 0;
-        let message = ToSend::Outcomes(outcomes, Instant::now());
-        if tx.send(message, completes_a_lease).is_err() {
-            return;
+        if drains_a_destination {
+            tx.wake();
         }
         let before = local.outstanding.fetch_sub(batch.len(), Ordering::AcqRel);
         if before - batch.len() <= local.low_water.load(Ordering::Relaxed) {
@@ -576,16 +610,16 @@ fn yield_to_messages() {
     }
 }
 
-/// Sends fitness values and items given back, one result batch per work reply they came in
-/// (spec and ticket), as [`Holding`] lets them go: when all of the reply's items are done, when
-/// the first of them has waited `hold`, or when it stops (published on the results key), and
-/// before the node asks for more work (handed to the request, which carries them).
+/// Sends fitness values and items given back, one result batch per destination (spec and
+/// ticket), as [`Holding`] lets them go: when the node has none of the destination's items left,
+/// when the first of them has waited `hold`, or when it stops (published on the results key),
+/// and before the node asks for more work (handed to the request, which carries them).
 async fn send_results(
     publisher: zenoh::pubsub::Publisher<'static>,
     header: Header,
     evaluator: String,
     mut rx: mpsc::UnboundedReceiver<ToSend>,
-    urgent: Arc<Notify>,
+    signals: Arc<SendSignals>,
     stats: Arc<Stats>,
     hold: Duration,
 ) {
@@ -597,7 +631,7 @@ async fn send_results(
             None => rx.recv_many(&mut ready, 4096).await > 0,
             Some(deadline) => {
                 tokio::select! {
-                    () = urgent.notified() => {}
+                    () = signals.urgent.notified() => {}
                     () = tokio::time::sleep_until(deadline.into()) => {}
                 }
                 take_queued(&mut rx, &mut ready)
@@ -608,9 +642,10 @@ async fn send_results(
         let mut to_publish = Vec::new();
         for message in ready.drain(..) {
             match message {
+                ToSend::Leased(destination, items) => holding.leased(destination, items),
                 ToSend::Outcomes(outcomes, at) => {
-                    for (lease, outcome) in outcomes {
-                        holding.push(lease, lease.items, outcome, at);
+                    for (destination, outcome) in outcomes {
+                        holding.push(destination, outcome, at);
                     }
                 }
                 // One request at a time asks: a newer call finds nothing left for an older one.
@@ -619,10 +654,11 @@ async fn send_results(
             }
         }
         let mut due = Vec::new();
-        for (lease, outcomes) in holding.take_due(now, !open || flush.is_some()) {
+        let all = !open || flush.is_some() || signals.asking.load(Ordering::Acquire);
+        for (destination, outcomes) in holding.take_due(now, all) {
             let mut batch = ResultBatch {
                 header: header.clone(),
-                spec_hash: lease.spec_hash,
+                spec_hash: destination.spec_hash,
                 evaluator: evaluator.clone(),
                 results: Vec::new(),
                 declined: Vec::new(),
@@ -634,7 +670,7 @@ async fn send_results(
                     Outcome::Declined(key) => batch.declined.push(key),
                 }
             }
-            batch.mac = batch.expected_mac(lease.ticket);
+            batch.mac = batch.expected_mac(destination.ticket);
             match wire::encode(&batch) {
                 Ok(bytes) => due.push(bytes),
                 Err(e) => tracing::error!(error = %e, "could not encode results"),
@@ -686,8 +722,10 @@ struct Fetcher {
     stats: Arc<Stats>,
     /// Set once this node cannot serve the run; the fetch loop then ends.
     fatal: watch::Sender<Option<String>>,
-    /// To the send task: items given back.
+    /// To the send task: items queued, items given back, calls for what it holds.
     outcomes: Outcomes,
+    /// Items queued or being evaluated, per destination (shared with their jobs).
+    unfinished: HashMap<Destination, Arc<AtomicUsize>>,
     /// This machine's name, sent with every request (for the coordinator's log and status).
     host: String,
 }
@@ -804,10 +842,12 @@ impl Fetcher {
             }
             // A stop before the query is sent drops the results it carries: the node's token then
             // goes, and the coordinator re-issues their items at once.
+            self.outcomes.set_asking(true);
             let round = tokio::select! {
                 round = self.fetch(want, results) => round,
                 _ = stop.changed() => return,
             };
+            self.outcomes.set_asking(false);
             if self.fatal.borrow().is_some() {
                 return;
             }
@@ -1000,10 +1040,9 @@ impl Fetcher {
         if batch.items.is_empty() {
             return;
         }
-        let lease = Lease {
+        let destination = Destination {
             spec_hash: batch.spec_hash,
             ticket: batch.ticket,
-            items: batch.items.len(),
         };
         let problem = match self.problem(batch.spec_hash).await {
             Usable::Yes(problem) => problem,
@@ -1014,7 +1053,7 @@ impl Fetcher {
                     .fetch_add(batch.items.len() as u64, Ordering::Relaxed);
                 return;
             }
-            Usable::No => return self.decline(lease, batch.items),
+            Usable::No => return self.decline(destination, batch.items),
         };
         let dimension = problem.variables().len();
         if let Some(item) = batch.items.iter().find(|i| i.genes.len() != dimension) {
@@ -1023,15 +1062,22 @@ impl Fetcher {
                 expected: dimension,
             };
             self.unusable(batch.spec_hash, format!("work does not fit it: {misfit}"));
-            return self.decline(lease, batch.items);
+            return self.decline(destination, batch.items);
         }
-        let unfinished = Arc::new(AtomicUsize::new(batch.items.len()));
+        let items = batch.items.len();
+        // Counted before any job is queued, here and at the send task, so that neither finds the
+        // destination drained while its items are still to come.
+        let unfinished = self.unfinished.entry(destination).or_default().clone();
+        unfinished.fetch_add(items, Ordering::AcqRel);
+        let _ = self
+            .outcomes
+            .send(ToSend::Leased(destination, items), false);
         let jobs: Vec<Job> = batch
             .items
             .into_iter()
             .map(|item| Job {
                 problem: problem.clone(),
-                lease,
+                destination,
                 unfinished: unfinished.clone(),
                 item,
             })
@@ -1044,12 +1090,12 @@ impl Fetcher {
     }
 
     /// Gives items back to the coordinator that leased them: their spec is unusable here.
-    fn decline(&self, lease: Lease, items: Vec<WorkItem>) {
+    fn decline(&self, destination: Destination, items: Vec<WorkItem>) {
         self.stats
             .declined_items
             .fetch_add(items.len() as u64, Ordering::Relaxed);
         let outcomes = (items.into_iter())
-            .map(|item| (lease, Outcome::Declined(item.key)))
+            .map(|item| (destination, Outcome::Declined(item.key)))
             .collect();
         let _ = self
             .outcomes

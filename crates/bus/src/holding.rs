@@ -1,32 +1,34 @@
-//! What an evaluator holds back of its results: the outcomes of one lease (one work reply) go
-//! to the coordinator in one message when the last of its items is done, instead of one
-//! message per batch a worker finishes. With simulations of half a millisecond, messages per
-//! batch of four cost the coordinator a quarter of a core in thread hand-offs
+//! What an evaluator holds back of its results: those for one coordinator (a destination: spec
+//! and ticket) go in one message when the node has none of that coordinator's items left to
+//! evaluate, or with the node's next work request, which carries them, instead of one message
+//! per lease or per batch a worker finishes (while a work request is open, the send task sends
+//! each outcome as it comes: `all` in [`Holding::take_due`]). With simulations of half a millisecond, messages
+//! cost the coordinator and the shared cores more than anything else the bus does
 //! (docs/guide/benchmarks.md#distributed-efficiency).
 //!
-//! Outcomes wait at most the hold, so that slow objectives still report (each kept result
-//! extends the lease's deadline at the coordinator), and all of them go when the node asks for
-//! more work (the coordinator counts items whose results it has not seen as still held, and
-//! leases no more than the node declared it holds) or stops. No I/O and no clock of its own:
-//! the caller says what time it is.
+//! Why waiting for the last item costs the GA nothing: while the node still has items of a
+//! coordinator's batch, that batch cannot be complete without them either, and the node asks
+//! for more work (carrying what it holds) before its items run out. Outcomes still wait at most
+//! the hold, so that slow objectives report (each kept result extends the lease's deadline at
+//! the coordinator) and a coordinator with several batches open is not kept waiting long.
+//! No I/O and no clock of its own: the caller says what time it is.
 
 use std::collections::HashMap;
 use std::hash::Hash;
 use std::time::{Duration, Instant};
 
-/// The outcomes of leases `K` waiting to be sent.
+/// The outcomes `T` waiting to be sent to destinations `K`, and the items each destination
+/// still has at the node.
 pub(crate) struct Holding<K, T> {
     hold: Duration,
     held: HashMap<K, Held<T>>,
-    /// Items still to come of leases sent in part (held too long, or flushed).
-    unreported: HashMap<K, usize>,
+    /// Items leased by each destination whose outcomes have not come yet.
+    unfinished: HashMap<K, usize>,
 }
 
-/// One lease's waiting outcomes, since when the first of them waits, and how many of its items
-/// have not come yet.
+/// One destination's waiting outcomes, and since when the first of them waits.
 struct Held<T> {
     since: Instant,
-    unreported: usize,
     outcomes: Vec<T>,
 }
 
@@ -36,20 +38,31 @@ impl<K: Copy + Eq + Hash, T> Holding<K, T> {
         Holding {
             hold,
             held: HashMap::new(),
-            unreported: HashMap::new(),
+            unfinished: HashMap::new(),
         }
     }
 
-    /// Takes in an outcome of lease `lease`, which came with `items` items, at `now`.
-    pub fn push(&mut self, lease: K, items: usize, outcome: T, now: Instant) {
-        let unreported = &mut self.unreported;
-        let waiting = self.held.entry(lease).or_insert_with(|| Held {
-            since: now,
-            unreported: unreported.remove(&lease).unwrap_or(items),
-            outcomes: Vec::new(),
-        });
-        waiting.unreported = waiting.unreported.saturating_sub(1);
-        waiting.outcomes.push(outcome);
+    /// `items` more items of `destination` are queued at the node (told before any of their
+    /// outcomes comes).
+    pub fn leased(&mut self, destination: K, items: usize) {
+        *self.unfinished.entry(destination).or_default() += items;
+    }
+
+    /// Takes in an outcome for `destination` at `now`.
+    pub fn push(&mut self, destination: K, outcome: T, now: Instant) {
+        if let Some(left) = self.unfinished.get_mut(&destination) {
+            *left = left.saturating_sub(1);
+            if *left == 0 {
+                self.unfinished.remove(&destination);
+            }
+        }
+        (self.held.entry(destination))
+            .or_insert_with(|| Held {
+                since: now,
+                outcomes: Vec::new(),
+            })
+            .outcomes
+            .push(outcome);
     }
 
     /// When the longest-waiting outcome is due, if any waits.
@@ -57,19 +70,17 @@ impl<K: Copy + Eq + Hash, T> Holding<K, T> {
         self.held.values().map(|h| h.since + self.hold).min()
     }
 
-    /// The outcomes to send at `now`, per lease: those of leases whose items are all done or
-    /// that have waited the hold, or every one with `all` (before a work request, at the end).
+    /// The outcomes to send at `now`, per destination: those of destinations with no item left
+    /// at the node or whose first outcome has waited the hold, or every one with `all` (before
+    /// a work request, while one is open, at the end).
     pub fn take_due(&mut self, now: Instant, all: bool) -> Vec<(K, Vec<T>)> {
         let hold = self.hold;
-        let due = |h: &mut Held<T>| all || h.unreported == 0 || now.duration_since(h.since) >= hold;
-        let unreported = &mut self.unreported;
-        (self.held.extract_if(|_, h| due(h)))
-            .map(|(lease, held)| {
-                if held.unreported > 0 {
-                    unreported.insert(lease, held.unreported);
-                }
-                (lease, held.outcomes)
-            })
+        let unfinished = &self.unfinished;
+        let due = |k: &K, h: &mut Held<T>| {
+            all || !unfinished.contains_key(k) || now.duration_since(h.since) >= hold
+        };
+        (self.held.extract_if(due))
+            .map(|(destination, held)| (destination, held.outcomes))
             .collect()
     }
 }
@@ -86,32 +97,38 @@ mod tests {
     }
 
     #[test]
-    fn a_lease_goes_in_one_message_when_its_last_item_is_done() {
+    fn a_destination_goes_in_one_message_when_its_last_item_is_done() {
         let t0 = Instant::now();
         let mut holding = Holding::new(HOLD);
-        holding.push(1, 3, 10, t0);
-        holding.push(1, 3, 11, t0);
-        holding.push(2, 2, 20, t0);
+        holding.leased(1, 2);
+        holding.leased(2, 2);
+        holding.push(1, 10, t0);
+        holding.push(2, 20, t0);
         assert!(holding.take_due(t0, false).is_empty());
-        holding.push(1, 3, 12, t0);
+        // A second lease of destination 1 before its first is done: both go together.
+        holding.leased(1, 1);
+        holding.push(1, 11, t0);
+        assert!(holding.take_due(t0, false).is_empty());
+        holding.push(1, 12, t0);
         assert_eq!(holding.take_due(t0, false), vec![(1, vec![10, 11, 12])]);
-        // The other lease waits on.
+        // The other destination waits on.
         assert_eq!(holding.deadline(), Some(t0 + HOLD));
     }
 
     #[test]
-    fn outcomes_that_waited_the_hold_go_and_the_rest_of_their_lease_goes_when_done() {
+    fn outcomes_that_waited_the_hold_go_and_the_rest_go_when_the_items_are_done() {
         let t0 = Instant::now();
         let mut holding = Holding::new(HOLD);
-        holding.push(7, 3, 1, t0);
+        holding.leased(7, 3);
+        holding.push(7, 1, t0);
         assert!(holding.take_due(t0 + HOLD / 2, false).is_empty());
         assert_eq!(holding.take_due(t0 + HOLD, false), vec![(7, vec![1])]);
         assert_eq!(holding.deadline(), None);
-        // Two of the lease's three are still to come: the first of them alone does not end it.
+        // Two of the three are still to come: the first of them alone does not go.
         let t1 = t0 + 2 * HOLD;
-        holding.push(7, 3, 2, t1);
+        holding.push(7, 2, t1);
         assert!(holding.take_due(t1, false).is_empty());
-        holding.push(7, 3, 3, t1);
+        holding.push(7, 3, t1);
         assert_eq!(holding.take_due(t1, false), vec![(7, vec![2, 3])]);
         assert_eq!(holding.deadline(), None);
     }
@@ -120,25 +137,38 @@ mod tests {
     fn a_flush_sends_every_waiting_outcome() {
         let t0 = Instant::now();
         let mut holding = Holding::new(HOLD);
-        holding.push(1, 4, 10, t0);
-        holding.push(2, 4, 20, t0);
-        holding.push(2, 4, 21, t0);
+        holding.leased(1, 4);
+        holding.leased(2, 4);
+        holding.push(1, 10, t0);
+        holding.push(2, 20, t0);
+        holding.push(2, 21, t0);
         assert_eq!(
             sorted(holding.take_due(t0, true)),
             vec![(1, vec![10]), (2, vec![20, 21])]
         );
         assert!(holding.take_due(t0 + 10 * HOLD, true).is_empty());
-        // What is still to come of lease 2 is counted from what was sent.
-        holding.push(2, 4, 22, t0);
-        holding.push(2, 4, 23, t0);
+        // What is still to come of destination 2 is counted on from what came.
+        holding.push(2, 22, t0);
+        assert!(holding.take_due(t0, false).is_empty());
+        holding.push(2, 23, t0);
         assert_eq!(holding.take_due(t0, false), vec![(2, vec![22, 23])]);
+    }
+
+    #[test]
+    fn outcomes_of_items_never_counted_go_at_once() {
+        // Items given back before they were queued (a spec unusable here) are no one's wait.
+        let t0 = Instant::now();
+        let mut holding = Holding::new(HOLD);
+        holding.push(3, 30, t0);
+        assert_eq!(holding.take_due(t0, false), vec![(3, vec![30])]);
     }
 
     #[test]
     fn with_no_hold_every_outcome_goes_at_once() {
         let t0 = Instant::now();
         let mut holding = Holding::new(Duration::ZERO);
-        holding.push(1, 8, 10, t0);
+        holding.leased(1, 8);
+        holding.push(1, 10, t0);
         assert_eq!(holding.take_due(t0, false), vec![(1, vec![10])]);
     }
 }

@@ -8,8 +8,8 @@
 //! - [`session`]: opening a Zenoh session from endpoints and an optional Zenoh config file;
 //!   `certificate`: when this process's own TLS certificate expires (refused before, said when).
 //! - [`evaluator`]: the evaluator node: pull work, evaluate on K threads, publish fitness;
-//!   `holding`: which of its results wait for the rest of their lease, `pace`: when it asks for
-//!   more work (both no I/O, no clock).
+//!   `holding`: which of its results wait for its next work request or its last item, `pace`:
+//!   when it asks for more work (both no I/O, no clock).
 //! - [`coordinator`]: [`ZenohEvaluator`], the GA's `BatchEvaluator` over the bus; `local`: its own
 //!   evaluator threads, restarted if they stop.
 //! - [`migrants`]: [`MigrantBus`], migrants between coordinator processes that split a run's

@@ -11,6 +11,7 @@ use dlga_bus::wire::{self, spec_hash, Header, Refusal, RefusalReason, WorkBatch,
 use dlga_bus::{
     CoordinatorOptions, EvaluatorNode, EvaluatorOptions, SessionOptions, ZenohEvaluator,
 };
+use dlga_ga::evaluate::EvalRequest;
 use zenoh::query::ConsolidationMode;
 
 const T: Duration = Duration::from_secs(60);
@@ -127,7 +128,7 @@ async fn late_evaluator_receives_work() {
 }
 
 #[tokio::test(flavor = "multi_thread")]
-async fn results_held_for_their_lease_all_arrive() {
+async fn results_held_for_the_nodes_last_item_all_arrive() {
     let endpoint = free_endpoint();
     let coordinator = listener_session(&endpoint).await;
     let ev = Arc::new(Mutex::new(
@@ -137,8 +138,8 @@ async fn results_held_for_their_lease_all_arrive() {
     ));
     let mut o = EvaluatorOptions::new("held", 2);
     o.prefetch_per_thread = 8;
-    // Longer than the test: only a lease's last result, or the node's next work request, lets
-    // results go. Were one held for good, the batch would never complete.
+    // Longer than the test: only the node's last item of the coordinator, or its next work
+    // request, lets results go. Were one held for good, the batch would never complete.
     o.result_hold = Duration::from_secs(3600);
     let node = EvaluatorNode::start(client_session(&endpoint).await, o, builder(0))
         .await
@@ -150,8 +151,8 @@ async fn results_held_for_their_lease_all_arrive() {
     }
     let stats = node.stats();
     assert_eq!(stats.evaluated, 360);
-    // Results went by the lease, not by the evaluation (one at a time for this problem), and
-    // those held when the node asked for more went with its work request.
+    // Results went together, not by the evaluation (one at a time for this problem), and those
+    // held when the node asked for more went with its work request.
     assert!(
         stats.published + stats.carried < stats.evaluated / 2,
         "{stats:?}"
@@ -160,10 +161,26 @@ async fn results_held_for_their_lease_all_arrive() {
     node.stop().await;
 }
 
-/// The test problem, except that every genome but the first of [`batch`] waits for a gate.
+/// The test problem, except that the genomes given wait for their gates.
 struct Gated {
     inner: TestProblem,
-    gate: Arc<Gate>,
+    gates: Vec<(Vec<f64>, Arc<Gate>)>,
+}
+
+impl Gated {
+    /// A builder of the problem in which each of `requests` waits for its gate.
+    fn builder(gated: &[(&EvalRequest, &Arc<Gate>)]) -> dlga_bus::ProblemBuilder {
+        let gates: Vec<(Vec<f64>, Arc<Gate>)> = (gated.iter())
+            .map(|(request, gate)| (request.genes.clone(), Arc::clone(gate)))
+            .collect();
+        Arc::new(move |_: &str| {
+            let problem = Gated {
+                inner: TestProblem::new(0),
+                gates: gates.clone(),
+            };
+            Ok(Arc::new(problem) as Arc<dyn dlga_ga::problem::Problem>)
+        })
+    }
 }
 
 /// Closed until opened; opened when dropped too, so that a failing test leaves no thread waiting.
@@ -194,16 +211,16 @@ impl dlga_ga::problem::Problem for Gated {
     }
 
     fn evaluate(&self, genes: &[f64]) -> f64 {
-        if genes != batch(0, 1)[0].genes {
-            let open = self.gate.open.lock().unwrap();
-            drop(self.gate.opened.wait_while(open, |open| !*open).unwrap());
+        if let Some((_, gate)) = self.gates.iter().find(|(gated, _)| gated == genes) {
+            let open = gate.open.lock().unwrap();
+            drop(gate.opened.wait_while(open, |open| !*open).unwrap());
         }
         self.inner.evaluate(genes)
     }
 }
 
 #[tokio::test(flavor = "multi_thread")]
-async fn a_result_whose_lease_is_not_done_goes_after_the_hold() {
+async fn a_result_whose_node_has_more_to_do_goes_after_the_hold() {
     let endpoint = free_endpoint();
     let coordinator = listener_session(&endpoint).await;
     let ev = Arc::new(Mutex::new(
@@ -213,17 +230,11 @@ async fn a_result_whose_lease_is_not_done_goes_after_the_hold() {
     ));
     let gate = Arc::new(Gate::default());
     let _opens = OpenOnDrop(gate.clone());
-    let gated = gate.clone();
-    let builder: dlga_bus::ProblemBuilder = Arc::new(move |_: &str| {
-        let problem = Gated {
-            inner: TestProblem::new(0),
-            gate: gated.clone(),
-        };
-        Ok(Arc::new(problem) as Arc<dyn dlga_ga::problem::Problem>)
-    });
+    let requests = batch(0, 32);
+    let builder = Gated::builder(&requests[1..].iter().map(|r| (r, &gate)).collect::<Vec<_>>());
     // One thread holding 8, from a batch of 32: its first lease is all 8 (more than half its
     // target), so after the first item it still holds more than half and no work request
-    // flushes that result; the rest of the lease waits at the gate, so the lease is not done
+    // flushes that result; the rest of the lease waits at the gate, so the node is not done
     // either. Only the hold lets the first result go.
     let mut o = EvaluatorOptions::new("gated", 1);
     o.prefetch_per_thread = 8;
@@ -234,14 +245,62 @@ async fn a_result_whose_lease_is_not_done_goes_after_the_hold() {
     // The monitor first: the spawned batch holds `ev`'s lock until its last result, which waits
     // for the gate this test opens.
     let m = ev.lock().unwrap().monitor();
-    let requests = batch(0, 32);
     let all = tokio::spawn(evaluate(ev.clone(), requests.clone()));
-    wait_until("the first result, alone, while its lease waits", T, || {
+    wait_until("the first result, alone, while the rest waits", T, || {
         m.counters().results >= 1
     })
     .await;
     assert_eq!(m.counters().results, 1, "only the first item could be done");
     gate.open();
+    assert_eq!(all.await.unwrap(), direct(&requests));
+    node.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn results_go_as_they_come_while_the_nodes_work_request_waits() {
+    let endpoint = free_endpoint();
+    let coordinator = listener_session(&endpoint).await;
+    let mut co = options("asking");
+    // The node's last request waits at the coordinator for the whole test, and no lease ends.
+    co.dispatcher.park_timeout = Duration::from_secs(3600);
+    co.dispatcher.lease_timeout = Duration::from_secs(3600);
+    let ev = Arc::new(Mutex::new(
+        ZenohEvaluator::start(coordinator, co).await.unwrap(),
+    ));
+    let (middle, last) = (Arc::new(Gate::default()), Arc::new(Gate::default()));
+    let _opens = (OpenOnDrop(middle.clone()), OpenOnDrop(last.clone()));
+    // A batch of 8 for one thread holding 8, which asks for more with 4 left: items 4 to 6 wait
+    // for one gate and item 7 for another. Once all 8 are leased and items 4 to 7 wait, the
+    // node asks again, carrying the results of 0 to 3, and its request waits at the coordinator,
+    // which has nothing to give. The results of 4 to 6, which come while it waits, must go then
+    // (a coordinator may be keeping the request until they show room), not when the node has
+    // run dry, nor after the hold, which is longer than the test.
+    let requests = batch(0, 8);
+    let mut gated: Vec<_> = requests[4..7].iter().map(|r| (r, &middle)).collect();
+    gated.push((&requests[7], &last));
+    let mut o = EvaluatorOptions::new("asking", 1);
+    o.prefetch_per_thread = 8;
+    o.result_hold = Duration::from_secs(3600);
+    // Nor may the query's end let them go.
+    o.query_timeout = Duration::from_secs(3600);
+    let node = EvaluatorNode::start(client_session(&endpoint).await, o, Gated::builder(&gated))
+        .await
+        .unwrap();
+    let m = ev.lock().unwrap().monitor();
+    let all = tokio::spawn(evaluate(ev.clone(), requests.clone()));
+    wait_until("all 8 leased and the first 4 results in", T, || {
+        let c = m.counters();
+        c.leased == 8 && c.results >= 4
+    })
+    .await;
+    assert_eq!(m.counters().results, 4, "items 4 to 7 wait at their gates");
+    middle.open();
+    wait_until("the results of 4 to 6 while 7 waits", T, || {
+        m.counters().results >= 7
+    })
+    .await;
+    assert_eq!(m.counters().results, 7, "item 7 waits at its gate");
+    last.open();
     assert_eq!(all.await.unwrap(), direct(&requests));
     node.stop().await;
 }
