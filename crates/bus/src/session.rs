@@ -132,6 +132,19 @@ pub fn choose_zenoh_runtime() -> Result<(), BusError> {
     }
 }
 
+/// Runs a command's async work to its end on Zenoh's `app` runtime, instead of a tokio runtime
+/// of its own: with [`ONE_ZENOH_RUNTIME`], a message that arrives and the task that takes it in
+/// are then on one thread, and a hand-off between them is a task switch instead of a wake-up of
+/// another thread. In a distributed run of the paper's problem (two evaluator processes on 2
+/// cores) that took about 40 % of each evaluator's context switches out
+/// (docs/guide/benchmarks.md#distributed-efficiency). Its worker threads are Zenoh's
+/// (`ZENOH_RUNTIME`'s `app`: one unless set), and tasks that block run on its blocking pool as on
+/// any tokio runtime. Call it from `main`, after [`choose_zenoh_runtime`].
+pub fn block_on_zenoh_runtime<F: std::future::Future>(work: F) -> F::Output {
+    let app: &tokio::runtime::Handle = &zenoh_runtime::ZRuntime::Application;
+    app.block_on(work)
+}
+
 const ZENOH_RUNTIME: &str = "ZENOH_RUNTIME";
 
 /// What Zenoh reads from `ZENOH_RUNTIME`: a setting for each of its runtimes, each optional.
