@@ -1067,7 +1067,15 @@ impl Fetcher {
         let items = batch.items.len();
         // Counted before any job is queued, here and at the send task, so that neither finds the
         // destination drained while its items are still to come.
-        let unfinished = self.unfinished.entry(destination).or_default().clone();
+        let unfinished = match self.unfinished.get(&destination) {
+            Some(count) => count.clone(),
+            None => {
+                // A new coordinator or run: those with nothing left here are forgotten, so that a
+                // node serving run after run keeps only the ones it still works for.
+                (self.unfinished).retain(|_, count| count.load(Ordering::Acquire) > 0);
+                self.unfinished.entry(destination).or_default().clone()
+            }
+        };
         unfinished.fetch_add(items, Ordering::AcqRel);
         let _ = self
             .outcomes
