@@ -2,9 +2,9 @@
 //! and ticket) go in one message when the node has none of that coordinator's items left to
 //! evaluate, or with the node's next work request, which carries them, instead of one message
 //! per lease or per batch a worker finishes (while a work request is open, the send task sends
-//! each outcome as it comes: `all` in [`Holding::take_due`]). With simulations of half a millisecond, messages
-//! cost the coordinator and the shared cores more than anything else the bus does
-//! (docs/guide/benchmarks.md#distributed-efficiency).
+//! each outcome as it comes: `all` in [`Holding::take_due`]). With simulations of half a
+//! millisecond, messages cost the coordinator and the shared cores more than anything else the
+//! bus does (docs/guide/benchmarks.md#distributed-efficiency).
 //!
 //! Why waiting for the last item costs the GA nothing: while the node still has items of a
 //! coordinator's batch, that batch cannot be complete without them either, and the node asks
