@@ -15,7 +15,7 @@ use anyhow::{bail, Context, Result};
 use clap::Parser;
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use super::checkpoints::{self, CacheExtent, Checkpoints};
+use super::checkpoints::{self, Checkpoints, Extents};
 use super::run_status::{RunReport, RunShape};
 use crate::bus::migrants::check_peer_specs;
 use crate::bus::{
@@ -177,8 +177,9 @@ struct Plan {
     problem: Arc<dyn Problem>,
     archipelago: Archipelago,
     hosted: Vec<u32>,
-    /// What of the run directory's cache file the resumed checkpoint holds (none for a new run).
-    cache_extent: CacheExtent,
+    /// What of the run directory's cache and history files the resumed checkpoint holds (none
+    /// for a new run).
+    extents: Extents,
 }
 
 /// Runs the optimisation to the end.
@@ -217,7 +218,7 @@ pub async fn run(args: Args) -> Result<()> {
     let report = RunReport::start(&session, &args.run_id, shape, evaluator.monitor()).await?;
     let started = Instant::now();
     let archipelago = plan.archipelago;
-    let checkpoint_dir = plan.out.clone().map(|dir| (dir, plan.cache_extent));
+    let checkpoint_dir = plan.out.clone().map(|dir| (dir, plan.extents));
     let reports = report.clone();
     let (result, evaluator) = tokio::task::spawn_blocking(move || {
         run_generations(
@@ -308,7 +309,7 @@ fn plan(args: &Args, config_path: PathBuf, out: Option<PathBuf>, project: Projec
     let problem = project.problem().context("cannot build the problem")?;
     let mut archipelago = Archipelago::from_document(doc, problem.variables(), None)
         .context("invalid [ga] or [islands]")?;
-    let (checkpoint, cache_extent) =
+    let (checkpoint, extents) =
         checkpoints::read_resumed::<crate::ga::Checkpoint>(args.resume.as_deref())?;
     let n = archipelago.islands().len();
     // A resumed process hosts what it hosted before unless told otherwise (and the checkpoint
@@ -334,7 +335,7 @@ fn plan(args: &Args, config_path: PathBuf, out: Option<PathBuf>, project: Projec
         problem,
         archipelago,
         hosted,
-        cache_extent,
+        extents,
     })
 }
 
@@ -418,7 +419,7 @@ fn run_generations(
     mut archipelago: Archipelago,
     mut evaluator: ZenohEvaluator,
     mut exchange: Box<dyn MigrantExchange + Send>,
-    checkpoint_dir: Option<(PathBuf, CacheExtent)>,
+    checkpoint_dir: Option<(PathBuf, Extents)>,
     progress: IslandProgress,
     report: RunReport,
 ) -> Result<(RunResult, ZenohEvaluator)> {

@@ -22,7 +22,7 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-use super::checkpoints::{self, CacheExtent, Checkpoints};
+use super::checkpoints::{self, Checkpoints, Extents};
 use super::coordinator::{
     hosted_islands, migrant_exchange, must_replay, say_waiting, write_atomically, Args, RUN_SPEC,
 };
@@ -56,7 +56,7 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
         spec.reference_point().map(<[f64]>::to_vec),
     )
     .context("invalid [ga], [islands] or [problem]")?;
-    let (checkpoint, cache_extent) =
+    let (checkpoint, extents) =
         checkpoints::read_resumed::<ParetoCheckpoint>(args.resume.as_deref())?;
     let checkpointed = checkpoint.as_ref().map(|c| c.hosted.as_slice());
     let hosted = hosted_islands(args, checkpointed, islands.count)?;
@@ -106,7 +106,7 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
     let bar = progress(ga.termination.generations, &names, args.quiet);
     let started = Instant::now();
     let objectives = problem.objectives();
-    let checkpoints = out.map(|dir| (dir.to_path_buf(), cache_extent));
+    let checkpoints = out.map(|dir| (dir.to_path_buf(), extents));
     // The status on the bus, as a single-objective run's: the run is listed before its first
     // generation.
     let mut tracker = StatusTracker::new(
@@ -186,7 +186,7 @@ fn generations(
     mut evaluator: ZenohEvaluator,
     mut exchange: Box<dyn MigrantExchange + Send>,
     progress: Progress<'_>,
-    checkpoints: Option<&(PathBuf, CacheExtent)>,
+    checkpoints: Option<&(PathBuf, Extents)>,
 ) -> Result<(ParetoArchipelago, ZenohEvaluator)> {
     let Progress {
         objectives,

@@ -21,12 +21,13 @@
 //! have. Fitness values may be infinite (the default failure penalty) and statistics NaN, so store
 //! checkpoints in a format that keeps non-finite floats (bincode does; plain JSON does not).
 
-use super::cache::{FitnessCache, GenesKey, Lookup, SplitCache};
+use super::cache::{FitnessCache, GenesKey, Lookup};
 use super::config::{GaConfig, IslandsConfig};
 use super::evaluate::{BatchEvaluator, EvalRequest};
 use super::island::{Breeding, Island, Member};
 use super::migration::{Emigrants, ExchangeError, MigrantExchange, Migration, Move, NoExchange};
 use super::records::{GenerationRecord, IslandRecord, RunResult};
+use super::split::{first_new, Known, SplitCheckpoint};
 use super::termination::{Progress, StopReason};
 use super::topology::Topology;
 use crate::problem::fields::FieldError;
@@ -137,14 +138,23 @@ pub struct Checkpoint {
     /// Wall-clock seconds run so far (for `time_limit`).
     pub elapsed_seconds: f64,
     pub stop: Option<StopReason>,
+    /// The record of every generation run, from the `history_from`-th on.
     pub history: Vec<GenerationRecord>,
+    /// 0 in a whole checkpoint; one from [`Archipelago::checkpoint_after`] leaves out the
+    /// records that earlier checkpoints held.
+    pub history_from: u64,
 }
 
-impl SplitCache for Checkpoint {
+impl SplitCheckpoint for Checkpoint {
     type Entry = (Vec<f64>, f64);
+    type Record = GenerationRecord;
 
     fn cache_mut(&mut self) -> (&mut u64, &mut Vec<Self::Entry>) {
         (&mut self.cache_from, &mut self.cache)
+    }
+
+    fn history_mut(&mut self) -> (&mut u64, &mut Vec<Self::Record>) {
+        (&mut self.history_from, &mut self.history)
     }
 }
 
@@ -640,18 +650,21 @@ impl Archipelago {
 
     /// The run's state, to resume from later; only between generations.
     pub fn checkpoint(&self) -> Result<Checkpoint, StepError> {
-        self.checkpoint_after(0)
+        self.checkpoint_after(Known::default())
     }
 
-    /// [`Self::checkpoint`] without the first `known` entries of the cache, which earlier
-    /// checkpoints held (a run directory appends each checkpoint's new entries to a file), or
-    /// whole if the cache holds fewer (a replay went back to the run's start).
-    pub fn checkpoint_after(&self, known: u64) -> Result<Checkpoint, StepError> {
+    /// [`Self::checkpoint`] without the cache entries and history records that earlier
+    /// checkpoints held (`known`: a run directory appends each checkpoint's new ones to files of
+    /// their own), each part whole if the run holds fewer (a replay went back to its start).
+    pub fn checkpoint_after(&self, known: Known) -> Result<Checkpoint, StepError> {
         if self.pending.is_some() {
             return Err(StepError::BatchPending);
         }
-        let held = self.cache.as_ref().map_or(0, FitnessCache::len) as u64;
-        let cache_from = if known <= held { known } else { 0 };
+        let cache_from = first_new(
+            known.cache,
+            self.cache.as_ref().map_or(0, FitnessCache::len),
+        );
+        let history_from = first_new(known.history, self.history.len());
         Ok(Checkpoint {
             seed: self.seed,
             hosted: self.hosted_islands(),
@@ -677,7 +690,8 @@ impl Archipelago {
             generations_without_improvement: self.without_improvement,
             elapsed_seconds: self.started.map_or(0.0, |s| s.elapsed().as_secs_f64()),
             stop: self.stop,
-            history: self.history.clone(),
+            history: self.history[history_from as usize..].to_vec(),
+            history_from,
         })
     }
 
@@ -685,10 +699,10 @@ impl Archipelago {
     /// with the same configuration and variables.
     pub fn resume(mut self, checkpoint: Checkpoint) -> Result<Archipelago, StepError> {
         let bad = |what: String| Err(StepError::Checkpoint(what));
-        if checkpoint.cache_from != 0 {
+        if checkpoint.cache_from != 0 || checkpoint.history_from != 0 {
             return bad(format!(
-                "its cache starts at entry {}: the entries before it were not read",
-                checkpoint.cache_from
+                "its cache starts at entry {} and its history at generation {}: what came before was not read",
+                checkpoint.cache_from, checkpoint.history_from
             ));
         }
         if checkpoint.seed != self.seed {

@@ -188,16 +188,6 @@ impl<F: Clone> FitnessCache<F> {
     }
 }
 
-/// A checkpoint whose fitness cache can be stored apart from the rest of it: a run directory
-/// appends each checkpoint's new entries to a file of their own instead of writing the whole
-/// cache, which grows with the run, after every generation.
-pub trait SplitCache {
-    type Entry: serde::Serialize + serde::de::DeserializeOwned;
-
-    /// The index of the first entry it holds (0: the whole cache), and the entries.
-    fn cache_mut(&mut self) -> (&mut u64, &mut Vec<Self::Entry>);
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

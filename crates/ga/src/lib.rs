@@ -19,6 +19,7 @@
 //!   they replace.
 //! - [`termination`]: when a run stops.
 //! - [`cache`]: the run's fitness cache.
+//! - [`split`]: the parts of a checkpoint that grow with the run (cache, history), stored apart.
 //! - [`archipelago`]: N islands and the generation loop around one [`evaluate::BatchEvaluator`].
 //! - [`pareto`]: Pareto dominance (constrained), non-dominated sorting, crowding distance, the
 //!   archive of the non-dominated set and the hypervolume.
@@ -49,14 +50,15 @@ pub mod project;
 pub mod records;
 pub mod selection;
 pub mod sensitivity;
+pub mod split;
 pub mod termination;
 pub mod topology;
 
 pub use archipelago::{Archipelago, Checkpoint, StepError};
-pub use cache::SplitCache;
 pub use config::{Algorithm, GaConfig, IslandsConfig};
 pub use evaluate::{BatchEvaluator, EvalRequest};
 pub use pareto_archipelago::{ParetoArchipelago, ParetoCheckpoint, ParetoRecord, ParetoResult};
 pub use pool::ThreadPoolEvaluator;
 pub use records::{GenerationRecord, IslandRecord, RunResult};
+pub use split::{Known, SplitCheckpoint};
 pub use termination::StopReason;

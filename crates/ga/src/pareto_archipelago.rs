@@ -28,7 +28,7 @@ use crate::archipelago::{
     check_emigrants, hosted_set, listed, needed_sources, sends_elsewhere, EmigrantError,
     EmigrantShape, HostError,
 };
-use crate::cache::{FitnessCache, GenesKey, Lookup, SplitCache};
+use crate::cache::{FitnessCache, GenesKey, Lookup};
 use crate::config::{GaConfig, IslandsConfig};
 use crate::evaluate::{BatchEvaluator, EvalRequest};
 use crate::island::{Breeding, Member};
@@ -38,6 +38,7 @@ use crate::pareto::{clipped_hypervolume, Archive, Solution};
 use crate::problem::fields::FieldError;
 use crate::problem::{Evaluation, Variable};
 use crate::records::diversity;
+use crate::split::{first_new, Known, SplitCheckpoint};
 use crate::termination::{Progress, StopReason, Termination};
 use crate::topology::Topology;
 use serde::{Deserialize, Serialize};
@@ -147,16 +148,25 @@ pub struct ParetoCheckpoint {
     pub failures: u64,
     pub elapsed_seconds: f64,
     pub stop: Option<StopReason>,
+    /// The record of every generation run, from the `history_from`-th on.
     pub history: Vec<ParetoRecord>,
+    /// 0 in a whole checkpoint; one from [`ParetoArchipelago::checkpoint_after`] leaves out the
+    /// records that earlier checkpoints held.
+    pub history_from: u64,
     /// The islands this process ran (all of them unless the run is split over processes).
     pub hosted: Vec<u32>,
 }
 
-impl SplitCache for ParetoCheckpoint {
+impl SplitCheckpoint for ParetoCheckpoint {
     type Entry = (Vec<f64>, Evaluation);
+    type Record = ParetoRecord;
 
     fn cache_mut(&mut self) -> (&mut u64, &mut Vec<Self::Entry>) {
         (&mut self.cache_from, &mut self.cache)
+    }
+
+    fn history_mut(&mut self) -> (&mut u64, &mut Vec<Self::Record>) {
+        (&mut self.history_from, &mut self.history)
     }
 }
 
@@ -660,18 +670,21 @@ impl ParetoArchipelago {
 
     /// The run's state, to resume from later; only between generations.
     pub fn checkpoint(&self) -> Result<ParetoCheckpoint, ParetoError> {
-        self.checkpoint_after(0)
+        self.checkpoint_after(Known::default())
     }
 
-    /// [`Self::checkpoint`] without the first `known` entries of the cache, which earlier
-    /// checkpoints held (a run directory appends each checkpoint's new entries to a file), or
-    /// whole if the cache holds fewer (a replay went back to the run's start).
-    pub fn checkpoint_after(&self, known: u64) -> Result<ParetoCheckpoint, ParetoError> {
+    /// [`Self::checkpoint`] without the cache entries and history records that earlier
+    /// checkpoints held (`known`: a run directory appends each checkpoint's new ones to files of
+    /// their own), each part whole if the run holds fewer (a replay went back to its start).
+    pub fn checkpoint_after(&self, known: Known) -> Result<ParetoCheckpoint, ParetoError> {
         if self.pending.is_some() {
             return Err(ParetoError::BatchPending);
         }
-        let held = self.cache.as_ref().map_or(0, FitnessCache::len) as u64;
-        let cache_from = if known <= held { known } else { 0 };
+        let cache_from = first_new(
+            known.cache,
+            self.cache.as_ref().map_or(0, FitnessCache::len),
+        );
+        let history_from = first_new(known.history, self.history.len());
         Ok(ParetoCheckpoint {
             seed: self.seed,
             generation: self.generation,
@@ -693,7 +706,8 @@ impl ParetoArchipelago {
             failures: self.failures,
             elapsed_seconds: self.started.map_or(0.0, |s| s.elapsed().as_secs_f64()),
             stop: self.stop,
-            history: self.history.clone(),
+            history: self.history[history_from as usize..].to_vec(),
+            history_from,
             hosted: self.hosted_islands(),
         })
     }
@@ -705,10 +719,10 @@ impl ParetoArchipelago {
         checkpoint: ParetoCheckpoint,
     ) -> Result<ParetoArchipelago, ParetoError> {
         let bad = |what: String| Err(ParetoError::Checkpoint(what));
-        if checkpoint.cache_from != 0 {
+        if checkpoint.cache_from != 0 || checkpoint.history_from != 0 {
             return bad(format!(
-                "its cache starts at entry {}: the entries before it were not read",
-                checkpoint.cache_from
+                "its cache starts at entry {} and its history at generation {}: what came before was not read",
+                checkpoint.cache_from, checkpoint.history_from
             ));
         }
         if checkpoint.seed != self.seed {

@@ -3,7 +3,7 @@
 
 use dlga_ga::problem::{self, Problem, Variable};
 use dlga_ga::{
-    Archipelago, BatchEvaluator, EvalRequest, StepError, StopReason, ThreadPoolEvaluator,
+    Archipelago, BatchEvaluator, EvalRequest, Known, StepError, StopReason, ThreadPoolEvaluator,
 };
 use std::collections::HashSet;
 use std::ops::ControlFlow;
@@ -381,26 +381,47 @@ fn a_resumed_run_continues_exactly() {
             serde_json::to_string(&full).unwrap()
         );
 
-        // A checkpoint after an earlier one holds only the cache's entries since; resumed alone
-        // it is refused, and one after more entries than the cache has is whole.
-        let known = checkpoint.cache.len() as u64 / 2;
-        assert!(known > 0);
+        // A checkpoint after an earlier one holds only the cache's entries and the history's
+        // records since; resumed alone it is refused, and each part of one after more than the
+        // run holds is whole.
+        let known = Known {
+            cache: checkpoint.cache.len() as u64 / 2,
+            history: 4,
+        };
+        assert!(known.cache > 0 && checkpoint.history.len() == 11);
         let later = first.checkpoint_after(known).unwrap();
-        assert_eq!(later.cache_from, known);
-        assert_eq!(later.cache, checkpoint.cache[known as usize..]);
-        assert!(matches!(
-            Archipelago::from_document(&d, p.variables(), Some(5))
-                .unwrap()
-                .resume(later),
-            Err(StepError::Checkpoint(_))
-        ));
+        assert_eq!((later.cache_from, later.history_from), (known.cache, 4));
+        assert_eq!(later.cache, checkpoint.cache[known.cache as usize..]);
+        assert_eq!(
+            serde_json::to_string(&later.history).unwrap(),
+            serde_json::to_string(&checkpoint.history[4..]).unwrap()
+        );
+        for only_one_part_later in [
+            Known {
+                history: 0,
+                ..known
+            },
+            Known { cache: 0, ..known },
+            known,
+        ] {
+            assert!(matches!(
+                Archipelago::from_document(&d, p.variables(), Some(5))
+                    .unwrap()
+                    .resume(first.checkpoint_after(only_one_part_later).unwrap()),
+                Err(StepError::Checkpoint(_))
+            ));
+        }
         let beyond = first
-            .checkpoint_after(checkpoint.cache.len() as u64 + 5)
+            .checkpoint_after(Known {
+                cache: checkpoint.cache.len() as u64 + 5,
+                history: 12,
+            })
             .unwrap();
         assert_eq!(
             (beyond.cache_from, beyond.cache.len()),
             (0, checkpoint.cache.len())
         );
+        assert_eq!((beyond.history_from, beyond.history.len()), (0, 11));
 
         // Checkpoints are refused mid-batch and from another configuration.
         let mut busy = Archipelago::from_document(&d, p.variables(), Some(5)).unwrap();

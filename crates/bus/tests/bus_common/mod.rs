@@ -174,12 +174,12 @@ pub fn on_a_thread<T: Send + 'static>(
 }
 
 /// The generation of the last checkpoint a coordinator wrote into `dir`, if any yet (of a run of
-/// one objective or of several). The file holds the extent of the cache file it counts on (two
-/// numbers), then the checkpoint.
+/// one objective or of several). The file holds the extents of the cache and history files it
+/// counts on (two numbers each), then the checkpoint.
 pub fn checkpoint_generation(dir: &std::path::Path) -> Option<u64> {
     let bytes = std::fs::read(dir.join("checkpoint.bin")).ok()?;
     let config = bincode::config::standard();
-    type Extent = (u64, u64);
+    type Extent = ((u64, u64), (u64, u64));
     match bincode::serde::decode_from_slice::<(Extent, dlga_ga::Checkpoint), _>(&bytes, config) {
         Ok(((_, checkpoint), _)) => Some(checkpoint.generation),
         Err(_) => bincode::serde::decode_from_slice::<(Extent, dlga_ga::ParetoCheckpoint), _>(
