@@ -27,7 +27,7 @@ use super::evaluate::{BatchEvaluator, EvalRequest};
 use super::island::{Breeding, Island, Member};
 use super::migration::{Emigrants, ExchangeError, MigrantExchange, Migration, Move, NoExchange};
 use super::records::{GenerationRecord, IslandRecord, RunResult};
-use super::split::{first_new, Known, SplitCheckpoint};
+use super::split::{first_new, unread_start, Known, SplitCheckpoint};
 use super::termination::{Progress, StopReason};
 use super::topology::Topology;
 use crate::problem::fields::FieldError;
@@ -699,11 +699,8 @@ impl Archipelago {
     /// with the same configuration and variables.
     pub fn resume(mut self, checkpoint: Checkpoint) -> Result<Archipelago, StepError> {
         let bad = |what: String| Err(StepError::Checkpoint(what));
-        if checkpoint.cache_from != 0 || checkpoint.history_from != 0 {
-            return bad(format!(
-                "its cache starts at entry {} and its history at generation {}: what came before was not read",
-                checkpoint.cache_from, checkpoint.history_from
-            ));
+        if let Some(why) = unread_start(checkpoint.cache_from, checkpoint.history_from) {
+            return bad(why);
         }
         if checkpoint.seed != self.seed {
             return bad(format!(

@@ -38,7 +38,7 @@ use crate::pareto::{clipped_hypervolume, Archive, Solution};
 use crate::problem::fields::FieldError;
 use crate::problem::{Evaluation, Variable};
 use crate::records::diversity;
-use crate::split::{first_new, Known, SplitCheckpoint};
+use crate::split::{first_new, unread_start, Known, SplitCheckpoint};
 use crate::termination::{Progress, StopReason, Termination};
 use crate::topology::Topology;
 use serde::{Deserialize, Serialize};
@@ -719,11 +719,8 @@ impl ParetoArchipelago {
         checkpoint: ParetoCheckpoint,
     ) -> Result<ParetoArchipelago, ParetoError> {
         let bad = |what: String| Err(ParetoError::Checkpoint(what));
-        if checkpoint.cache_from != 0 || checkpoint.history_from != 0 {
-            return bad(format!(
-                "its cache starts at entry {} and its history at generation {}: what came before was not read",
-                checkpoint.cache_from, checkpoint.history_from
-            ));
+        if let Some(why) = unread_start(checkpoint.cache_from, checkpoint.history_from) {
+            return bad(why);
         }
         if checkpoint.seed != self.seed {
             return bad(format!(

@@ -35,3 +35,13 @@ pub(crate) fn first_new(known: u64, held: usize) -> u64 {
         0
     }
 }
+
+/// Why a checkpoint cannot be resumed from as it is: a part of it starts after records that were
+/// not read back into it (`None`: it is whole).
+pub(crate) fn unread_start(cache_from: u64, history_from: u64) -> Option<String> {
+    (cache_from != 0 || history_from != 0).then(|| {
+        format!(
+            "its cache starts at entry {cache_from} and its history at generation {history_from}: what came before was not read"
+        )
+    })
+}

@@ -396,7 +396,7 @@ fn a_resumed_run_continues_exactly() {
             serde_json::to_string(&later.history).unwrap(),
             serde_json::to_string(&checkpoint.history[4..]).unwrap()
         );
-        for only_one_part_later in [
+        for partial in [
             Known {
                 history: 0,
                 ..known
@@ -407,7 +407,7 @@ fn a_resumed_run_continues_exactly() {
             assert!(matches!(
                 Archipelago::from_document(&d, p.variables(), Some(5))
                     .unwrap()
-                    .resume(first.checkpoint_after(only_one_part_later).unwrap()),
+                    .resume(first.checkpoint_after(partial).unwrap()),
                 Err(StepError::Checkpoint(_))
             ));
         }
