@@ -216,15 +216,25 @@ pub(crate) fn lines_of(stderr: std::process::ChildStderr) -> std::sync::mpsc::Re
     rx
 }
 
-/// Waits (two minutes at most) for a line containing every one of `parts`.
+/// Waits (two minutes at most) for a line containing every one of `parts`; if none comes, the
+/// panic shows the last lines that did.
 pub(crate) fn expect_line(lines: &std::sync::mpsc::Receiver<String>, parts: &[&str]) -> String {
     let deadline = Instant::now() + Duration::from_secs(120);
+    let mut seen = std::collections::VecDeque::new();
     loop {
         let left = deadline.saturating_duration_since(Instant::now());
         match lines.recv_timeout(left) {
             Ok(line) if parts.iter().all(|p| line.contains(p)) => return line,
-            Ok(_) => {}
-            Err(e) => panic!("no line with {parts:?}: {e}"),
+            Ok(line) => {
+                if seen.len() == 20 {
+                    seen.pop_front();
+                }
+                seen.push_back(line);
+            }
+            Err(e) => panic!(
+                "no line with {parts:?}: {e}; the last lines before:\n{}",
+                Vec::from(seen).join("\n")
+            ),
         }
     }
 }
@@ -327,13 +337,16 @@ impl dlga::problem::Problem for OnePercentWrong {
 }
 
 /// An evaluator node of run `run_id` (2 threads) in this process, connected to `endpoint`, that
-/// computes the run's problem as an `evaluator` does but is [`OnePercentWrong`].
+/// computes the run's problem as an `evaluator` does but is [`OnePercentWrong`]; returns once it
+/// has evaluated its honest first items, so that an honest evaluator started after it cannot
+/// take the whole of a run of trivial evaluations before the liar's wrong ones begin (a run of
+/// 40,000 in about a second did, 1 time in 15).
 pub(crate) fn start_liar(
     runtime: &tokio::runtime::Runtime,
     endpoint: &str,
     run_id: &str,
 ) -> dlga::bus::EvaluatorNode {
-    runtime.block_on(async {
+    let liar = runtime.block_on(async {
         let honest = dlga::cli::evaluator::project_builder();
         let lying: dlga::bus::ProblemBuilder = std::sync::Arc::new(move |text: &str| {
             Ok(std::sync::Arc::new(OnePercentWrong(honest(text)?, Default::default())) as _)
@@ -343,7 +356,14 @@ pub(crate) fn start_liar(
         dlga::bus::EvaluatorNode::start(client_session(endpoint).await, options, lying)
             .await
             .unwrap()
-    })
+    });
+    let stats = liar.stats_handle();
+    crate::processes::poll_until(
+        "the liar to be past its honest first items",
+        Duration::from_secs(60),
+        || stats.get().evaluated > HONEST_FIRST,
+    );
+    liar
 }
 
 #[test]
@@ -443,9 +463,10 @@ fn an_evaluator_wrong_for_one_percent_of_its_items_is_caught_and_the_history_is_
     );
     let log = lines_of(c.0.stderr.take().unwrap());
     // One thread holding 8 items, against the liar's two threads of 8 each: the liar's share.
-    let _honest = evaluator_with(&endpoint, "v1", &["--prefetch", "8"], Stdio::inherit());
+    // The liar first, past its honest items (see `start_liar`).
     let runtime = tokio::runtime::Runtime::new().unwrap();
     let liar = start_liar(&runtime, &endpoint, "v1");
+    let _honest = evaluator_with(&endpoint, "v1", &["--prefetch", "8"], Stdio::inherit());
     let liar_id = liar.id().to_string();
     let line = expect_line(&log, &["returned a wrong fitness", &liar_id]);
     // Generations before the catch used its values: the run is replayed without them.

@@ -254,9 +254,10 @@ fn a_lying_evaluator_is_caught_and_the_multi_objective_run_ends_as_in_process() 
     let mut coordinator = Killed(c.spawn().unwrap());
     let log = lines_of(coordinator.0.stderr.take().unwrap());
     // One thread holding 8 items, against the liar's two threads of 8 each: the liar's share.
-    let _honest = evaluator_with(&endpoint, "pv", &["--prefetch", "8"], Stdio::inherit());
+    // The liar first, past its honest items (see `start_liar`).
     let runtime = tokio::runtime::Runtime::new().unwrap();
     let liar = start_liar(&runtime, &endpoint, "pv");
+    let _honest = evaluator_with(&endpoint, "pv", &["--prefetch", "8"], Stdio::inherit());
     let liar_id = liar.id().to_string();
     expect_line(&log, &["returned a wrong fitness", &liar_id]);
     // Generations before the catch used its values: the run is replayed without them.
