@@ -69,7 +69,7 @@ pub struct Args {
     #[arg(long, value_name = "ENDPOINT")]
     pub connect: Vec<String>,
     /// Evaluator threads in this process (default: one per core; 0: remote evaluators only).
-    #[arg(long, value_name = "K")]
+    #[arg(long, value_name = "K", value_parser = parse_local_evaluators)]
     pub local_evaluators: Option<usize>,
     /// Zenoh JSON5 config file (TLS, user/password, router); see configs/zenoh-*.json5.
     #[arg(long, value_name = "FILE")]
@@ -124,6 +124,10 @@ fn parse_lease_timeout(text: &str) -> Result<f64, String> {
 
 fn parse_migration_timeout(text: &str) -> Result<f64, String> {
     super::evaluator::parse_seconds(text, 7.0 * 86_400.0)
+}
+
+fn parse_local_evaluators(text: &str) -> Result<usize, String> {
+    super::evaluator::parse_thread_count(text, 0)
 }
 
 fn parse_fraction(text: &str) -> Result<f64, String> {

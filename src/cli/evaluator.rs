@@ -33,7 +33,7 @@ pub struct EvaluatorArgs {
     #[arg(long, value_name = "ENDPOINT")]
     pub listen: Option<String>,
     /// Worker threads (default: one per core).
-    #[arg(long, value_name = "K")]
+    #[arg(long, value_name = "K", value_parser = parse_threads)]
     pub threads: Option<usize>,
     /// Items held per thread, running or queued (24 batches of the driveline's four lanes, so
     /// that a lease is worth its messages: 16 and 32 cost the paper's distributed run more
@@ -54,6 +54,26 @@ pub struct EvaluatorArgs {
 
 fn parse_query_timeout(text: &str) -> Result<f64, String> {
     parse_seconds(text, 3600.0)
+}
+
+/// Most evaluation threads one process starts: each has its own stack and queue, and a count
+/// far beyond the machine's cores is a slip (a thread per design of a whole generation, a
+/// core count of a cluster) that would otherwise end the process when memory runs out.
+pub const MAX_THREADS: usize = 1024;
+
+fn parse_threads(text: &str) -> Result<usize, String> {
+    parse_thread_count(text, 1)
+}
+
+/// A thread count from `least` to [`MAX_THREADS`].
+pub fn parse_thread_count(text: &str, least: usize) -> Result<usize, String> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    match text.parse::<usize>() {
+        Ok(k) if (least..=MAX_THREADS).contains(&k) => Ok(k),
+        _ => Err(format!(
+            "{text:?} is not a thread count from {least} to {MAX_THREADS} (this machine has {cores} cores; one thread per core is the default)"
+        )),
+    }
 }
 
 /// A command-line duration in seconds, from 0.1 to `max`.

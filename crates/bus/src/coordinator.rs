@@ -509,6 +509,7 @@ impl ZenohEvaluator {
             }
         }
         let mut last_note = Instant::now();
+        let mut remaining_at_note = d.remaining();
         loop {
             if let Some(results) = d.take_results_with_sources() {
                 return results;
@@ -536,12 +537,24 @@ impl ZenohEvaluator {
             d = guard;
             if last_note.elapsed() >= Duration::from_secs(30) {
                 last_note = Instant::now();
-                tracing::warn!(
-                    remaining = d.remaining(),
-                    evaluators = d.live_evaluators(),
-                    "still waiting for results; start evaluators with: evaluator --connect <this coordinator's listen endpoint> --run-id {}",
-                    self.keys.run_id()
-                );
+                let remaining = d.remaining();
+                if remaining < remaining_at_note {
+                    // A long batch that is moving: say how far it is, with no call for help.
+                    tracing::info!(
+                        batch = requests.len(),
+                        remaining,
+                        evaluators = d.live_evaluators(),
+                        "batch in progress"
+                    );
+                } else {
+                    tracing::warn!(
+                        remaining,
+                        evaluators = d.live_evaluators(),
+                        "no results for 30 s; start evaluators with: evaluator --connect <this coordinator's listen endpoint> --run-id {}",
+                        self.keys.run_id()
+                    );
+                }
+                remaining_at_note = remaining;
             }
         }
     }

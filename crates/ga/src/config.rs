@@ -25,6 +25,10 @@ use serde::{Deserialize, Serialize};
 /// Largest island population and island count accepted (guards against typos).
 pub const MAX_POPULATION: usize = 1_000_000;
 pub const MAX_ISLANDS: usize = 10_000;
+/// Most individuals of a run (islands x population): each is held with its offspring and, in a
+/// checkpoint, written; beyond this the members alone take gigabytes and a run would end when
+/// memory runs out rather than with this message.
+pub const MAX_INDIVIDUALS: usize = 10_000_000;
 
 /// Genome representation as configured.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -362,6 +366,15 @@ impl IslandsConfig {
         let empty = toml::Table::new();
         let mut f = Fields::new("islands", table(doc, "islands", &empty)?);
         let count = f.usize_or("count", 1, 1, MAX_ISLANDS)?;
+        if count.saturating_mul(population) > MAX_INDIVIDUALS {
+            return Err(f.error(
+                "count",
+                format!(
+                    "a whole number from 1 to {} (count x [ga] population = {population} is at most {MAX_INDIVIDUALS} individuals)",
+                    (MAX_INDIVIDUALS / population).max(1)
+                ),
+            ));
+        }
         let default_topology = if count == 1 { "none" } else { "ring" };
         let kinds = [
             "ring",

@@ -249,6 +249,12 @@ fn every_bad_value_is_rejected_with_a_clear_message() {
             "replacement",
         ),
         ("[islands]\nislands = 4", "islands", "islands"),
+        // 10,000 islands of a million: each bound alone, but 1e10 individuals together.
+        (
+            "[ga]\npopulation = 1000000\n[islands]\ncount = 10000",
+            "islands",
+            "count",
+        ),
     ];
     for (text, table, field) in cases {
         let d = doc(text);
@@ -322,4 +328,28 @@ fn paper_bga_config_is_the_paper_with_a_binary_coding() {
     assert_eq!(binary["ga"]["encoding"].as_str(), Some("binary"));
     let problem = problem::build(&binary).unwrap();
     assert!(Archipelago::from_document(&binary, problem.variables(), None).is_ok());
+}
+
+#[test]
+fn the_run_holds_at_most_ten_million_individuals() {
+    let islands = |count: usize, population: usize| {
+        let d = doc(&format!(
+            "[ga]\npopulation = {population}\n[islands]\ncount = {count}"
+        ));
+        let ga = GaConfig::from_document(&d, None).expect("a valid [ga]");
+        IslandsConfig::from_document(&d, ga.population)
+    };
+    assert!(islands(10, 1_000_000).is_ok());
+    assert!(islands(10_000, 1_000).is_ok());
+    let message = islands(11, 1_000_000)
+        .expect_err("1.1e7 individuals")
+        .to_string();
+    for part in [
+        "`count` = 11",
+        "from 1 to 10 ",
+        "population = 1000000",
+        "10000000 individuals",
+    ] {
+        assert!(message.contains(part), "{part:?} not in {message}");
+    }
 }

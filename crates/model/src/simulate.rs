@@ -194,8 +194,44 @@ pub(crate) fn window_and_step(
         ));
     }
     driveline.check_step(step)?;
+    let steps = window / step;
+    if steps > MAX_STEPS as f64 {
+        let fits = |w: f64, h: f64| w / h <= MAX_STEPS as f64;
+        let (chosen, longest) = match options.step.or(driveline.spec.simulation.step) {
+            Some(_) => ("the step given", MAX_STEPS as f64 * step),
+            None => {
+                // The automatic step shrinks as the window grows (more passes of the waves to
+                // interpolate), so the longest window that fits is found by bisection.
+                let (mut lo, mut hi) = (0.0, window);
+                for _ in 0..60 {
+                    let mid = 0.5 * (lo + hi);
+                    if fits(mid, auto(driveline, mid)) {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                let why = "the automatic step, which the chain's shortest shaft delay and fastest mode set (docs/model.md section 4)";
+                (why, lo)
+            }
+        };
+        return Err(ModelError::field(
+            "[simulation]",
+            "duration",
+            window,
+            format!(
+                "needs {steps:.3e} steps of {step:.3e} s ({chosen}), more than the {MAX_STEPS} one simulation may take; shorten the window to at most {longest:.3e} s, or check the shafts' lengths and the inertias for a value off by orders of magnitude"
+            ),
+        ));
+    }
     Ok((window, step))
 }
+
+/// Most steps one simulation takes: a window that needs more is refused, rather than a trace of
+/// every step (about 200 bytes a step for the paper's chain: 2 GB at the bound) that cannot be
+/// allocated, or an evaluation that does not end. For the paper's chain that is a window of
+/// 125 s with either solver (whose automatic steps shrink as the window grows: 12.5 us there).
+pub const MAX_STEPS: usize = 10_000_000;
 
 pub(crate) fn round_down_r10(value: f64) -> f64 {
     const SERIES: [f64; 10] = [1.0, 1.25, 1.6, 2.0, 2.5, 3.15, 4.0, 5.0, 6.3, 8.0];

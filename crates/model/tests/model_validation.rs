@@ -3,7 +3,9 @@
 
 mod common;
 use common::PAPER;
-use dlga_model::{Driveline, ModelError, Override};
+use dlga_model::simulate::MAX_STEPS;
+use dlga_model::spec::Solver;
+use dlga_model::{fast, objectives, simulate, Driveline, ModelError, Override, SimOptions};
 
 fn error_of(text: &str, overrides: &[&str]) -> String {
     let overrides: Vec<Override> = match overrides
@@ -196,4 +198,70 @@ fn structural_errors_are_explained() {
     assert_mentions(&m, &["[simulation]", "`duration`"]);
     let m = error_of(PAPER, &["input.rise_time=1.0"]);
     assert_mentions(&m, &["[input]", "`rise_time`", "must not exceed duration"]);
+}
+
+/// The paper preset with `overrides`, valid as a chain.
+fn paper_with(overrides: &[&str]) -> Driveline {
+    let overrides: Vec<Override> = overrides.iter().map(|s| s.parse().unwrap()).collect();
+    Driveline::from_toml(PAPER, &overrides).expect("a valid chain")
+}
+
+/// The longest window a [`simulate::MAX_STEPS`] refusal suggests ("at most X s").
+fn suggested_window(message: &str) -> f64 {
+    let after = message.split("at most ").nth(1).expect("a longest window");
+    after.split(" s").next().unwrap().parse().expect("a number")
+}
+
+#[test]
+fn a_window_of_more_steps_than_one_simulation_may_take_is_refused_not_allocated() {
+    // 200 s at a given 10 us: 2e7 steps, twice the bound, with either solver and on the GA's path.
+    let d = paper_with(&["simulation.step=1e-5", "simulation.duration=200"]);
+    for solver in [Solver::Reference, Solver::Fast] {
+        let options = SimOptions {
+            solver: Some(solver),
+            ..SimOptions::default()
+        };
+        let m = simulate(&d, &options).unwrap_err().to_string();
+        assert_mentions(
+            &m,
+            &[
+                "[simulation]",
+                "`duration` = 200",
+                "2.000e7 steps",
+                "the step given",
+            ],
+        );
+        // Printed to four digits.
+        let longest = 1e-5 * MAX_STEPS as f64;
+        assert!((suggested_window(&m) / longest - 1.0).abs() < 1e-3, "{m}");
+    }
+    let terms = objectives::plan_for(&d, &[("gearbox_out_speed_first_peak".into(), 1.0)]).unwrap();
+    let m = fast::evaluate(&d, &terms).unwrap_err().to_string();
+    assert_mentions(&m, &["`duration` = 200", "more than the 10000000"]);
+
+    // The automatic step shrinks as the window grows: the window suggested is the longest whose
+    // own step fits the bound.
+    let d = paper_with(&["simulation.duration=1e9"]);
+    let m = simulate(&d, &SimOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert_mentions(&m, &["the automatic step", "shortest shaft delay"]);
+    let longest = suggested_window(&m);
+    let steps = |w: f64| w / fast::auto_step(&d, w);
+    // Printed to four digits, rounded either way.
+    assert!(
+        steps(0.999 * longest) <= MAX_STEPS as f64,
+        "{longest} s does not fit"
+    );
+    assert!(
+        steps(1.01 * longest) > MAX_STEPS as f64,
+        "{longest} s is not the longest"
+    );
+
+    // A shaft a million times too short: a step of 1e-13 s, refused at once.
+    let d = paper_with(&["shaft1.length=1e-9"]);
+    let m = simulate(&d, &SimOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert_mentions(&m, &["`duration` = 0.5", "check the shafts' lengths"]);
 }
