@@ -180,11 +180,30 @@ fn bad_input_exits_with_a_message() {
             "need 0 <= fmin < fmax",
         ),
         (vec!["simulate", "--out", out, "--step", "1"], "`step`"),
+        // A window of 1.25e15 steps: refused, not a trace of petabytes that aborts.
+        (
+            vec!["simulate", "--out", out, "--duration", "1e9"],
+            "more than the 10000000 one simulation may take",
+        ),
+        (
+            vec!["frf", "--out", out, "--points", "100000000"],
+            "need 2 to 1000000 frequencies",
+        ),
+        (
+            vec!["sensitivity", "--out", out, "--levels", "3"],
+            "--levels 3",
+        ),
     ] {
         let run = driveline(&args);
         assert!(!run.status.success(), "{args:?} succeeded");
         let stderr = String::from_utf8_lossy(&run.stderr);
         assert!(stderr.contains(expected), "{args:?}: {stderr}");
         assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+        // Refused before any work is announced.
+        assert!(
+            run.stdout.is_empty(),
+            "{args:?} printed {:?}",
+            String::from_utf8_lossy(&run.stdout)
+        );
     }
 }

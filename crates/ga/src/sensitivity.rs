@@ -23,6 +23,19 @@ pub struct StudySettings {
     pub seed: u64,
 }
 
+impl StudySettings {
+    /// Refuses settings no study can run with, before anything is evaluated.
+    pub fn check(&self) -> Result<(), StudyError> {
+        if !(self.change > 0.0 && self.change < 1.0) {
+            return Err(StudyError::Change(self.change));
+        }
+        if self.levels < 2 || !self.levels.is_multiple_of(2) {
+            return Err(StudyError::Levels(self.levels));
+        }
+        Ok(())
+    }
+}
+
 /// One factor's results.
 #[derive(Debug, Clone, Serialize)]
 pub struct FactorResult {
@@ -71,12 +84,7 @@ pub fn run(
     evaluator: &mut dyn BatchEvaluator,
     mut progress: impl FnMut(usize, usize),
 ) -> Result<Study, StudyError> {
-    if !(settings.change > 0.0 && settings.change < 1.0) {
-        return Err(StudyError::Change(settings.change));
-    }
-    if settings.levels < 2 || !settings.levels.is_multiple_of(2) {
-        return Err(StudyError::Levels(settings.levels));
-    }
+    settings.check()?;
     if factors.is_empty() {
         return Err(StudyError::NoFactors);
     }

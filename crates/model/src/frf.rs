@@ -22,6 +22,11 @@ pub struct FrequencyResponse {
     pub response: Vec<Vec<Complex64>>,
 }
 
+/// Most frequencies of one response: a million take about half a second and a CSV of about
+/// 100 MB for the paper's chain; a count far beyond that is a slip that would run for minutes
+/// and fill the disk.
+pub const MAX_POINTS: usize = 1_000_000;
+
 /// `points` evenly spaced frequencies from `fmin` to `fmax` (Hz), as spectra are sampled.
 pub fn linear_frequencies(fmin: f64, fmax: f64, points: usize) -> Result<Vec<f64>, ModelError> {
     if !(fmin.is_finite() && fmax.is_finite() && fmin >= 0.0 && fmax > fmin) {
@@ -29,9 +34,9 @@ pub fn linear_frequencies(fmin: f64, fmax: f64, points: usize) -> Result<Vec<f64
             "frequency range {fmin} to {fmax} Hz: need 0 <= fmin < fmax, both finite"
         )));
     }
-    if points < 2 {
+    if !(2..=MAX_POINTS).contains(&points) {
         return Err(ModelError::Request(format!(
-            "--points {points}: need at least 2 frequencies"
+            "--points {points}: need 2 to {MAX_POINTS} frequencies"
         )));
     }
     Ok((0..points)

@@ -224,3 +224,21 @@ fn fourier_transform_of_the_impulse_response_equals_the_frequency_response() {
         assert!(checked > 100, "{node}: only {checked} bins within 40 dB");
     }
 }
+
+#[test]
+fn frequency_counts_outside_two_to_a_million_are_refused() {
+    for points in [0, 1, frf::MAX_POINTS + 1, 100_000_000] {
+        let message = frf::linear_frequencies(1.0, 2000.0, points)
+            .expect_err("refused")
+            .to_string();
+        assert!(
+            message.contains(&format!("--points {points}")) && message.contains("2 to 1000000"),
+            "{message}"
+        );
+    }
+    let most = frf::linear_frequencies(0.0, 1.0, frf::MAX_POINTS).expect("the bound itself");
+    assert_eq!(
+        (most.len(), most[0], most[frf::MAX_POINTS - 1]),
+        (frf::MAX_POINTS, 0.0, 1.0)
+    );
+}

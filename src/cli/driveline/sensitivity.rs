@@ -26,6 +26,7 @@ pub(super) fn run(
     if !(range_percent > 0.0 && range_percent < 100.0) {
         bail!("--range {range_percent}: must lie strictly between 0 and 100 (percent either side of nominal)");
     }
+    settings.check()?;
     let project = common.project()?;
     project.driveline()?;
     let objective = match objective {
