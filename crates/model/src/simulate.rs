@@ -181,10 +181,13 @@ pub(crate) fn window_and_step(
             "must be positive and finite (s)",
         ));
     }
-    let step = options
-        .step
-        .or(driveline.spec.simulation.step)
-        .unwrap_or_else(|| auto(driveline, window));
+    let given = options.step.or(driveline.spec.simulation.step);
+    let step = given.unwrap_or_else(|| auto(driveline, window));
+    if given.is_none() && !(step.is_finite() && step > 0.0) {
+        return Err(ModelError::Chain(format!(
+            "{AUTOMATIC_STEP} is {step:e} s, which cannot be stepped: {OFF_SCALE}"
+        )));
+    }
     if !(step.is_finite() && step > 0.0 && step < window) {
         return Err(ModelError::field(
             "[simulation]",
@@ -197,7 +200,7 @@ pub(crate) fn window_and_step(
     let steps = window / step;
     if steps > MAX_STEPS as f64 {
         let fits = |w: f64, h: f64| w / h <= MAX_STEPS as f64;
-        let (chosen, longest) = match options.step.or(driveline.spec.simulation.step) {
+        let (chosen, longest) = match given {
             Some(_) => ("the step given", MAX_STEPS as f64 * step),
             None => {
                 // The automatic step shrinks as the window grows (more passes of the waves to
@@ -211,21 +214,33 @@ pub(crate) fn window_and_step(
                         hi = mid;
                     }
                 }
-                let why = "the automatic step, which the chain's shortest shaft delay and fastest mode set (docs/model.md section 4)";
-                (why, lo)
+                (AUTOMATIC_STEP, lo)
             }
+        };
+        // A window under a millisecond shows nothing of a driveline's response: the chain is
+        // what is wrong, not the window.
+        let advice = if longest >= 1e-3 {
+            format!("shorten the window to at most {longest:.3e} s, or {OFF_SCALE}")
+        } else {
+            OFF_SCALE.to_string()
         };
         return Err(ModelError::field(
             "[simulation]",
             "duration",
             window,
             format!(
-                "needs {steps:.3e} steps of {step:.3e} s ({chosen}), more than the {MAX_STEPS} one simulation may take; shorten the window to at most {longest:.3e} s, or check the shafts' lengths and the inertias for a value off by orders of magnitude"
+                "needs {steps:.3e} steps of {step:.3e} s ({chosen}), more than the {MAX_STEPS} one simulation may take; {advice}"
             ),
         ));
     }
     Ok((window, step))
 }
+
+/// What sets the step when `[simulation] step` is not given, for messages.
+const AUTOMATIC_STEP: &str = "the automatic step, which the chain's shortest shaft delay and fastest mode set (docs/model.md section 4)";
+
+/// What to do when the step a chain needs is absurd.
+const OFF_SCALE: &str = "check the chain for a value off by orders of magnitude (inertias, ratios, stiffness and damping, the shafts' lengths, moduli and densities)";
 
 /// Most steps one simulation takes: a window that needs more is refused, rather than a trace of
 /// every step (about 200 bytes a step for the paper's chain: 2 GB at the bound) that cannot be

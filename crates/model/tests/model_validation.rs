@@ -258,10 +258,28 @@ fn a_window_of_more_steps_than_one_simulation_may_take_is_refused_not_allocated(
         "{longest} s is not the longest"
     );
 
-    // A shaft a million times too short: a step of 1e-13 s, refused at once.
+    // A shaft a million times too short: a step of 6e-14 s, refused at once, and no window of a
+    // nanosecond suggested: the chain is what is wrong.
     let d = paper_with(&["shaft1.length=1e-9"]);
     let m = simulate(&d, &SimOptions::default())
         .unwrap_err()
         .to_string();
-    assert_mentions(&m, &["`duration` = 0.5", "check the shafts' lengths"]);
+    assert_mentions(
+        &m,
+        &[
+            "`duration` = 0.5",
+            "off by orders of magnitude",
+            "the shafts' lengths",
+        ],
+    );
+    assert!(!m.contains("at most"), "{m}");
+
+    // A ratio of 1e-300: an automatic step that underflows to zero is the chain's fault, not a
+    // `step` the user gave.
+    let d = paper_with(&["gearbox.ratio=1e-300"]);
+    let m = simulate(&d, &SimOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert_mentions(&m, &["the automatic step", "cannot be stepped", "ratios"]);
+    assert!(!m.contains("`step`"), "{m}");
 }

@@ -25,6 +25,17 @@ impl FieldError {
     }
 }
 
+/// A number as a person reads it in a message: in full where that is short, else in exponent
+/// form (1e300 rather than 301 digits).
+pub fn number(x: f64) -> String {
+    let magnitude = x.abs();
+    if x == 0.0 || (1e-4..1e9).contains(&magnitude) || !x.is_finite() {
+        x.to_string()
+    } else {
+        format!("{x:e}")
+    }
+}
+
 /// One table being read. Every field read is remembered so that [`Fields::finish`] can reject
 /// misspelt keys (a silently ignored `mutaton_rate` would be worse than an error).
 pub struct Fields<'a> {
@@ -47,10 +58,11 @@ impl<'a> Fields<'a> {
         FieldError {
             table: self.table_name.clone(),
             field: field.to_string(),
-            value: self
-                .table
-                .get(field)
-                .map_or_else(|| "(missing)".to_string(), toml::Value::to_string),
+            value: match self.table.get(field) {
+                None => "(missing)".to_string(),
+                Some(toml::Value::Float(x)) => number(*x),
+                Some(v) => v.to_string(),
+            },
             allowed: allowed.into(),
         }
     }
@@ -66,7 +78,7 @@ impl<'a> Fields<'a> {
         let Some(value) = self.raw(field) else {
             return Ok(None);
         };
-        let allowed = || format!("a number from {min} to {max}");
+        let allowed = || format!("a number from {} to {}", number(min), number(max));
         let x = value
             .as_float()
             .or_else(|| value.as_integer().map(|i| i as f64))
@@ -97,7 +109,10 @@ impl<'a> Fields<'a> {
     ) -> Result<Option<f64>, FieldError> {
         let x = self.opt_f64(field, min, max)?;
         if x == Some(min) {
-            return Err(self.error(field, format!("a number above {min}, at most {max}")));
+            return Err(self.error(
+                field,
+                format!("a number above {}, at most {}", number(min), number(max)),
+            ));
         }
         Ok(x)
     }
@@ -225,5 +240,38 @@ pub fn table<'a>(
             value: other.to_string(),
             allowed: format!("write it as a table: [{name}] followed by its fields"),
         }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_far_from_one_are_written_with_an_exponent() {
+        let cases = [
+            (0.0, "0"),
+            (0.5, "0.5"),
+            (1e-4, "0.0001"),
+            (123456789.0, "123456789"),
+            (-2.5e-5, "-2.5e-5"),
+            (1e9, "1e9"),
+            (-1e300, "-1e300"),
+            (f64::INFINITY, "inf"),
+        ];
+        for (x, written) in cases {
+            assert_eq!(number(x), written);
+        }
+    }
+
+    #[test]
+    fn a_huge_bound_is_named_in_a_few_characters() {
+        let table: toml::Table = toml::from_str("upper = 1e308").unwrap();
+        let mut f = Fields::new("problem.variable #1", &table);
+        let message = f.opt_f64("upper", -1e300, 1e300).unwrap_err().to_string();
+        assert_eq!(
+            message,
+            "[problem.variable #1] field `upper` = 1e308: a number from -1e300 to 1e300"
+        );
     }
 }
