@@ -47,8 +47,61 @@ impl ModelError {
         ModelError::Field {
             place: place.into(),
             field: field.into(),
-            value: value.to_string(),
+            value: readable(value.to_string()),
             allowed: allowed.into(),
         }
+    }
+}
+
+/// A value's text with a number in it written by [`number`] (f64's Display writes 1e300 as 301
+/// digits); any other text as it is.
+fn readable(text: String) -> String {
+    text.parse::<f64>().map_or(text, number)
+}
+
+/// A number as a person reads it in a message: in full where that is short, else in exponent
+/// form (1e300 rather than 301 digits).
+pub fn number(x: f64) -> String {
+    let magnitude = x.abs();
+    if x == 0.0 || (1e-4..1e9).contains(&magnitude) || !x.is_finite() {
+        x.to_string()
+    } else {
+        format!("{x:e}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_far_from_one_are_written_with_an_exponent() {
+        let cases = [
+            (0.0, "0"),
+            (0.5, "0.5"),
+            (1e-4, "0.0001"),
+            (123456789.0, "123456789"),
+            (-2.5e-5, "-2.5e-5"),
+            (1e9, "1e9"),
+            (-1e300, "-1e300"),
+            (f64::INFINITY, "inf"),
+        ];
+        for (x, written) in cases {
+            assert_eq!(number(x), written);
+        }
+    }
+
+    #[test]
+    fn a_field_error_writes_its_number_readably_and_its_text_as_it_is() {
+        let huge = ModelError::field("component 'clutch'", "stiffness", -1e300, "positive");
+        assert_eq!(
+            huge.to_string(),
+            "component 'clutch', field `stiffness` = -1e300: positive"
+        );
+        let text = ModelError::field("[input]", "node", "\"hub\"", "a node's name");
+        assert_eq!(
+            text.to_string(),
+            "[input], field `node` = \"hub\": a node's name"
+        );
     }
 }

@@ -4,6 +4,8 @@
 
 use std::collections::BTreeSet;
 
+use dlga_model::error::number;
+
 /// A value in a configuration table that is missing, of the wrong type or out of range.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("[{table}] field `{field}` = {value}: {allowed}")]
@@ -22,17 +24,6 @@ impl FieldError {
     pub fn hint(mut self, more: impl std::fmt::Display) -> FieldError {
         self.allowed = format!("{} {more}", self.allowed);
         self
-    }
-}
-
-/// A number as a person reads it in a message: in full where that is short, else in exponent
-/// form (1e300 rather than 301 digits).
-pub fn number(x: f64) -> String {
-    let magnitude = x.abs();
-    if x == 0.0 || (1e-4..1e9).contains(&magnitude) || !x.is_finite() {
-        x.to_string()
-    } else {
-        format!("{x:e}")
     }
 }
 
@@ -246,23 +237,6 @@ pub fn table<'a>(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn numbers_far_from_one_are_written_with_an_exponent() {
-        let cases = [
-            (0.0, "0"),
-            (0.5, "0.5"),
-            (1e-4, "0.0001"),
-            (123456789.0, "123456789"),
-            (-2.5e-5, "-2.5e-5"),
-            (1e9, "1e9"),
-            (-1e300, "-1e300"),
-            (f64::INFINITY, "inf"),
-        ];
-        for (x, written) in cases {
-            assert_eq!(number(x), written);
-        }
-    }
 
     #[test]
     fn a_huge_bound_is_named_in_a_few_characters() {
