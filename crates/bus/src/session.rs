@@ -38,11 +38,18 @@ impl SessionOptions {
 
     /// The Zenoh config these options describe.
     pub fn to_config(&self) -> Result<zenoh::Config, BusError> {
+        for endpoint in &self.listen {
+            check_endpoint("listen", endpoint, 0)?;
+        }
+        for endpoint in &self.connect {
+            check_endpoint("connect", endpoint, 1)?;
+        }
         let mut config = match &self.zenoh_config {
             Some(path) => zenoh::Config::from_file(path).map_err(|e| {
                 BusError::Config(format!(
-                    "cannot read Zenoh config {}: {e} (see configs/zenoh-*.json5 for examples)",
-                    path.display()
+                    "cannot read Zenoh config {}: {} (see configs/zenoh-*.json5 for examples)",
+                    path.display(),
+                    zenoh_text(&e)
                 ))
             })?,
             None => zenoh::Config::default(),
@@ -50,7 +57,8 @@ impl SessionOptions {
         let set = |config: &mut zenoh::Config, key: &str, value: String| {
             config.insert_json5(key, &value).map_err(|e| {
                 BusError::Config(format!(
-                    "invalid value {value} for Zenoh setting {key}: {e}"
+                    "invalid value {value} for Zenoh setting {key}: {}",
+                    zenoh_text(&e)
                 ))
             })
         };
@@ -82,11 +90,13 @@ impl SessionOptions {
         for certificate in &certificates {
             certificate.check_valid(std::time::SystemTime::now())?;
         }
-        let mode = config
-            .get_json("mode")
+        // Unset, Zenoh's default: a peer.
+        let mode = (config.get_json("mode").ok())
             .map(|m| m.trim_matches('"').to_string())
-            .unwrap_or_else(|_| "peer".into());
+            .filter(|m| m != "null")
+            .unwrap_or_else(|| "peer".into());
         let session = zenoh::open(config).await.map_err(|e| {
+            let e = zenoh_text(&e);
             BusError::Zenoh(if mode == "client" {
                 format!(
                     "cannot open the Zenoh session as a client of a router (connect {:?}): {e}; check that a router listens there (router --listen tcp/0.0.0.0:7447 on that host) and that every process of the run uses the same mode",
@@ -197,6 +207,68 @@ fn check_zenoh_runtime(value: &str) -> Result<(), BusError> {
     Ok(())
 }
 
+/// Refuses an endpoint Zenoh would not open, naming it: `<protocol>/<address>`, and for the IP
+/// protocols a port from `least_port` (0 lets a listener take any free port) to 65535. Zenoh
+/// itself only warns of a listener's bad port and retries a connect endpoint's for ever.
+fn check_endpoint(side: &str, endpoint: &str, least_port: u32) -> Result<(), BusError> {
+    let bad = |why: String| {
+        BusError::Config(format!(
+            "--{side} {endpoint}: {why}; an endpoint is <protocol>/<host>:<port>, e.g. tcp/0.0.0.0:7447 to listen or tcp/coordinator-host:7447 to connect"
+        ))
+    };
+    let Some((protocol, address)) = endpoint.split_once('/') else {
+        return Err(bad("no protocol".into()));
+    };
+    // Metadata (`?...`) and link settings (`#...`) follow the address.
+    let address = address.split(['?', '#']).next().unwrap_or_default();
+    if !matches!(protocol, "tcp" | "udp" | "tls" | "quic" | "ws") {
+        return Ok(());
+    }
+    let Some((host, port)) = address.rsplit_once(':') else {
+        return Err(bad("no port".into()));
+    };
+    if host.is_empty() {
+        return Err(bad("no host".into()));
+    }
+    match port.parse::<u32>() {
+        Ok(p) if (least_port..=65535).contains(&p) => Ok(()),
+        _ => Err(bad(format!(
+            "the port {port} is not from {least_port} to 65535"
+        ))),
+    }
+}
+
+/// Zenoh's error text without the places in Zenoh's source it carries (" at .../lib.rs:62."),
+/// which say nothing to a user and name the build machine's paths.
+fn zenoh_text(error: &dyn std::fmt::Display) -> String {
+    let mut text = error.to_string();
+    let mut from = 0;
+    while let Some(found) = text[from..].find(" at ") {
+        let at = from + found;
+        let rest = &text[at + 4..];
+        // A place is one word (a path) ending in `.rs:` and a line number.
+        let word = rest.find(' ').unwrap_or(rest.len());
+        let place = rest[..word].find(".rs:").and_then(|rs| {
+            let digits = rest[rs + 4..]
+                .chars()
+                .take_while(char::is_ascii_digit)
+                .count();
+            (digits > 0).then_some(rs + 4 + digits)
+        });
+        let Some(length) = place else {
+            from = at + 4;
+            continue;
+        };
+        let mut end = at + 4 + length;
+        if text[end..].starts_with('.') {
+            end += 1;
+        }
+        text.replace_range(at..end, "");
+        from = at;
+    }
+    text
+}
+
 fn json_list(items: &[String]) -> String {
     serde_json::Value::from(items.to_vec()).to_string()
 }
@@ -204,6 +276,62 @@ fn json_list(items: &[String]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn endpoints_zenoh_would_not_open_are_refused_by_name() {
+        for (side, endpoint, part) in [
+            ("listen", "nonsense", "no protocol"),
+            ("listen", "tcp/127.0.0.1", "no port"),
+            ("connect", "tcp/:7447", "no host"),
+            (
+                "connect",
+                "tcp/127.0.0.1:99999",
+                "the port 99999 is not from 1 to 65535",
+            ),
+            (
+                "connect",
+                "tcp/127.0.0.1:0",
+                "the port 0 is not from 1 to 65535",
+            ),
+            (
+                "listen",
+                "tcp/0.0.0.0:7x",
+                "the port 7x is not from 0 to 65535",
+            ),
+        ] {
+            let least = if side == "listen" { 0 } else { 1 };
+            let message = check_endpoint(side, endpoint, least)
+                .unwrap_err()
+                .to_string();
+            for expected in [&format!("--{side} {endpoint}"), part, "tcp/0.0.0.0:7447"] {
+                assert!(message.contains(expected), "{expected:?} not in {message}");
+            }
+        }
+        for (side, endpoint) in [
+            ("listen", "tcp/0.0.0.0:0"),
+            ("listen", "tcp/[::]:7447"),
+            ("connect", "tls/coordinator-host:7447"),
+            ("connect", "tcp/10.0.0.1:7447#iface=eth0"),
+            ("connect", "unixsock-stream//tmp/zenoh.sock"),
+        ] {
+            let least = if side == "listen" { 0 } else { 1 };
+            assert!(check_endpoint(side, endpoint, least).is_ok(), "{endpoint}");
+        }
+        let options = SessionOptions::loopback(vec![], vec!["tcp/127.0.0.1:99999".into()]);
+        assert!(options.to_config().is_err());
+    }
+
+    #[test]
+    fn zenoh_errors_lose_the_places_in_zenohs_source() {
+        let text = "invalid port value at /home/u/.cargo/registry/src/x/zenoh-link-commons-1.10.2/src/lib.rs:62.";
+        assert_eq!(zenoh_text(&text), "invalid port value");
+        let two = "Unsupported file type at /a/b/lib.rs:1504. (more) Timeout at /c/d.rs:7";
+        assert_eq!(zenoh_text(&two), "Unsupported file type (more) Timeout");
+        let plain = "look at the router";
+        assert_eq!(zenoh_text(&plain), plain);
+        let mixed = "no one at the door; refused at /z/src/lib.rs:9.";
+        assert_eq!(zenoh_text(&mixed), "no one at the door; refused");
+    }
 
     #[test]
     fn zenoh_runtime_settings_are_read_as_zenoh_reads_them() {
