@@ -284,5 +284,11 @@ async fn load(sessions: usize, bus: Bus, default_seconds: u64) {
     for node in nodes {
         node.stop().await;
     }
+    // Closed, not dropped: a queryable dropped by an aborted task after its session's face is
+    // gone made Zenoh panic in the runtime's teardown ("Undefined face context").
+    let Ok(ev) = Arc::try_unwrap(ev) else {
+        panic!("the load run still holds the coordinator");
+    };
+    ev.into_inner().unwrap().close().await;
     drop(router);
 }
