@@ -39,10 +39,10 @@ impl SessionOptions {
     /// The Zenoh config these options describe.
     pub fn to_config(&self) -> Result<zenoh::Config, BusError> {
         for endpoint in &self.listen {
-            check_endpoint("listen", endpoint, 0)?;
+            check_endpoint(Side::Listen, endpoint)?;
         }
         for endpoint in &self.connect {
-            check_endpoint("connect", endpoint, 1)?;
+            check_endpoint(Side::Connect, endpoint)?;
         }
         let mut config = match &self.zenoh_config {
             Some(path) => zenoh::Config::from_file(path).map_err(|e| {
@@ -207,10 +207,21 @@ fn check_zenoh_runtime(value: &str) -> Result<(), BusError> {
     Ok(())
 }
 
+/// Which list of endpoints one is from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Side {
+    Listen,
+    Connect,
+}
+
 /// Refuses an endpoint Zenoh would not open, naming it: `<protocol>/<address>`, and for the IP
-/// protocols a port from `least_port` (0 lets a listener take any free port) to 65535. Zenoh
-/// itself only warns of a listener's bad port and retries a connect endpoint's for ever.
-fn check_endpoint(side: &str, endpoint: &str, least_port: u32) -> Result<(), BusError> {
+/// protocols a port from 1 to 65535 (or 0 to listen: any free port). Zenoh itself only warns of
+/// a listener's bad port and retries a connect endpoint's for ever.
+fn check_endpoint(side: Side, endpoint: &str) -> Result<(), BusError> {
+    let (side, least_port) = match side {
+        Side::Listen => ("listen", 0),
+        Side::Connect => ("connect", 1),
+    };
     let bad = |why: String| {
         BusError::Config(format!(
             "--{side} {endpoint}: {why}; an endpoint is <protocol>/<host>:<port>, e.g. tcp/0.0.0.0:7447 to listen or tcp/coordinator-host:7447 to connect"
@@ -280,42 +291,43 @@ mod tests {
     #[test]
     fn endpoints_zenoh_would_not_open_are_refused_by_name() {
         for (side, endpoint, part) in [
-            ("listen", "nonsense", "no protocol"),
-            ("listen", "tcp/127.0.0.1", "no port"),
-            ("connect", "tcp/:7447", "no host"),
+            (Side::Listen, "nonsense", "no protocol"),
+            (Side::Listen, "tcp/127.0.0.1", "no port"),
+            (Side::Connect, "tcp/:7447", "no host"),
             (
-                "connect",
+                Side::Connect,
                 "tcp/127.0.0.1:99999",
                 "the port 99999 is not from 1 to 65535",
             ),
             (
-                "connect",
+                Side::Connect,
                 "tcp/127.0.0.1:0",
                 "the port 0 is not from 1 to 65535",
             ),
             (
-                "listen",
+                Side::Listen,
                 "tcp/0.0.0.0:7x",
                 "the port 7x is not from 0 to 65535",
             ),
         ] {
-            let least = if side == "listen" { 0 } else { 1 };
-            let message = check_endpoint(side, endpoint, least)
-                .unwrap_err()
-                .to_string();
-            for expected in [&format!("--{side} {endpoint}"), part, "tcp/0.0.0.0:7447"] {
+            let message = check_endpoint(side, endpoint).unwrap_err().to_string();
+            let flag = if side == Side::Listen {
+                "--listen"
+            } else {
+                "--connect"
+            };
+            for expected in [&format!("{flag} {endpoint}"), part, "tcp/0.0.0.0:7447"] {
                 assert!(message.contains(expected), "{expected:?} not in {message}");
             }
         }
         for (side, endpoint) in [
-            ("listen", "tcp/0.0.0.0:0"),
-            ("listen", "tcp/[::]:7447"),
-            ("connect", "tls/coordinator-host:7447"),
-            ("connect", "tcp/10.0.0.1:7447#iface=eth0"),
-            ("connect", "unixsock-stream//tmp/zenoh.sock"),
+            (Side::Listen, "tcp/0.0.0.0:0"),
+            (Side::Listen, "tcp/[::]:7447"),
+            (Side::Connect, "tls/coordinator-host:7447"),
+            (Side::Connect, "tcp/10.0.0.1:7447#iface=eth0"),
+            (Side::Connect, "unixsock-stream//tmp/zenoh.sock"),
         ] {
-            let least = if side == "listen" { 0 } else { 1 };
-            assert!(check_endpoint(side, endpoint, least).is_ok(), "{endpoint}");
+            assert!(check_endpoint(side, endpoint).is_ok(), "{endpoint}");
         }
         let options = SessionOptions::loopback(vec![], vec!["tcp/127.0.0.1:99999".into()]);
         assert!(options.to_config().is_err());

@@ -199,7 +199,6 @@ pub(crate) fn window_and_step(
     driveline.check_step(step)?;
     let steps = window / step;
     if steps > MAX_STEPS as f64 {
-        let fits = |w: f64, h: f64| w / h <= MAX_STEPS as f64;
         let (chosen, longest) = match given {
             Some(_) => ("the step given", MAX_STEPS as f64 * step),
             None => {
@@ -208,7 +207,7 @@ pub(crate) fn window_and_step(
                 let (mut lo, mut hi) = (0.0, window);
                 for _ in 0..60 {
                     let mid = 0.5 * (lo + hi);
-                    if fits(mid, auto(driveline, mid)) {
+                    if mid / auto(driveline, mid) <= MAX_STEPS as f64 {
                         lo = mid;
                     } else {
                         hi = mid;
