@@ -71,6 +71,8 @@ if [[ $quick == 1 ]]; then
   seeds=2
 fi
 step() { printf '== %s\n' "$*" >&2; }
+# Each GA run replaces the one the last reproduction left in its directory (the coordinator
+# refuses a directory that holds a run without --overwrite).
 
 step "constants, frequency response, modes"
 mkdir -p "model" "baseline"
@@ -82,16 +84,16 @@ step "baseline simulation"
 step "sensitivity"
 "$bin_dir/driveline" sensitivity --config "$cfg" ${model_sets[@]+"${model_sets[@]}"} "${sens_args[@]}" --out "sensitivity" --plot > "sensitivity.txt"
 step "GA, float coding"
-"$bin_dir/coordinator" --config "$cfg" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "fga-$$" --out "fga" > "fga.txt"
+"$bin_dir/coordinator" --config "$cfg" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --overwrite --run-id "fga-$$" --out "fga" > "fga.txt"
 step "GA, binary coding"
-"$bin_dir/coordinator" --config "$bga" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "bga-$$" --out "bga" > "bga.txt"
+"$bin_dir/coordinator" --config "$bga" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --overwrite --run-id "bga-$$" --out "bga" > "bga.txt"
 step "GA, several objectives (NSGA-II)"
-"$bin_dir/coordinator" --config "$here/configs/paper-pareto.toml" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "pareto-$$" --out "pareto" > "pareto.txt"
+"$bin_dir/coordinator" --config "$here/configs/paper-pareto.toml" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --overwrite --run-id "pareto-$$" --out "pareto" > "pareto.txt"
 step "the paper's optimum on the trade-off's model"
 "$bin_dir/driveline" simulate --config "$here/configs/paper-pareto.toml" ${model_sets[@]+"${model_sets[@]}"} \
     --set flywheel.inertia=0.4 --set clutch.stiffness=400 --set lash.gap=0.04 --out "pareto/paper-optimum" > "pareto/paper-optimum.txt"
 step "GA, several objectives over a wider design space (NSGA-II)"
-"$bin_dir/coordinator" --config "$here/configs/paper-pareto-wide.toml" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --run-id "pareto-wide-$$" --out "pareto-wide" > "pareto-wide.txt"
+"$bin_dir/coordinator" --config "$here/configs/paper-pareto-wide.toml" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --overwrite --run-id "pareto-wide-$$" --out "pareto-wide" > "pareto-wide.txt"
 # Each run's wall and CPU seconds go to time.txt beside its result: bash's `time` reports both.
 # No figures: the times are the GA's (the figures of fga/ and bga/ show the same runs of seed 1).
 TIMEFORMAT='%R %U %S'
@@ -102,7 +104,7 @@ for seed in $(seq 1 "$seeds"); do
     dir="seeds/$coding-$seed"
     mkdir -p "$dir"
     { time "$bin_dir/coordinator" --config "$c" ${ga_sets[@]+"${ga_sets[@]}"} ${seed_threads[@]+"${seed_threads[@]}"} \
-        --seed "$seed" --quiet --no-figures --run-id "$coding-$seed-$$" --out "$dir" > "$dir/run.txt" ; } 2> "$dir/time.txt"
+        --seed "$seed" --quiet --overwrite --no-figures --run-id "$coding-$seed-$$" --out "$dir" > "$dir/run.txt" ; } 2> "$dir/time.txt"
   done
 done
 step "report"

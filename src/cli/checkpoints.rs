@@ -323,7 +323,7 @@ pub(super) fn read<T: DeserializeOwned + SplitCheckpoint>(dir: &Path) -> Result<
 /// Why a file of the run directory cannot be resumed from.
 fn damaged(what: &Path) -> String {
     format!(
-        "{} is damaged, is a run of another kind (one objective or several) or was written by another dlga version; the run cannot continue from it (start it again without --resume)",
+        "{} is damaged, is a run of another kind (one objective or several) or was written by another dlga version; the run cannot continue from it (start it again without --resume, with --overwrite or another --out directory)",
         what.display()
     )
 }
@@ -337,7 +337,7 @@ fn read_records<T: DeserializeOwned>(path: &Path, extent: Extent, into: &mut Vec
     };
     let Some(records) = records.get(..extent.bytes as usize) else {
         anyhow::bail!(
-            "{} holds {} bytes, and the checkpoint counts on {}: it was cut or replaced, so the run cannot continue from it (start it again without --resume)",
+            "{} holds {} bytes, and the checkpoint counts on {}: it was cut or replaced, so the run cannot continue from it (start it again without --resume, with --overwrite or another --out directory)",
             path.display(),
             records.len(),
             extent.bytes
@@ -484,7 +484,7 @@ mod tests {
             let error = format!("{:#}", read::<Numbers>(dir.path()).unwrap_err());
             assert!(
                 error.contains(&format!("{name} holds 100 bytes"))
-                    && error.contains("without --resume"),
+                    && error.contains("without --resume, with --overwrite"),
                 "{error}"
             );
         }

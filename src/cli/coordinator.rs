@@ -51,9 +51,16 @@ pub struct Args {
     /// Generations (replaces [ga] generations).
     #[arg(long, value_name = "G")]
     pub generations: Option<u64>,
-    /// Directory for result.json, history.csv and a copy of the config.
+    /// Directory for result.json, history.csv, a copy of the config and the checkpoints that
+    /// --resume continues from. A directory that already holds a run is refused unless
+    /// --overwrite is given.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
+    /// Replace the run that the --out directory already holds (its checkpoint, fitness cache,
+    /// history and results). Without it such a directory is refused, so that a run is never
+    /// lost to a command that was meant to resume it.
+    #[arg(long)]
+    pub overwrite: bool,
     /// No figures in the run directory (convergence.png and, for the driveline problem, the
     /// original against the optimised design, with the simulations they take): for a study that
     /// times its runs.
@@ -285,6 +292,25 @@ pub(super) fn load(args: &Args) -> Result<(PathBuf, Option<PathBuf>, Project)> {
         ),
         None => (args.config.clone(), args.out.clone()),
     };
+    // A run resumed in its own directory continues what is there; any other run starts afresh.
+    if let Some(dir) = out
+        .as_deref()
+        .filter(|&dir| args.resume.as_deref() != Some(dir))
+    {
+        if args.overwrite {
+            // Until this run finishes, the result of the one it replaces must not pass for its
+            // own (nor make the directory look finished).
+            match std::fs::remove_file(dir.join(RESULT)) {
+                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                    return Err(e)
+                        .with_context(|| format!("cannot remove {}", dir.join(RESULT).display()));
+                }
+                _ => {}
+            }
+        } else {
+            refuse_a_run_directory(dir)?;
+        }
+    }
     let overrides = if args.resume.is_none() {
         args.overrides
             .iter()
@@ -301,6 +327,27 @@ pub(super) fn load(args: &Args) -> Result<(PathBuf, Option<PathBuf>, Project)> {
         set(doc, "ga", "seed", args.seed)?;
     }
     Ok((config_path, out, project))
+}
+
+/// Refuses `dir` as the --out directory of a new run (or of a run resumed from elsewhere) if it
+/// holds a run already: its checkpoint would be overwritten by the first generation, and its
+/// result by the last.
+fn refuse_a_run_directory(dir: &Path) -> Result<()> {
+    let shown = dir.display();
+    if dir.join(RESULT).exists() {
+        anyhow::bail!(
+            "--out {shown} already holds a finished run ({RESULT}); write this run to another \
+             --out directory, or pass --overwrite to replace that one"
+        );
+    }
+    if !dir.join(CHECKPOINT).exists() {
+        return Ok(());
+    }
+    anyhow::bail!(
+        "--out {shown} already holds a run that has not finished (its checkpoint, {CHECKPOINT}); \
+         continue it with `coordinator --resume {shown}`, write this run to another --out \
+         directory, or pass --overwrite to replace it"
+    );
 }
 
 /// Builds the problem and the archipelago of the project `load` read (and, on resume, its
@@ -525,6 +572,8 @@ pub(super) const DASHBOARD_SETTLE: std::time::Duration = std::time::Duration::fr
 /// In a run directory: the exact document the run optimises, and its last checkpoint.
 pub(super) const RUN_SPEC: &str = "run-spec.toml";
 pub(super) const CHECKPOINT: &str = "checkpoint.bin";
+/// A finished run's result, in its run directory.
+pub(super) const RESULT: &str = "result.json";
 
 /// Writes a file so that a reader (or a resumed run after a crash) sees the old or the new
 /// contents, never a mix: write a temporary file beside it, flush it to disk, rename.
@@ -701,7 +750,7 @@ fn write_out(
         "config_hash": format!("{:016x}", spec_hash(spec)),
         "wall_time_s": wall,
     });
-    let path = dir.join("result.json");
+    let path = dir.join(RESULT);
     std::fs::write(&path, serde_json::to_string_pretty(&json)? + "\n")
         .with_context(|| format!("cannot write {}", path.display()))?;
     let path = dir.join("history.csv");

@@ -310,7 +310,7 @@ fn write_out(
         "config_hash": format!("{:016x}", spec_hash(spec)),
         "wall_time_s": wall,
     });
-    super::output::write_json(&dir.join("result.json"), &json)?;
+    super::output::write_json(&dir.join(super::coordinator::RESULT), &json)?;
 
     let path = dir.join("pareto.csv");
     let mut csv = csv::Writer::from_path(&path)

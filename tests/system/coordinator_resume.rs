@@ -122,3 +122,58 @@ fn resume_refuses_a_directory_without_a_run() {
         "{stderr}"
     );
 }
+
+#[test]
+fn a_directory_that_holds_a_run_is_refused_unless_overwrite_is_given() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let run = |extra: &[&str]| {
+        Command::new(COORDINATOR)
+            .args(args(&out, "refuse"))
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let files = || {
+        ["checkpoint.bin", "cache.bin", "history.bin", "result.json"]
+            .map(|name| std::fs::read(out.join(name)).ok())
+    };
+    assert!(run(&[]).status.success());
+    let finished = files();
+    assert!(finished.iter().all(Option::is_some));
+
+    // The same command again: the finished run is kept, and the message says how to go on.
+    let again = run(&[]);
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert!(!again.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("already holds a finished run") && stderr.contains("--overwrite"),
+        "{stderr}"
+    );
+    assert!(files() == finished, "a refused run changed the directory");
+
+    // A run that did not finish (a killed run leaves its checkpoint and no result): the
+    // message points to --resume, and the checkpoint stays for it.
+    std::fs::remove_file(out.join("result.json")).unwrap();
+    let unfinished = files();
+    let again = run(&[]);
+    let stderr = String::from_utf8_lossy(&again.stderr);
+    assert!(!again.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("has not finished")
+            && stderr.contains(&format!("coordinator --resume {}", out.display())),
+        "{stderr}"
+    );
+    assert!(files() == unfinished, "a refused run changed the directory");
+
+    // --overwrite replaces it with a run of its own from generation 0.
+    let replaced = run(&["--overwrite", "--seed", "7"]);
+    assert!(
+        replaced.status.success(),
+        "{}",
+        String::from_utf8_lossy(&replaced.stderr)
+    );
+    let result = result_without_wall_time(&out);
+    assert_eq!(result["generations"], 40, "{result}");
+    assert_ne!(files()[0], unfinished[0], "the checkpoint was not replaced");
+}
