@@ -71,8 +71,6 @@ if [[ $quick == 1 ]]; then
   seeds=2
 fi
 step() { printf '== %s\n' "$*" >&2; }
-# Each GA run replaces the one the last reproduction left in its directory (the coordinator
-# refuses a directory that holds a run without --overwrite).
 
 step "constants, frequency response, modes"
 mkdir -p "model" "baseline"
@@ -83,6 +81,8 @@ step "baseline simulation"
 "$bin_dir/driveline" simulate --config "$cfg" ${model_sets[@]+"${model_sets[@]}"} --out "baseline" --plot > "baseline/simulate.txt"
 step "sensitivity"
 "$bin_dir/driveline" sensitivity --config "$cfg" ${model_sets[@]+"${model_sets[@]}"} "${sens_args[@]}" --out "sensitivity" --plot > "sensitivity.txt"
+# Each GA run replaces the one the last reproduction left in its directory (the coordinator
+# refuses a directory that holds a run without --overwrite).
 step "GA, float coding"
 "$bin_dir/coordinator" --config "$cfg" ${ga_sets[@]+"${ga_sets[@]}"} --quiet --overwrite --run-id "fga-$$" --out "fga" > "fga.txt"
 step "GA, binary coding"

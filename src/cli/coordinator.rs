@@ -292,22 +292,8 @@ pub(super) fn load(args: &Args) -> Result<(PathBuf, Option<PathBuf>, Project)> {
         ),
         None => (args.config.clone(), args.out.clone()),
     };
-    // A run resumed in its own directory continues what is there; any other run starts afresh.
-    if let Some(dir) = out
-        .as_deref()
-        .filter(|&dir| args.resume.as_deref() != Some(dir))
-    {
-        if args.overwrite {
-            // Until this run finishes, the result of the one it replaces must not pass for its
-            // own (nor make the directory look finished).
-            match std::fs::remove_file(dir.join(RESULT)) {
-                Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-                    return Err(e)
-                        .with_context(|| format!("cannot remove {}", dir.join(RESULT).display()));
-                }
-                _ => {}
-            }
-        } else {
+    if let Some(dir) = out.as_deref() {
+        if starts_afresh(args, dir) && !args.overwrite {
             refuse_a_run_directory(dir)?;
         }
     }
@@ -327,6 +313,29 @@ pub(super) fn load(args: &Args) -> Result<(PathBuf, Option<PathBuf>, Project)> {
         set(doc, "ga", "seed", args.seed)?;
     }
     Ok((config_path, out, project))
+}
+
+/// Whether the run writes into `dir` from its start: anything but a run resumed in its own
+/// directory, which continues what is there.
+fn starts_afresh(args: &Args, dir: &Path) -> bool {
+    args.resume.as_deref() != Some(dir)
+}
+
+/// Makes `dir` the run directory of this run, whose document is `spec`: created if need be, the
+/// result of a run it replaces removed (until this one finishes, that result must not pass for
+/// its own, nor make the directory look finished), and the document written.
+pub(super) fn prepare_run_directory(args: &Args, dir: &Path, spec: &str) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    if starts_afresh(args, dir) {
+        let result = dir.join(RESULT);
+        match std::fs::remove_file(&result) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(e).with_context(|| format!("cannot remove {}", result.display()));
+            }
+            _ => {}
+        }
+    }
+    write_atomically(&dir.join(RUN_SPEC), spec.as_bytes())
 }
 
 /// Refuses `dir` as the --out directory of a new run (or of a run resumed from elsewhere) if it
@@ -375,8 +384,7 @@ fn plan(args: &Args, config_path: PathBuf, out: Option<PathBuf>, project: Projec
             .map_err(|e| anyhow::anyhow!("cannot resume from {}: {e}", dir.display()))?;
     }
     if let Some(dir) = &out {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        write_atomically(&dir.join(RUN_SPEC), spec.as_bytes())?;
+        prepare_run_directory(args, dir, &spec)?;
     }
     Ok(Plan {
         config_path,

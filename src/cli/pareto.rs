@@ -24,7 +24,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use super::checkpoints::{self, Checkpoints, Extents};
 use super::coordinator::{
-    hosted_islands, migrant_exchange, must_replay, say_waiting, write_atomically, Args, RUN_SPEC,
+    hosted_islands, migrant_exchange, must_replay, prepare_run_directory, say_waiting, Args, RESULT,
 };
 use super::figures::front_figure;
 use super::run_status::problem_label;
@@ -70,8 +70,7 @@ pub async fn run(args: &Args, config: &Path, out: Option<&Path>, project: &Proje
     }
     let text = toml::to_string(doc).context("cannot re-encode the config")?;
     if let Some(dir) = out {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        write_atomically(&dir.join(RUN_SPEC), text.as_bytes())?;
+        prepare_run_directory(args, dir, &text)?;
     }
     let local = args
         .local_evaluators
@@ -310,7 +309,7 @@ fn write_out(
         "config_hash": format!("{:016x}", spec_hash(spec)),
         "wall_time_s": wall,
     });
-    super::output::write_json(&dir.join(super::coordinator::RESULT), &json)?;
+    super::output::write_json(&dir.join(RESULT), &json)?;
 
     let path = dir.join("pareto.csv");
     let mut csv = csv::Writer::from_path(&path)
